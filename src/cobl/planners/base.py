@@ -6,6 +6,9 @@ import time
 from typing import Protocol, Sequence
 
 import numpy as np
+import torch
+
+from cobl.dynamics import SingleIntegrator
 
 from cobl.types import Plan, Scenario
 
@@ -57,8 +60,8 @@ class BasePlanner:
 
 
 def rollout_np(start: np.ndarray, controls: np.ndarray, dt: float) -> np.ndarray:
-    """Single-integrator rollout in NumPy: ``start [2]`` or ``[n, 2]`` m, ``controls [n, 2, T]`` m/s
-    -> ``[n, 2, T+1]`` m. Same arithmetic as :class:`cobl.dynamics.SingleIntegrator`."""
-    controls = np.asarray(controls, dtype=np.float64)
-    x0 = np.broadcast_to(np.asarray(start, dtype=np.float64), (controls.shape[0], 2))
-    return np.concatenate([x0[:, :, None], x0[:, :, None] + np.cumsum(controls * dt, axis=-1)], axis=-1)
+    """Single-integrator rollout for NumPy callers: ``start [2]`` or ``[n, 2]`` m,
+    ``controls [n, 2, T]`` m/s -> ``[n, 2, T+1]`` m (delegates to :class:`SingleIntegrator`)."""
+    u = torch.as_tensor(np.asarray(controls, dtype=np.float64))
+    x0 = torch.as_tensor(np.broadcast_to(np.asarray(start, dtype=np.float64), (u.shape[0], 2)).copy())
+    return SingleIntegrator(dt=dt).rollout(x0, u).numpy()
