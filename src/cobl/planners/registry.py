@@ -9,6 +9,7 @@ PLANNERS: dict[str, tuple[str, str]] = {
     "cbf-qp": ("cobl.planners.cbf_qp", "CBFQPPlanner"),
     "vo": ("cobl.planners.velocity_obstacle", "VelocityObstaclePlanner"),
     "human": ("cobl.planners.human", "HumanReplayPlanner"),
+    "cobl": ("cobl.planners.cobl", "CoBLPlanner"),
 }
 
 
