@@ -1,0 +1,185 @@
+"""CBF-QP baseline: the QP against the closed-form projection, and the planner's guarantees."""
+
+import itertools
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from qpsolvers import solve_qp
+
+from cobl.planners.base import rollout_np
+from cobl.planners.cbf_qp import CBFQPPlanner, obstacles_at, project_single_constraint
+from cobl.planners.registry import make_planner
+from cobl.eval.metrics import centre_distances, episode_metrics
+from cobl.scenarios.single_agent import single_agent_scenario
+from cobl.types import Scenario
+
+
+def test_projection_hand_cases():
+    np.testing.assert_allclose(project_single_constraint([1.0, 0.0], [1.0, 0.0], 2.0), [2.0, 0.0])
+    np.testing.assert_allclose(project_single_constraint([1.0, 5.0], [1.0, 0.0], 0.0), [1.0, 5.0])  # inactive
+    # a = (1, 1), b = 2 from u_nom = 0: lands on the line at (1, 1).
+    np.testing.assert_allclose(project_single_constraint([0.0, 0.0], [1.0, 1.0], 2.0), [1.0, 1.0])
+    with pytest.raises(ValueError):
+        project_single_constraint([0.0, 0.0], [0.0, 0.0], 1.0)
+
+
+def test_qp_matches_projection_on_random_single_constraints():
+    rng = np.random.default_rng(0)
+    planner = CBFQPPlanner()
+    active = 0
+    for _ in range(40):
+        u_nom, a = rng.normal(size=2) * 3, rng.normal(size=2)
+        b = float(rng.normal() * 3)
+        expected = project_single_constraint(u_nom, a, b)
+        active += a @ u_nom < b
+        direct = solve_qp(sp.csc_matrix(np.eye(2)), -u_nom, sp.csc_matrix(-a[None, :]), np.array([-b]),
+                          solver="osqp", eps_abs=1e-10, eps_rel=1e-10)
+        np.testing.assert_allclose(direct, expected, atol=1e-6)
+        u, feasible = planner.filter(u_nom, a[None, :], np.array([b]))
+        assert feasible
+        np.testing.assert_allclose(u, expected, atol=1e-6)
+    assert 5 < active < 35  # both branches were exercised
+
+
+def brute_force_qp(u_nom, A, b):
+    """Exact 2-D ``argmin ‖u − u_nom‖² s.t. A u ≥ b`` by enumerating active sets of size ≤ 2."""
+    candidates = [u_nom] + [project_single_constraint(u_nom, a, bb) for a, bb in zip(A, b)]
+    for i, j in itertools.combinations(range(len(b)), 2):
+        if abs(np.linalg.det(A[[i, j]])) > 1e-6:
+            candidates.append(np.linalg.solve(A[[i, j]], b[[i, j]]))
+    feasible = [c for c in candidates if np.all(A @ c >= b - 1e-9)]
+    return min(feasible, key=lambda c: float(np.sum((c - u_nom) ** 2))) if feasible else None
+
+
+def test_qp_matches_brute_force_on_random_multi_constraints():
+    rng = np.random.default_rng(1)
+    planner = CBFQPPlanner(obstacles="all")
+    checked = infeasible = 0
+    for _ in range(60):
+        m = int(rng.integers(2, 5))
+        angles = rng.uniform(0, 2 * np.pi, size=m)
+        A = np.stack([np.cos(angles), np.sin(angles)], axis=1) * rng.uniform(0.5, 3, size=(m, 1))
+        b = rng.normal(size=m)
+        u_nom = rng.normal(size=2) * 2
+        expected = brute_force_qp(u_nom, A, b)
+        u, feasible = planner.filter(u_nom, A, b)
+        if expected is None:  # conflicting half-planes
+            assert not feasible
+            infeasible += 1
+            continue
+        assert feasible
+        np.testing.assert_allclose(u, expected, atol=1e-6)
+        checked += 1
+    assert checked > 30
+
+
+def test_least_violating_fallback_hand_cases():
+    # u_x >= 1 and u_x <= -1 conflict: ½(u−1)² + ½ρ[(1−u)² + (1+u)²] is least at u_x = 1/(1 + 2ρ).
+    u, feasible = CBFQPPlanner().filter(np.array([1.0, 0.5]), np.array([[1.0, 0.0], [-1.0, 0.0]]), np.array([1.0, 1.0]))
+    assert not feasible
+    np.testing.assert_allclose(u, [1.0 / (1.0 + 2e6), 0.5], atol=1e-12)
+
+
+def test_filter_with_box_and_infeasible_fallback():
+    planner = CBFQPPlanner(max_speed=1.0)
+    # u_x >= 0.5 with nominal (2, 3): the box clips to (1, 1).
+    u, feasible = planner.filter(np.array([2.0, 3.0]), np.array([[1.0, 0.0]]), np.array([0.5]))
+    assert feasible
+    np.testing.assert_allclose(u, [1.0, 1.0], atol=1e-6)
+    # u_x >= 2 cannot hold inside the box: least violation is u_x = 1 at the box edge.
+    u, feasible = planner.filter(np.array([0.0, 0.3]), np.array([[1.0, 0.0]]), np.array([2.0]))
+    assert not feasible
+    np.testing.assert_allclose(u, [1.0, 0.3], atol=1e-5)
+
+
+def test_constraint_rows_hand_computed():
+    planner = CBFQPPlanner(alpha=2.0)
+    A, b = planner.constraints(np.array([0.0, 0.0]), np.array([[3.0, 4.0]]), np.array([[1.0, 0.0]]), radius=1.0)
+    # ∇h = 2(x − x_q) = (−6, −8); h = 25 − 1 = 24; b = ∇h·u_q − α h = −6 − 48.
+    np.testing.assert_allclose(A, [[-6.0, -8.0]])
+    np.testing.assert_allclose(b, [-54.0])
+
+
+def test_obstacles_at_handles_absence_and_last_velocity():
+    known = np.full((2, 2, 4), np.nan)
+    known[0] = [[0.0, 1.0, 2.0, 3.0], [0.0, 0.0, 0.0, 0.0]]
+    known[1, :, 1:3] = [[5.0, 5.0], [0.0, 2.0]]  # present at t = 1, 2 only, moving +y 2 m/step
+    vel = np.diff(known, axis=-1) / 0.5
+    pos, v = obstacles_at(known, vel, 0)
+    np.testing.assert_allclose(pos, [[0.0, 0.0]])
+    np.testing.assert_allclose(v, [[2.0, 0.0]])
+    pos, v = obstacles_at(known, vel, 2)  # obstacle 1 leaves at t = 3: its previous velocity is used
+    np.testing.assert_allclose(pos, [[2.0, 0.0], [5.0, 2.0]])
+    np.testing.assert_allclose(v, [[2.0, 0.0], [0.0, 4.0]])
+
+
+def barrier_values(plan, obstacles, radius):
+    d = centre_distances(plan.states, obstacles)[0]  # [Q, T+1]
+    return d**2 - radius**2
+
+
+def test_single_agent_default_is_safe_and_exact_rollout():
+    sc = single_agent_scenario()
+    planner = make_planner("cbf-qp")
+    assert planner.alpha == 1.0 and planner.obstacles == "nearest"
+    plan = planner.plan(sc)
+    np.testing.assert_allclose(plan.states, rollout_np(sc.start, plan.controls, sc.dt), atol=1e-12)
+    m = episode_metrics(plan, sc)
+    assert not m["collision"][0]
+    h = barrier_values(plan, sc.obstacles, sc.barrier_radius)[0]
+    # discrete-time consequence of ḣ ≥ −α h with α·dt = 0.1: h_{t+1} ≥ 0.9 h_t
+    assert np.all(h[1:] >= 0.9 * h[:-1] - 1e-6)
+    assert planner.last_infeasible_steps == []
+    # The exact head-on QP has no lateral component (documented deadlock): the robot never
+    # leaves the x-axis, so it does not reach the goal without symmetry breaking.
+    np.testing.assert_array_equal(plan.states[0, 1], 0.0)
+    assert m["goal_error"][0] > 5.0
+
+
+def test_single_agent_with_symmetry_breaking_reaches_goal():
+    sc = single_agent_scenario()
+    plan = CBFQPPlanner(symmetry_breaking=1e-3).plan(sc, n_samples=2)
+    m = episode_metrics(plan, sc)
+    assert not m["collision"].any()
+    assert np.all(m["goal_error"] < 0.05)
+    assert np.all(np.abs(plan.states[:, 1]).max(axis=-1) > 1.0)  # it went around
+    np.testing.assert_array_equal(plan.controls[0], plan.controls[1])  # deterministic samples
+
+
+def pinch_scenario(gap=0.9, horizon=40):
+    """Two static obstacles at (3, ±gap): no way between them for radius 1."""
+    obs = np.zeros((2, 2, horizon + 1))
+    obs[:, 0] = 3.0
+    obs[0, 1], obs[1, 1] = gap, -gap
+    return Scenario("pinch", start=(0.0, 0.0), goal=(6.0, 0.0), obstacles=obs, horizon=horizon)
+
+
+def test_all_obstacles_option_respects_every_barrier_where_nearest_does_not():
+    sc = pinch_scenario()
+    nearest = episode_metrics(CBFQPPlanner(obstacles="nearest").plan(sc), sc)
+    all_planner = CBFQPPlanner(obstacles="all")
+    plan_all = all_planner.plan(sc)
+    everything = episode_metrics(plan_all, sc)
+    assert nearest["collision"][0]  # ignoring the second obstacle walks into it
+    assert not everything["collision"][0]
+    h = barrier_values(plan_all, sc.obstacles, sc.barrier_radius)
+    assert np.all(h[:, 1:] >= 0.9 * h[:, :-1] - 1e-6)
+    assert all_planner.last_infeasible_steps == []
+
+
+def test_nan_obstacles_are_ignored():
+    sc0 = single_agent_scenario(horizon=20)
+    obs = np.concatenate([sc0.obstacles, np.full((1, 2, 21), np.nan)])
+    obs[1, :, 5:8] = [[2.0, 2.1, 2.2], [3.0, 3.0, 3.0]]  # briefly present, far away
+    sc = Scenario("nan", start=sc0.start, goal=sc0.goal, obstacles=obs, horizon=20)
+    plan = CBFQPPlanner(obstacles="all").plan(sc)
+    assert np.all(np.isfinite(plan.controls))
+    assert not episode_metrics(plan, sc)["collision"][0]
+
+
+@pytest.mark.parametrize("kwargs", [{"alpha": 0.0}, {"obstacles": "some"}, {"max_speed": -1.0},
+                                    {"slack_weight": 0.0}, {"symmetry_breaking": -0.1}])
+def test_rejects_bad_options(kwargs):
+    with pytest.raises(ValueError):
+        CBFQPPlanner(**kwargs)

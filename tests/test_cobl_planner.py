@@ -1,0 +1,104 @@
+"""Algorithm 1 and the CoBL planner with a tiny model trained for a few steps."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from cobl.config import GuidanceConfig
+from cobl.diffusion.forward import ForwardProcess
+from cobl.diffusion.samplers import make_sampler
+from cobl.diffusion.schedule import make_schedule, temporal_weights
+from cobl.diffusion.train import train
+from cobl.dynamics import SingleIntegrator
+from cobl.guidance import Guidance, ObstacleSet
+from cobl.planners.cobl import CoBLPlanner, guided_sample
+from cobl.planners.registry import make_planner
+from cobl.types import Scenario
+from test_training import TINY
+
+T = 16
+
+
+@pytest.fixture(scope="module")
+def tiny_checkpoint(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("ckpt")
+    train(dataclasses.replace(TINY, train=dataclasses.replace(TINY.train, steps=10)), folder, progress=False)
+    return folder
+
+
+def scenario(goal=(1.6, 0.0), obstacle_y=0.0, name="tiny"):
+    obstacle = np.stack([np.linspace(1.6, 0.0, T + 1), np.full(T + 1, obstacle_y)])[None]
+    return Scenario(name, np.array([0.5, -0.5]), np.asarray(goal), obstacle, horizon=T, barrier_radius=0.3, collision_radius=0.3)
+
+
+class Spy(torch.nn.Module):
+    """Predicts ε = 0 and records the state conditions it is given."""
+
+    def __init__(self):
+        super().__init__()
+        self.conditions = []
+
+    def forward(self, u, i, states):
+        self.conditions.append(states.clone())
+        return torch.zeros_like(u)
+
+
+@pytest.mark.parametrize("sampler_name", ["ddpm", "ddim"])
+def test_algorithm1_pins_start_and_goal_per_sample(sampler_name):
+    process = ForwardProcess(make_schedule("cosine", 10), temporal_weights(T, 0.5, 1.0))
+    sampler = make_sampler(process, sampler_name, 4)
+    start = torch.tensor([[0.0, 0.0], [1.0, 2.0]])
+    goal = torch.tensor([[3.0, 0.0], [-1.0, 5.0]])
+    obstacles = ObstacleSet.from_arrays(np.full((2, 1, 2, T + 1), 0.5), 0.3, 0.1)
+    spy = Spy()
+    u = guided_sample(spy, process, sampler, SingleIntegrator(0.1), Guidance(GuidanceConfig(), 0.1), start, goal, obstacles, torch.Generator().manual_seed(0))
+    assert u.shape == (2, 2, T)
+    assert len(spy.conditions) == len(sampler.timesteps)
+    # the first denoising step is conditioned on the straight line x^N
+    line = start[:, :, None] + (goal - start)[:, :, None] * torch.linspace(0, 1, T + 1)
+    torch.testing.assert_close(spy.conditions[0], line)
+    for cond in spy.conditions:
+        torch.testing.assert_close(cond[:, :, 0], start)
+        torch.testing.assert_close(cond[:, :, -1], goal)
+    # after the first step the condition is the rollout of the (noisy, guided) controls
+    assert not torch.allclose(spy.conditions[1], line)
+
+
+def test_plans_are_dynamically_consistent_and_seeded(tiny_checkpoint):
+    planner = CoBLPlanner(tiny_checkpoint, steps=5, clip_controls=3.0)
+    sc = scenario()
+    plan = planner.plan(sc, n_samples=4, seed=3)
+    assert plan.controls.shape == (4, 2, T) and plan.states.shape == (4, 2, T + 1)
+    np.testing.assert_allclose(plan.states[:, :, 0], np.broadcast_to(sc.start, (4, 2)))
+    np.testing.assert_allclose(plan.states, SingleIntegrator(0.1).rollout(torch.as_tensor(plan.states[:, :, 0]), torch.as_tensor(plan.controls)).numpy(), atol=1e-12)
+    assert np.all(plan.plan_time_s > 0)
+    again = planner.plan(sc, n_samples=4, seed=3)
+    np.testing.assert_array_equal(plan.controls, again.controls)
+    assert not np.array_equal(plan.controls[0], plan.controls[1])
+
+
+def test_plan_many_keeps_each_scenario_apart(tiny_checkpoint):
+    planner = make_planner("cobl", checkpoint=tiny_checkpoint, steps=5, batch_size=3)
+    scenarios = [scenario(goal=(1.6, 0.0)), scenario(goal=(-1.0, 1.0), obstacle_y=5.0, name="b")]
+    plans = planner.plan_many(scenarios, n_samples=2, seed=0)
+    assert [p.n_samples for p in plans] == [2, 2]
+    for sc, p in zip(scenarios, plans):
+        np.testing.assert_allclose(p.states[:, :, 0], np.broadcast_to(sc.start, (2, 2)))
+
+
+def test_goal_coefficient_follows_the_paper_presets(tiny_checkpoint):
+    planner = CoBLPlanner(tiny_checkpoint, steps=2)
+    crowd = dataclasses.replace(scenario(), obstacles=np.repeat(scenario().obstacles, 3, axis=0), known_obstacles=None)
+    assert planner._guidance_for(scenario()).config.goal_coef == 0.1
+    assert planner._guidance_for(crowd).config.goal_coef == 0.01
+    explicit = CoBLPlanner(tiny_checkpoint, steps=2, guidance={"goal_coef": 0.05})
+    assert explicit._guidance_for(crowd).config.goal_coef == 0.05
+
+
+def test_wrong_horizon_is_rejected(tiny_checkpoint):
+    planner = CoBLPlanner(tiny_checkpoint, steps=2)
+    long = Scenario("long", np.zeros(2), np.ones(2), np.zeros((0, 2, 81)))
+    with pytest.raises(ValueError, match="trained for horizon 16"):
+        planner.plan(long)

@@ -1,0 +1,78 @@
+"""Trainer end to end on synthetic data: loss goes down, checkpoints round-trip, resume is exact."""
+
+import dataclasses
+import json
+
+import pytest
+import torch
+
+from cobl.config import DataSourceConfig, DiffusionConfig, ModelConfig, TrainConfig, TrainRunConfig, load_config, save_config
+from cobl.diffusion.checkpoint import CheckpointError, load_checkpoint
+from cobl.diffusion.train import Trainer, load_training_data, train
+
+TINY = TrainRunConfig(
+    data=DataSourceConfig(source="synthetic", synthetic_windows=400, horizon=16),
+    model=ModelConfig(base_channels=8, channel_mults=(1, 2), embed_dim=16, groups=4),
+    diffusion=DiffusionConfig(n_steps=20),
+    train=TrainConfig(steps=40, batch_size=32, lr=2e-3, ema_start=5, val_every=20, checkpoint_every=20, log_every=10, num_threads=1),
+)
+
+
+def test_a_few_steps_lower_the_loss(tmp_path):
+    data = load_training_data(TINY)
+    trainer = Trainer(TINY, data, tmp_path)
+    before = trainer.validate()["loss"]
+    for _ in range(60):
+        trainer.train_step()
+    trainer.ema.load_state_dict(trainer.model.state_dict())
+    assert trainer.validate()["loss"] < 0.8 * before
+
+
+def test_validation_split_is_by_track_and_seeded():
+    a, b = load_training_data(TINY), load_training_data(TINY)
+    assert len(a.val) == 20 and len(a.train) == 380
+    torch.testing.assert_close(torch.as_tensor(a.val), torch.as_tensor(b.val))
+
+
+def test_checkpoint_round_trip_and_exact_resume(tmp_path):
+    full = tmp_path / "full"
+    result = train(TINY, full, progress=False)
+    model, process, config, meta = load_checkpoint(full)
+    assert meta["step"] == 40 and config == TINY
+    assert meta["losses"]["val"]["loss"] == pytest.approx(result["val"]["loss"])
+    assert meta["data_checksums"] == {"synthetic": "seed=0,n=400"}
+    assert process.v[0] == 0.5 and process.schedule.n_steps == 20
+    # interrupted at 20 steps then resumed: same weights as the uninterrupted run
+    part = tmp_path / "part"
+    train(dataclasses.replace(TINY, train=dataclasses.replace(TINY.train, steps=20)), part, progress=False)
+    train(TINY, part, resume=True, progress=False)
+    resumed, *_ = load_checkpoint(part)
+    for (k, a), (_, b) in zip(model.state_dict().items(), resumed.state_dict().items()):
+        torch.testing.assert_close(a, b, msg=k)
+    with pytest.raises(CheckpointError, match="--resume"):
+        train(TINY, part, progress=False)
+
+
+def test_mismatched_config_fails_clearly(tmp_path):
+    train(dataclasses.replace(TINY, train=dataclasses.replace(TINY.train, steps=2)), tmp_path, progress=False)
+    other = dataclasses.replace(TINY, model=dataclasses.replace(TINY.model, base_channels=16))
+    with pytest.raises(CheckpointError, match=r"model.base_channels: 16 != 8"):
+        load_checkpoint(tmp_path, expected=other)
+    with pytest.raises(CheckpointError, match="config differs"):
+        train(other, tmp_path, resume=True, progress=False)
+    meta = json.loads((tmp_path / "checkpoint.json").read_text())
+    meta["config"]["model"]["base_channels"] = 16  # config no longer fits the weights
+    (tmp_path / "checkpoint.json").write_text(json.dumps(meta))
+    with pytest.raises(CheckpointError, match="weights do not match"):
+        load_checkpoint(tmp_path)
+    with pytest.raises(CheckpointError, match="not found"):
+        load_checkpoint(tmp_path / "nowhere")
+
+
+def test_config_files_round_trip_and_reject_unknown_keys(tmp_path):
+    path = tmp_path / "c.yaml"
+    save_config(TINY, path)
+    assert load_config(path) == TINY
+    path.write_text("model: {base_channel: 8}\n")
+    with pytest.raises(ValueError, match=r"TrainRunConfig.model: unknown keys \['base_channel'\]"):
+        load_config(path)
