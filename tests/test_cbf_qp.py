@@ -119,9 +119,9 @@ def barrier_values(plan, obstacles, radius):
     return d**2 - radius**2
 
 
-def test_single_agent_default_is_safe_and_exact_rollout():
+def test_single_agent_exact_qp_is_safe_and_deadlocks_head_on():
     sc = single_agent_scenario()
-    planner = make_planner("cbf-qp")
+    planner = make_planner("cbf-qp", symmetry_breaking=0.0)
     assert planner.alpha == 1.0 and planner.obstacles == "nearest"
     plan = planner.plan(sc)
     np.testing.assert_allclose(plan.states, rollout_np(sc.start, plan.controls, sc.dt), atol=1e-12)
@@ -137,9 +137,9 @@ def test_single_agent_default_is_safe_and_exact_rollout():
     assert m["goal_error"][0] > 5.0
 
 
-def test_single_agent_with_symmetry_breaking_reaches_goal():
+def test_single_agent_default_breaks_symmetry_and_reaches_goal():
     sc = single_agent_scenario()
-    plan = CBFQPPlanner(symmetry_breaking=1e-3).plan(sc, n_samples=2)
+    plan = CBFQPPlanner().plan(sc, n_samples=2)
     m = episode_metrics(plan, sc)
     assert not m["collision"].any()
     assert np.all(m["goal_error"] < 0.05)

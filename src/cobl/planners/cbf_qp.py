@@ -28,10 +28,11 @@ exactly as a bounded least-squares problem, see :meth:`CBFQPPlanner._least_viola
 Symmetric deadlock: when the nominal relative velocity ``u_nom − u_q`` is exactly anti-parallel
 to ``∇h`` (a head-on encounter) the QP solution has no lateral component, so the robot just
 slows down / backs away along the line and never goes around the obstacle; this is the exact
-solution of the QP, not a solver defect. ``symmetry_breaking`` (radians, default 0 = off) is a
-generic, documented option: when an active constraint's ``∇h`` is (anti-)parallel to
+solution of the QP, not a solver defect. ``symmetry_breaking`` (radians, default 1e-3) is a
+generic, documented rule: when an active constraint's ``∇h`` is (anti-)parallel to
 ``u_nom − u_q`` (|sin| < 1e-9) the nominal is rotated clockwise by that angle (pass on the
-right) before solving. It is off by default.
+right) before solving. It acts only on exact alignment, standing in for the numerical
+asymmetry a real solver sees; 0 gives the exact QP, which deadlocks head-on.
 """
 
 from __future__ import annotations
@@ -112,7 +113,7 @@ class CBFQPPlanner(BasePlanner):
         max_speed: optional bound ``|u_x|, |u_y| ≤ max_speed`` m/s (box constraints).
         solver: qpsolvers backend name (``"osqp"``).
         slack_weight: ρ of the least-violation fallback.
-        symmetry_breaking: radians; 0 disables the head-on deadlock perturbation (default).
+        symmetry_breaking: radians (default 1e-3); 0 disables the head-on deadlock perturbation.
         solver_options: extra keyword options for the backend (defaults make OSQP accurate
             to ~1e-9: ``eps_abs=1e-10, eps_rel=1e-10``, polishing on: the setting is
             ``polishing`` from OSQP 1.0 on, ``polish`` before).
@@ -131,7 +132,7 @@ class CBFQPPlanner(BasePlanner):
         max_speed: float | None = None,
         solver: str = "osqp",
         slack_weight: float = 1e6,
-        symmetry_breaking: float = 0.0,
+        symmetry_breaking: float = 1e-3,
         solver_options: dict | None = None,
     ) -> None:
         if not (np.isfinite(alpha) and alpha > 0):
