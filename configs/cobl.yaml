@@ -7,6 +7,7 @@ data:
   stride: 5                    # 0.5 s between window starts
   rotate: true
   dt: 0.1
+  interpolation: cubic         # spline through the 2.5 Hz annotations (continuous velocity)
   horizon: 80
 model:
   kind: cobl

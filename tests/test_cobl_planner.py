@@ -102,3 +102,27 @@ def test_wrong_horizon_is_rejected(tiny_checkpoint):
     long = Scenario("long", np.zeros(2), np.ones(2), np.zeros((0, 2, 81)))
     with pytest.raises(ValueError, match="trained for horizon 16"):
         planner.plan(long)
+
+
+def test_train_and_plan_through_the_cli(tmp_path):
+    from cobl.cli import main
+    from cobl.config import save_config
+    from cobl.scenarios.io import save_scenario
+
+    config = tmp_path / "tiny.yaml"
+    save_config(dataclasses.replace(TINY, data=dataclasses.replace(TINY.data, source="eth_ucy")), config)
+    ckpt = tmp_path / "ckpt"
+    assert main(["train", "--config", str(config), "--data", "synthetic", "--steps", "4", "--out", str(ckpt), "--no-progress"]) == 0
+    assert (ckpt / "weights.safetensors").is_file()
+    scenario_file = tmp_path / "scene.json"
+    save_scenario(scenario(), scenario_file)
+    out = tmp_path / "plan"
+    rc = main(["plan", "--scenario", str(scenario_file), "--planner", "cobl", "--checkpoint", str(ckpt),
+               "--steps", "3", "--samples", "3", "--out", str(out)])
+    assert rc == 0
+    import json
+
+    summary = json.loads((out / "metrics.json").read_text())
+    assert summary["planner"] == "cobl" and summary["overall"]["episodes"] == 3
+    assert (out / "trajectories.png").stat().st_size > 0
+    assert main(["plan", "--scenario", str(scenario_file), "--planner", "cobl", "--checkpoint", str(tmp_path / "none")]) == 2

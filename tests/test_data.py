@@ -45,11 +45,22 @@ def test_parser_errors_name_file_and_line(tmp_path, rows, line, fragment):
 
 def test_resample_interpolates_inside_the_track_only(tmp_path):
     path = write(tmp_path, "a.txt", ["0 1 0 0", "10 1 0.4 0.8", "20 1 1.2 0.8"])
-    times, xy = resample_track(read_tracks(path)[0], dt=0.1)
+    times, xy = resample_track(read_tracks(path)[0], dt=0.1, method="linear")
     np.testing.assert_allclose(times, np.arange(9) * 0.1)
     # 0 -> 0.4 over 0.4 s is 1 m/s in x; then 0.4 -> 1.2 is 2 m/s
     np.testing.assert_allclose(xy[:, 0], [0, 0.1, 0.2, 0.3, 0.4, 0.6, 0.8, 1.0, 1.2], atol=1e-12)
     np.testing.assert_allclose(xy[:, 1], [0, 0.2, 0.4, 0.6, 0.8, 0.8, 0.8, 0.8, 0.8], atol=1e-12)
+
+
+def test_cubic_resampling_reproduces_a_cubic_and_stays_inside(tmp_path):
+    t = np.arange(6) * 0.4
+    rows = [f"{10 * k} 1 {t[k] ** 3} {2 * t[k]}" for k in range(6)]
+    times, xy = resample_track(read_tracks(write(tmp_path, "a.txt", rows))[0], dt=0.1)
+    np.testing.assert_allclose(times, np.arange(21) * 0.1)  # 0 .. 2.0 s, no extrapolation
+    np.testing.assert_allclose(xy[:, 0], times**3, atol=1e-12)  # not-a-knot splines are exact on cubics
+    np.testing.assert_allclose(xy[:, 1], 2 * times, atol=1e-12)
+    with pytest.raises(ValueError, match="interpolation"):
+        resample_track(read_tracks(write(tmp_path, "a.txt", rows))[0], method="quadratic")
 
 
 def test_scene_grid_gaps_and_velocities(tmp_path):

@@ -63,6 +63,7 @@ class DataSourceConfig:
     stride: int = 5  # columns (0.1 s each) between window starts
     rotate: bool = True  # random rotation augmentation of every batch
     dt: float = 0.1  # s
+    interpolation: str = "cubic"  # resampling of the 2.5 Hz annotations: "cubic" spline or "linear"
     horizon: int = 80  # controls per window (8 s)
     synthetic_windows: int = 20000  # windows generated when source == "synthetic"
 

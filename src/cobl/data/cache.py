@@ -42,7 +42,12 @@ def cache_key(checksums: dict[str, str], **config) -> str:
 
 
 def cached_windows(
-    data_dir: str | Path, files: tuple[str, ...], horizon: int = 80, stride: int = 5, dt: float = 0.1
+    data_dir: str | Path,
+    files: tuple[str, ...],
+    horizon: int = 80,
+    stride: int = 5,
+    dt: float = 0.1,
+    interpolation: str = "cubic",
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, str]]:
     """All windows of ``files``, from the cache when present.
 
@@ -52,14 +57,14 @@ def cached_windows(
         share it, for splits by track), and the files' checksums.
     """
     checksums = data_checksums(data_dir, files)
-    key = cache_key(checksums, horizon=horizon, stride=stride, dt=dt)
+    key = cache_key(checksums, horizon=horizon, stride=stride, dt=dt, interpolation=interpolation)
     path = cache_root() / "windows" / f"{key}.npz"
     if path.is_file():
         with np.load(path) as entry:
             return entry["states"], entry["scene"], entry["row"], checksums
     states, scene, row = [], [], []
     for i, name in enumerate(files):
-        windows = make_windows(load_scene(require_file(data_dir, name), dt=dt), horizon=horizon, stride=stride)
+        windows = make_windows(load_scene(require_file(data_dir, name), dt, interpolation), horizon=horizon, stride=stride)
         states.append(windows.states.astype(np.float32))
         scene.append(np.full(len(windows), i, dtype=np.int64))
         row.append(windows.row)

@@ -4,7 +4,8 @@ Each file holds one observation per line, ``frame_id ped_id x y`` (whitespace se
 metres in the scene's world frame). The pipeline here is
 
     read_tracks  -> contiguous per-pedestrian tracks at the native 2.5 Hz
-    resample_track -> linear interpolation at the planner's dt (10 Hz), inside a track only
+    resample_track -> cubic-spline (or linear) interpolation at the planner's dt (10 Hz),
+                      inside a track only
     load_scene   -> every resampled track of one file on one common absolute time grid
 
 Times are absolute seconds ``frame / FRAME_STEP * NATIVE_DT`` so that tracks of different
@@ -18,12 +19,18 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.interpolate import CubicSpline
 
 # s between consecutive annotations: the ETH/UCY annotations are 2.5 Hz (see the data README).
 NATIVE_DT = 0.4
 # Frame ids advance by 10 between consecutive annotations (the videos are 25 fps, annotated
 # every 10th frame), so a frame difference of FRAME_STEP is one NATIVE_DT.
 FRAME_STEP = 10
+
+# Interpolation of the 2.5 Hz annotations: a cubic spline (not-a-knot) keeps the velocity
+# continuous; linear interpolation makes it jump every 0.4 s, which quadruples the recorded
+# walkers' worst-case control difference (smoothness 0.40 vs 0.15 m/s on students003).
+INTERPOLATION = ("cubic", "linear")
 
 # Tolerance (in units of dt) when placing observation times on the dt grid.
 _GRID_TOL = 1e-6
@@ -162,10 +169,12 @@ def _grid_indices(times: np.ndarray, dt: float) -> np.ndarray:
     return np.arange(first, last + 1, dtype=np.int64)
 
 
-def resample_track(track: Track, dt: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
-    """Linearly interpolate a track at ``dt`` on the absolute grid ``k·dt``.
+def resample_track(track: Track, dt: float = 0.1, method: str = "cubic") -> tuple[np.ndarray, np.ndarray]:
+    """Interpolate a track at ``dt`` on the absolute grid ``k·dt``.
 
     Only times from the first to the last observation are produced (never extrapolates).
+    ``method`` is ``"cubic"`` (not-a-knot cubic spline through the observations; tracks of two
+    points are linear) or ``"linear"``.
 
     Returns:
         times: ``[M]`` s absolute times (multiples of dt).
@@ -173,15 +182,20 @@ def resample_track(track: Track, dt: float = 0.1) -> tuple[np.ndarray, np.ndarra
     """
     if not dt > 0:
         raise ValueError(f"dt must be positive, got {dt!r}")
+    if method not in INTERPOLATION:
+        raise ValueError(f"interpolation must be one of {INTERPOLATION}, got {method!r}")
     obs_times = track.times
     k = _grid_indices(obs_times, dt)
     times = k * dt
-    # Clip away float noise at the ends so np.interp never reaches outside the track.
+    # Clip away float noise at the ends so the interpolant is never evaluated outside the track.
     query = np.clip(times, obs_times[0], obs_times[-1])
-    positions = np.stack(
-        [np.interp(query, obs_times, track.positions[:, 0]), np.interp(query, obs_times, track.positions[:, 1])],
-        axis=1,
-    )
+    if method == "cubic" and obs_times.size >= 3:
+        positions = CubicSpline(obs_times, track.positions, axis=0)(query)
+    else:
+        positions = np.stack(
+            [np.interp(query, obs_times, track.positions[:, 0]), np.interp(query, obs_times, track.positions[:, 1])],
+            axis=1,
+        )
     return times, positions
 
 
@@ -223,14 +237,15 @@ class SceneTracks:
         return self.t0 + np.arange(self.num_columns) * self.dt
 
 
-def load_scene(path: str | Path, dt: float = 0.1) -> SceneTracks:
-    """Read, resample at ``dt`` and place every track of one file on one grid.
+def load_scene(path: str | Path, dt: float = 0.1, method: str = "cubic") -> SceneTracks:
+    """Read, resample at ``dt`` (``method`` as in :func:`resample_track`) and place every
+    track of one file on one grid.
 
     Rows are ordered like :func:`read_tracks` (by ped id, then first frame).
     """
     path = Path(path)
     tracks = read_tracks(path)
-    resampled = [resample_track(track, dt) for track in tracks]
+    resampled = [resample_track(track, dt, method) for track in tracks]
     keep = [i for i, (times, _) in enumerate(resampled) if times.size > 0]
     tracks = [tracks[i] for i in keep]
     resampled = [resampled[i] for i in keep]

@@ -55,7 +55,7 @@ def load_training_data(config: TrainRunConfig, data_dir: str | Path | None = Non
         files = tuple(f for f in KNOWN_FILES if f not in d.holdout and (folder / f).is_file())
         if not files:
             raise ValueError(f"no training files left in {folder} after holding out {list(d.holdout)}")
-        states, scene, row, checksums = cached_windows(folder, files, d.horizon, d.stride, d.dt)
+        states, scene, row, checksums = cached_windows(folder, files, d.horizon, d.stride, d.dt, d.interpolation)
         groups = scene * 1_000_000 + row
     else:
         raise ValueError(f"data.source must be 'eth_ucy' or 'synthetic', got {d.source!r}")
