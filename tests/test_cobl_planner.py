@@ -126,3 +126,24 @@ def test_train_and_plan_through_the_cli(tmp_path):
     assert summary["planner"] == "cobl" and summary["overall"]["episodes"] == 3
     assert (out / "trajectories.png").stat().st_size > 0
     assert main(["plan", "--scenario", str(scenario_file), "--planner", "cobl", "--checkpoint", str(tmp_path / "none")]) == 2
+
+
+def test_sampling_benchmarks_through_the_cli(tmp_path, tiny_checkpoint):
+    import json
+
+    from cobl.cli import main
+    from cobl.eval.sampling import speed_statistics, timing
+
+    controls = np.zeros((2, 2, 4))
+    controls[:, 0] = [[1, 1, 1, 1], [2, 2, 2, 2]]
+    assert speed_statistics(controls) == {"mean": 1.5, "p95": 2.0}
+    out = tmp_path / "realism"
+    assert main(["benchmark", "--suite", "realism", "--checkpoint", str(tiny_checkpoint), "--steps", "3",
+                 "--samples", "6", "--out", str(out)]) == 0
+    result = json.loads((out / "results.json").read_text())["planners"]["cobl"]
+    assert result["samples"] == 6 and result["training_data"]["mean"] > 0.5
+    rows = timing(CoBLPlanner(tiny_checkpoint, steps=3), batch_sizes=(1, 4), repeats=1, scenario=scenario(),
+                  settings=(("ddim", 3), ("ddim", 50)))
+    assert [(r["sampler"], r["steps"]) for r in rows] == [("ddim", 3), ("ddim", 20)]
+    assert all(r["per_plan_s"]["1"] > 0 and r["per_plan_s"]["4"] > 0 for r in rows)
+    assert main(["benchmark", "--suite", "timing", "--planners", "vo"]) == 2

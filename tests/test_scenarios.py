@@ -198,7 +198,7 @@ def test_round_trip_keeps_everything(tmp_path):
 
 # ---------------------------------------------------------------- suites
 def test_get_suite_single_agent_and_levels():
-    assert SUITES == ("single-agent", "ucy", "knowledge", "human")
+    assert SUITES == ("single-agent", "ucy", "knowledge", "human", "crossing")
     (s,) = get_suite("single-agent")
     assert s.name == "single-agent"
     (init,) = get_suite("single-agent", knowledge="init")
@@ -227,3 +227,20 @@ def test_readme_example_is_valid(tmp_path):
     s = load_scenario(_write(tmp_path, block))
     assert s.name == "crossing" and s.num_obstacles == 2 and s.horizon == 4
     assert np.isnan(s.obstacles[1, 0, 3])
+
+
+def test_crossing_scenes_are_seeded_and_cross_the_path():
+    from cobl.scenarios import get_suite
+    from cobl.scenarios.crossing import crossing_scenarios
+
+    a, b = crossing_scenarios(12, seed=3), crossing_scenarios(12, seed=3)
+    assert [s.name for s in a] == [f"crossing/3-{k}" for k in range(12)]
+    for s, t in zip(a, b):
+        np.testing.assert_array_equal(s.obstacles, t.obstacles)
+        assert 6.0 <= np.linalg.norm(s.goal - s.start) <= 10.0
+        assert 1 <= s.num_obstacles <= 5 and s.collision_radius == 0.7
+        # the straight-line robot meets every walker within ~1 m at some time
+        line = s.start[:, None] + (s.goal - s.start)[:, None] * np.linspace(0, 1, 81)
+        closest = np.linalg.norm(s.obstacles - line[None], axis=1).min(axis=1)
+        assert closest.min() < 1.5
+    assert len(get_suite("crossing")) == 40

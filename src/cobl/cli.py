@@ -32,6 +32,8 @@ from cobl.data.paths import DataNotFoundError
 DEMO_PLANNERS: tuple[str, ...] = ("straight", "cbf-qp", "vo", "cobl")
 # Planners that take the diffusion options (--checkpoint, --sampler, --steps).
 DIFFUSION_PLANNERS: tuple[str, ...] = ("cobl",)
+# Benchmarks of a diffusion planner's sampling rather than of a scenario suite.
+SAMPLING_SUITES: tuple[str, ...] = ("timing", "realism")
 DEFAULT_OUT = Path("out")
 
 
@@ -163,9 +165,12 @@ def _run_plan(args) -> int:
 def _add_benchmark_parser(sub) -> None:
     from cobl.scenarios import SUITES
 
-    p = sub.add_parser("benchmark", help="planners x a suite -> Table I / II rows")
-    p.add_argument("--suite", required=True, choices=SUITES)
-    p.add_argument("--planners", type=_planner_list, required=True, help="comma-separated planner names")
+    p = sub.add_parser("benchmark", help="planners x a suite -> Table I / II rows; sampling speed and realism")
+    p.add_argument("--suite", required=True, choices=SUITES + SAMPLING_SUITES,
+                   help="a scenario suite, or 'timing' / 'realism' for a diffusion planner's sampling")
+    p.add_argument("--planners", type=_planner_list, default=None,
+                   help="comma-separated planner names (default: cobl for timing/realism)")
+    p.add_argument("--samples", type=_positive_int, default=500, help="realism: start/goal pairs sampled (default 500)")
     p.add_argument("--episodes", type=_positive_int, default=None,
                    help="samples per scenario for stochastic planners (default: 50 single-agent, 25 ucy/knowledge, 1 human)")
     p.add_argument("--seed", type=int, default=0)
@@ -184,6 +189,10 @@ def _run_benchmark(args) -> int:
 
     out = args.out if args.out is not None else DEFAULT_OUT / "benchmark" / args.suite
     progress = not args.no_progress
+    if args.suite in SAMPLING_SUITES:
+        return _sampling_benchmark(args, out)
+    if args.planners is None:
+        raise ValueError("--planners is required for scenario suites")
     planners = _make_planners(args.planners, args)
     if args.suite == "knowledge":
         results = {
@@ -198,6 +207,50 @@ def _run_benchmark(args) -> int:
         paths = save_benchmark(result, out, figures=not args.no_figures)
         print(table_markdown(result))
     print(f"wrote {out} ({', '.join(p.name for p in paths.values())})")
+    return 0
+
+
+def _sampling_benchmark(args, out: Path) -> int:
+    """``--suite timing|realism`` for each diffusion planner; writes results.json and table.md."""
+    from cobl.eval.benchmark import hardware_string
+    from cobl.eval.sampling import realism, timing
+
+    names = args.planners or ["cobl"]
+    wrong = [n for n in names if n not in DIFFUSION_PLANNERS]
+    if wrong:
+        raise ValueError(f"--suite {args.suite} needs diffusion planners ({', '.join(DIFFUSION_PLANNERS)}), got {', '.join(wrong)}")
+    import torch
+
+    results, lines = {}, []
+    for planner in _make_planners(names, args):
+        if args.suite == "timing":
+            rows = timing(planner, seed=args.seed)
+            results[planner.name] = rows
+            lines += [f"### {planner.name}", "", "| Sampler | Steps | s/plan, batch 1 | s/plan, batch 200 | Collision (%) | Goal error (m) | Smoothness |",
+                      "|---|---|---|---|---|---|---|"]
+            for r in rows:
+                q = r["quality"]
+                lines.append(f"| {r['sampler']} | {r['steps']} | {r['per_plan_s']['1']:.4f} | {r['per_plan_s']['200']:.4f} | "
+                             f"{q['collision_rate']:.1f} | {q['goal_error']['mean']:.2f} ± {q['goal_error']['std']:.2f} | "
+                             f"{q['smoothness']['mean']:.2f} ± {q['smoothness']['std']:.2f} |")
+        else:
+            r = realism(planner, args.data_dir, n=args.samples, seed=args.seed)
+            results[planner.name] = r
+            lines += [f"### {planner.name} ({r['samples']} unguided samples)", "", "| Speed (m/s) | Training data | Held-out data | Unguided samples | Ratio |",
+                      "|---|---|---|---|---|"]
+            for k in ("mean", "p95"):
+                lines.append(f"| {k} | {r['training_data'][k]:.3f} | {r['held_out_data'][k]:.3f} | "
+                             f"{r['unguided_samples'][k]:.3f} | {r['ratio_to_training'][k]:.3f} |")
+            g = r["unguided_goal_error"]
+            lines.append(f"\nUnguided goal error: {g['mean']:.2f} ± {g['std']:.2f} m.")
+        lines.append("")
+    out.mkdir(parents=True, exist_ok=True)
+    payload = {"suite": args.suite, "seed": args.seed, "hardware": hardware_string(), "torch_threads": torch.get_num_threads(), "planners": results}
+    (out / "results.json").write_text(json.dumps(payload, indent=2) + "\n")
+    table = "\n".join(lines)
+    (out / "table.md").write_text(table + "\n")
+    print(table)
+    print(f"wrote {out} (results.json, table.md)")
     return 0
 
 

@@ -7,6 +7,7 @@ start, goal and obstacles; :class:`CoBLPlanner` batches whole benchmark suites t
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import time
 from pathlib import Path
@@ -117,6 +118,11 @@ class CoBLPlanner(BasePlanner):
         self.name = name
         self.device = torch.device(device)
         self.model, self.process, self.train_config, self.meta = load_checkpoint(checkpoint or DEFAULT_CHECKPOINT, device=device)
+        self.batch_size = batch_size
+        self._configure(sampler, steps, eta, clip_controls, guidance)
+
+    def _configure(self, sampler: str, steps: int, eta: float, clip_controls: float | None, guidance) -> None:
+        self.sampler_name, self.steps, self.eta, self.clip_controls = sampler, steps, eta, clip_controls
         self.sampler = make_sampler(self.process, sampler, steps, eta, clip_controls)
         if isinstance(guidance, dict):
             self._goal_coef_given = "goal_coef" in guidance
@@ -124,7 +130,19 @@ class CoBLPlanner(BasePlanner):
         else:
             self._goal_coef_given = guidance is not None
         self.guidance_config = guidance or GuidanceConfig()
-        self.batch_size = batch_size
+
+    def variant(self, name: str | None = None, **options) -> "CoBLPlanner":
+        """A planner sharing this one's network with some of ``sampler``, ``steps``, ``eta``,
+        ``clip_controls``, ``guidance`` changed (no checkpoint reload)."""
+        unknown = set(options) - {"sampler", "steps", "eta", "clip_controls", "guidance"}
+        if unknown:
+            raise ValueError(f"unknown CoBL planner options {sorted(unknown)}")
+        other = copy.copy(self)
+        other.name = name or self.name
+        current = {"sampler": self.sampler_name, "steps": self.steps, "eta": self.eta,
+                   "clip_controls": self.clip_controls, "guidance": self.guidance_config if self._goal_coef_given else None}
+        other._configure(**{**current, **options})
+        return other
 
     def _guidance_for(self, scenario: Scenario) -> Guidance:
         config = self.guidance_config

@@ -9,6 +9,7 @@ single-agent   one head-on obstacle (§V-B, Table I left)                  no
 ucy            8 goals in one UCY students003 scene, 8 pedestrians (§V-C) students003.txt
 knowledge      the ucy scenarios under each knowledge level (Table II)    students003.txt
 human          200 real pedestrians of students003 replayed (Table I)     students003.txt
+crossing       40 random scenes, 1–4 walkers crossing the path (ours)     no
 ============== ========================================================== ==============
 """
 
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from cobl.scenarios.crossing import crossing_scenarios
 from cobl.scenarios.human import human_scenarios
 from cobl.scenarios.io import ScenarioFormatError, load_scenario, save_scenario
 from cobl.scenarios.knowledge import LEVELS, with_knowledge
@@ -23,7 +25,7 @@ from cobl.scenarios.single_agent import single_agent_scenario
 from cobl.scenarios.ucy import ucy_scenarios
 from cobl.types import Scenario
 
-SUITES: tuple[str, ...] = ("single-agent", "ucy", "knowledge", "human")
+SUITES: tuple[str, ...] = ("single-agent", "ucy", "knowledge", "human", "crossing")
 
 __all__ = [
     "LEVELS",
@@ -56,6 +58,8 @@ def get_suite(name: str, data_dir: str | Path | None = None, knowledge: str = "f
         scenarios = ucy_scenarios(data_dir)
     elif name == "human":
         scenarios = human_scenarios(data_dir)
+    elif name == "crossing":
+        scenarios = crossing_scenarios()
     else:
         raise ValueError(f"unknown suite {name!r}; known: {', '.join(SUITES)}")
     if knowledge != "full":
@@ -82,7 +86,7 @@ def resolve_scenarios(name_or_path: str, data_dir: str | Path | None = None) -> 
     if name_or_path in SUITES:
         return get_suite(name_or_path, data_dir)
     suite = name_or_path.split("/", 1)[0]
-    if suite in ("ucy", "human") and not Path(name_or_path).exists():
+    if suite in ("ucy", "human", "crossing") and not Path(name_or_path).exists():
         matches = [s for s in get_suite(suite, data_dir) if s.name == name_or_path]
         if not matches:
             raise ValueError(f"no scenario named {name_or_path!r} in suite {suite!r}")
