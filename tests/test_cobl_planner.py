@@ -147,3 +147,11 @@ def test_sampling_benchmarks_through_the_cli(tmp_path, tiny_checkpoint):
     assert [(r["sampler"], r["steps"]) for r in rows] == [("ddim", 3), ("ddim", 20)]
     assert all(r["per_plan_s"]["1"] > 0 and r["per_plan_s"]["4"] > 0 for r in rows)
     assert main(["benchmark", "--suite", "timing", "--planners", "vo"]) == 2
+
+
+@pytest.mark.parametrize("name, safety, goal", [("cobl", "cbf", "clf"), ("cob", "cbf", "none"), ("dcobl", "dcbf", "dclf"), ("dcol", "dist", "clf")])
+def test_reward_ablations_are_presets(tiny_checkpoint, name, safety, goal):
+    planner = make_planner(name, checkpoint=tiny_checkpoint, steps=2)
+    config = planner._guidance_for(scenario()).config
+    assert (planner.name, config.safety, config.goal, config.goal_coef) == (name, safety, goal, 0.1)
+    assert planner.plan(scenario(), 2).planner == name

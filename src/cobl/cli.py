@@ -27,11 +27,10 @@ import numpy as np
 
 from cobl import __version__
 from cobl.data.paths import DataNotFoundError
+from cobl.planners.registry import DIFFUSION_PLANNERS
 
 # Planners the demo runs when --planners is not given.
 DEMO_PLANNERS: tuple[str, ...] = ("straight", "cbf-qp", "vo", "cobl")
-# Planners that take the diffusion options (--checkpoint, --sampler, --steps).
-DIFFUSION_PLANNERS: tuple[str, ...] = ("cobl",)
 # Benchmarks of a diffusion planner's sampling rather than of a scenario suite.
 SAMPLING_SUITES: tuple[str, ...] = ("timing", "realism")
 DEFAULT_OUT = Path("out")
