@@ -183,3 +183,20 @@ def test_nan_obstacles_are_ignored():
 def test_rejects_bad_options(kwargs):
     with pytest.raises(ValueError):
         CBFQPPlanner(**kwargs)
+
+
+def test_filter_sequence_tracks_a_safe_nominal_and_corrects_an_unsafe_one():
+    sc = single_agent_scenario()
+    planner = CBFQPPlanner()
+    # a nominal that stays 3 m to the side is already safe: tracked exactly
+    nominal = np.zeros((2, sc.horizon))
+    nominal[1, :10] = 3.0
+    nominal[0, 10:] = 10.0 / 7.0
+    np.testing.assert_allclose(planner.filter_sequence(sc, nominal), nominal, atol=1e-7)
+    # the straight line through the obstacle is modified and no longer collides
+    straight = np.tile([[10.0 / 8.0], [0.0]], (1, sc.horizon))
+    safe = planner.filter_sequence(sc, straight)
+    states = rollout_np(sc.start, safe[None], sc.dt)[0]
+    assert np.linalg.norm(states - sc.obstacles[0], axis=0).min() >= sc.collision_radius - 1e-6
+    with pytest.raises(ValueError, match="nominal controls"):
+        planner.filter_sequence(sc, straight[:, :5])

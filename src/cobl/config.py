@@ -17,7 +17,8 @@ import yaml
 
 @dataclass(frozen=True)
 class ModelConfig:
-    kind: str = "cobl"  # "cobl": controls [B,2,T] conditioned on the states they realise
+    kind: str = "cobl"  # "cobl": controls [B,2,T] conditioned on the states they realise;
+    # "diffuser": the Diffuser baseline, joint [x_{t+1}; u_t] sequences [B,4,T], goal by inpainting
     base_channels: int = 32  # channels at the finest resolution
     channel_mults: tuple[int, ...] = (1, 2, 4)  # one U-Net level per entry; T must divide by 2^(len-1)
     kernel_size: int = 5  # temporal convolution width
@@ -25,6 +26,7 @@ class ModelConfig:
     groups: int = 8  # group-norm groups
     state_condition: bool = True  # inject the state trajectory into every resolution (paper §IV-B-1)
     goal_embedding: bool = True  # also add (x_T - x_0) to the step embedding (ours; not in the paper)
+    position_scale: float = 5.0  # m; positions are divided by it inside the network / Diffuser's sequences
 
 
 @dataclass(frozen=True)

@@ -51,25 +51,29 @@ def _atomic(path: Path, write) -> None:
 
 
 def build_model(config: TrainRunConfig) -> TemporalUnet:
-    """The network a config describes: controls ``[B, 2, T]`` conditioned on states (``cobl``)."""
+    """The network a config describes: controls ``[B, 2, T]`` conditioned on states (``cobl``)
+    or Diffuser's unconditioned joint sequences ``[B, 4, T]`` (``diffuser``)."""
     m = config.model
-    if m.kind != "cobl":
-        raise ValueError(f"model.kind must be 'cobl', got {m.kind!r}")
+    if m.kind not in ("cobl", "diffuser"):
+        raise ValueError(f"model.kind must be 'cobl' or 'diffuser', got {m.kind!r}")
+    cobl = m.kind == "cobl"
     return TemporalUnet(
-        channels=2,
+        channels=2 if cobl else 4,
         base_channels=m.base_channels,
         channel_mults=tuple(m.channel_mults),
         kernel_size=m.kernel_size,
         embed_dim=m.embed_dim,
         groups=m.groups,
-        state_condition=m.state_condition,
-        goal_embedding=m.goal_embedding,
+        state_condition=m.state_condition and cobl,
+        goal_embedding=m.goal_embedding and cobl,
+        position_scale=m.position_scale,
     )
 
 
 def build_process(config: TrainRunConfig) -> ForwardProcess:
     d = config.diffusion
-    v = temporal_weights(config.data.horizon, d.v_start, d.v_end, d.temporal_weighting)
+    weighted = d.temporal_weighting and config.model.kind == "cobl"  # Diffuser: plain DDPM noise
+    v = temporal_weights(config.data.horizon, d.v_start, d.v_end, weighted)
     return ForwardProcess(make_schedule(d.schedule, d.n_steps), v)
 
 

@@ -95,3 +95,37 @@ def cobl_losses(
         per_sample = per_sample * process.schedule.alpha_bar.to(controls.device)[i].to(controls.dtype)
     traj = per_sample.mean()
     return {"loss": simple + traj_weight * traj, "simple": simple, "traj": traj}
+
+
+# ----------------------------------------------------------------------------- Diffuser baseline
+def diffuser_sequence(states: torch.Tensor, dt: float, position_scale: float) -> torch.Tensor:
+    """Diffuser's joint sequence ``[B, 4, T]``: column t is ``(x_{t+1} / scale, u_t)`` for
+    ``states [B, 2, T+1]`` m starting at the origin (so x_0 is implicit and the last column
+    holds the goal state). Our layout pairs each control with the state it leads to, which
+    keeps the length T (the U-Net halves it) where the paper's ``[B, 4, T+1]`` does not."""
+    controls = torch.diff(states, dim=-1) / dt
+    return torch.cat([states[:, :, 1:] / position_scale, controls], dim=1)
+
+
+def diffuser_inpaint(sequence: torch.Tensor, goal: torch.Tensor, position_scale: float) -> torch.Tensor:
+    """Replace the last state of ``sequence [B, 4, T]`` by ``goal [B, 2]`` m (conditioning by
+    inpainting; the start is the origin of the frame)."""
+    out = sequence.clone()
+    out[:, :2, -1] = goal / position_scale
+    return out
+
+
+def diffuser_losses(model, process: ForwardProcess, states: torch.Tensor, dt: float, position_scale: float,
+                    generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+    """Diffuser's ``L_simple`` with the goal inpainted into the noisy sequence (Janner et al.):
+    ``states [B, 2, T+1]`` m -> ``{"loss", "simple"}``."""
+    x0 = diffuser_sequence(states, dt, position_scale)
+    B = x0.shape[0]
+    i = torch.randint(0, process.schedule.n_steps, (B,), generator=generator).to(x0.device)
+    noise = torch.randn(x0.shape, generator=generator, dtype=x0.dtype).to(x0.device)
+    x_i = diffuser_inpaint(process.q_sample(x0, i, noise), states[:, :, -1], position_scale)
+    eps = model(x_i, i)
+    mask = torch.ones_like(noise)
+    mask[:, :2, -1] = 0.0  # the inpainted entries carry no noise to predict
+    simple = ((eps - noise).pow(2) * mask).sum() / mask.sum()
+    return {"loss": simple, "simple": simple}

@@ -24,7 +24,7 @@ from cobl.data.cache import cached_windows
 from cobl.data.paths import KNOWN_FILES, resolve_data_dir
 from cobl.data.synthetic import synthetic_states
 from cobl.diffusion.checkpoint import STATE, CheckpointError, build_model, build_process, config_differences, read_meta, save_checkpoint
-from cobl.diffusion.forward import cobl_losses
+from cobl.diffusion.forward import cobl_losses, diffuser_losses
 from cobl.dynamics import SingleIntegrator
 
 VAL_WINDOWS_MAX = 2048  # windows used per validation evaluation
@@ -105,6 +105,8 @@ class Trainer:
     # ---------------------------------------------------------------- one step
     def _losses(self, model, states: torch.Tensor, generator: torch.Generator) -> dict[str, torch.Tensor]:
         states = states.to(self.device)
+        if self.config.model.kind == "diffuser":
+            return diffuser_losses(model, self.process, states, self.config.data.dt, self.config.model.position_scale, generator)
         controls = self.dynamics.controls_from_states(states)
         d = self.config.diffusion
         return cobl_losses(
@@ -209,11 +211,12 @@ class Trainer:
             if self.step % t.log_every == 0 or last:
                 train_losses = {k: v / count for k, v in running.items()}
                 running, count = {}, 0
-                bar.set_postfix(loss=f"{train_losses['loss']:.4f}", simple=f"{train_losses['simple']:.4f}", traj=f"{train_losses['traj']:.4f}")
+                bar.set_postfix({k: f"{v:.4f}" for k, v in train_losses.items()})
             if self.step % t.val_every == 0 or last:
                 val_losses = self.validate()
                 self.history.append({"step": self.step, "train": train_losses, "val": val_losses, "elapsed_s": time.perf_counter() - start})
-                bar.write(f"step {self.step}: train {train_losses['loss']:.4f} val {val_losses['loss']:.4f} (simple {val_losses['simple']:.4f}, traj {val_losses['traj']:.4f})")
+                parts = ", ".join(f"{k} {v:.4f}" for k, v in val_losses.items() if k != "loss")
+                bar.write(f"step {self.step}: train {train_losses['loss']:.4f} val {val_losses['loss']:.4f} ({parts})")
             if self.step % t.checkpoint_every == 0 or last:
                 self.save(train_losses, val_losses)
         bar.close()

@@ -228,14 +228,26 @@ class CBFQPPlanner(BasePlanner):
 
     # ------------------------------------------------------------------ planning
     def _plan(self, scenario: Scenario, n_samples: int, rng: np.random.Generator) -> np.ndarray:
+        controls = self.filter_sequence(scenario)
+        return np.broadcast_to(controls, (n_samples, 2, scenario.horizon)).copy()
+
+    def filter_sequence(self, scenario: Scenario, nominal: np.ndarray | None = None) -> np.ndarray:
+        """Run the filter along the horizon: ``[2, T]`` m/s safe controls.
+
+        ``nominal [2, T]`` m/s is the control to track at each step (e.g. a learned plan's
+        velocities, as for the Diffuser baseline); ``None`` re-plans the straight line to the
+        goal from the current position at every step (the CBF-QP baseline).
+        """
         T, dt = scenario.horizon, scenario.dt
+        if nominal is not None and np.shape(nominal) != (2, T):
+            raise ValueError(f"nominal controls must have shape [2, {T}], got {np.shape(nominal)}")
         known = scenario.known_obstacles
         velocities = scenario.known_obstacle_velocities
         x = scenario.start.copy()
         controls = np.zeros((2, T))
         self.last_infeasible_steps = []
         for t in range(T):
-            u_nom = (scenario.goal - x) / ((T - t) * dt)
+            u_nom = (scenario.goal - x) / ((T - t) * dt) if nominal is None else np.asarray(nominal[:, t], dtype=np.float64)
             x_q, u_q = self.select(x, *obstacles_at(known, velocities, t))
             A, b = self.constraints(x, x_q, u_q, scenario.barrier_radius)
             u_nom = self._break_symmetry(u_nom, A, b, u_q)
@@ -244,4 +256,4 @@ class CBFQPPlanner(BasePlanner):
                 self.last_infeasible_steps.append(t)
             controls[:, t] = u
             x = x + dt * u
-        return np.broadcast_to(controls, (n_samples, 2, T)).copy()
+        return controls

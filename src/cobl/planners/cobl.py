@@ -102,6 +102,8 @@ class CoBLPlanner(BasePlanner):
     """
 
     deterministic = False
+    model_kind = "cobl"  # the checkpoint's model.kind this planner samples from
+    default_checkpoint = DEFAULT_CHECKPOINT
 
     def __init__(
         self,
@@ -117,7 +119,10 @@ class CoBLPlanner(BasePlanner):
     ) -> None:
         self.name = name
         self.device = torch.device(device)
-        self.model, self.process, self.train_config, self.meta = load_checkpoint(checkpoint or DEFAULT_CHECKPOINT, device=device)
+        folder = checkpoint or self.default_checkpoint
+        self.model, self.process, self.train_config, self.meta = load_checkpoint(folder, device=device)
+        if self.train_config.model.kind != self.model_kind:
+            raise ValueError(f"checkpoint {folder} holds a {self.train_config.model.kind!r} model; {name} needs {self.model_kind!r}")
         self.batch_size = batch_size
         self._configure(sampler, steps, eta, clip_controls, guidance)
 

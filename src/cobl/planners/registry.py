@@ -20,10 +20,12 @@ PLANNERS: dict[str, tuple[str, str, dict]] = {
     "dcobl": (*_COBL, {"guidance": {"safety": "dcbf", "goal": "dclf"}}),
     # DCoL: distance reward + CLF
     "dcol": (*_COBL, {"guidance": {"safety": "dist", "goal": "clf"}}),
+    # Diffuser (joint states and controls, goal by inpainting) filtered by the CBF-QP
+    "diffuser": ("cobl.planners.diffuser", "DiffuserPlanner", {}),
 }
 
 # Planners built on a diffusion checkpoint (they take checkpoint / sampler / steps options).
-DIFFUSION_PLANNERS: tuple[str, ...] = tuple(n for n, (m, c, _) in PLANNERS.items() if (m, c) == _COBL)
+DIFFUSION_PLANNERS: tuple[str, ...] = tuple(n for n, (m, c, _) in PLANNERS.items() if (m, c) == _COBL) + ("diffuser",)
 
 
 def make_planner(name: str, **options):
@@ -32,6 +34,6 @@ def make_planner(name: str, **options):
         raise ValueError(f"unknown planner {name!r}; known: {', '.join(sorted(PLANNERS))}")
     module, cls, preset = PLANNERS[name]
     kwargs = {**preset, **options}
-    if (module, cls) == _COBL:
+    if name in DIFFUSION_PLANNERS:
         kwargs.setdefault("name", name)
     return getattr(importlib.import_module(module), cls)(**kwargs)
