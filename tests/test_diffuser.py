@@ -60,8 +60,8 @@ def test_diffuser_plans_are_filtered_and_consistent(diffuser_checkpoint):
     np.testing.assert_allclose(safe.states[:, :, 1:], sc.start[None, :, None] + np.cumsum(safe.controls * 0.1, axis=-1), atol=1e-9)
     # with the obstacle far away the filter keeps the learned plan's velocities exactly
     far = scenario(obstacle_y=1000.0)
-    raw = make_planner("diffuser", checkpoint=diffuser_checkpoint, steps=4, safety_filter=False).plan(far, 3, seed=1)
-    kept = make_planner("diffuser", checkpoint=diffuser_checkpoint, steps=4).plan(far, 3, seed=1)
+    raw = make_planner("diffuser", checkpoint=diffuser_checkpoint, steps=4, clip_controls=2.0, safety_filter=False).plan(far, 3, seed=1)
+    kept = make_planner("diffuser", checkpoint=diffuser_checkpoint, steps=4, clip_controls=2.0).plan(far, 3, seed=1)
     np.testing.assert_allclose(kept.controls, raw.controls, atol=1e-9)
     with pytest.raises(ValueError, match="holds a 'diffuser' model"):
         CoBLPlanner(diffuser_checkpoint)
