@@ -16,6 +16,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
+from cobl.checkpoints import shipped
 from cobl.config import GuidanceConfig
 from cobl.diffusion.checkpoint import load_checkpoint
 from cobl.diffusion.forward import ForwardProcess
@@ -25,7 +26,6 @@ from cobl.guidance import Guidance, ObstacleSet
 from cobl.planners.base import BasePlanner
 from cobl.types import Plan, Scenario
 
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "checkpoints" / "cobl"
 
 # Paper §V-B / §V-C coefficients: the single-agent scene uses CLF 0.1, the crowd 0.01 (safety
 # weighted more as obstacles multiply). A scenario with more than one obstacle gets the
@@ -90,7 +90,8 @@ class CoBLPlanner(BasePlanner):
     """Guided diffusion planner (CoBL and, through ``guidance``, its reward ablations).
 
     Args:
-        checkpoint: folder written by ``cobl train`` (default: the shipped ``checkpoints/cobl``).
+        checkpoint: folder written by ``cobl train``; default: the shipped checkpoint named
+            ``shipped_checkpoint`` (``cobl``; the ``cobl-minus`` preset uses ``cobl-minus``).
         sampler: ``"ddim"`` (default) or ``"ddpm"`` (ancestral, all N steps, as in the paper).
         steps: DDIM steps.
         eta: DDIM stochasticity (0 = deterministic given the initial noise).
@@ -103,7 +104,6 @@ class CoBLPlanner(BasePlanner):
 
     deterministic = False
     model_kind = "cobl"  # the checkpoint's model.kind this planner samples from
-    default_checkpoint = DEFAULT_CHECKPOINT
 
     def __init__(
         self,
@@ -116,10 +116,11 @@ class CoBLPlanner(BasePlanner):
         batch_size: int = 1024,
         device: str = "cpu",
         name: str = "cobl",
+        shipped_checkpoint: str = "cobl",
     ) -> None:
         self.name = name
         self.device = torch.device(device)
-        folder = checkpoint or self.default_checkpoint
+        folder = checkpoint or shipped(shipped_checkpoint)
         self.model, self.process, self.train_config, self.meta = load_checkpoint(folder, device=device)
         if self.train_config.model.kind != self.model_kind:
             raise ValueError(f"checkpoint {folder} holds a {self.train_config.model.kind!r} model; {name} needs {self.model_kind!r}")

@@ -10,8 +10,6 @@ controls are the plan, and the states their exact rollout.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import torch
 
@@ -19,8 +17,6 @@ from cobl.diffusion.forward import diffuser_inpaint
 from cobl.planners.cbf_qp import CBFQPPlanner
 from cobl.planners.cobl import CoBLPlanner
 from cobl.types import Scenario
-
-DEFAULT_DIFFUSER_CHECKPOINT = Path(__file__).resolve().parent.parent / "checkpoints" / "diffuser"
 
 
 @torch.no_grad()
@@ -42,10 +38,10 @@ class DiffuserPlanner(CoBLPlanner):
     ``filter_options`` for :class:`CBFQPPlanner`."""
 
     model_kind = "diffuser"
-    default_checkpoint = DEFAULT_DIFFUSER_CHECKPOINT
 
     def __init__(self, checkpoint=None, safety_filter: bool = True, filter_options: dict | None = None,
                  name: str = "diffuser", **options) -> None:
+        options.setdefault("shipped_checkpoint", "diffuser")
         super().__init__(checkpoint, name=name, **options)
         self.safety_filter = CBFQPPlanner(**(filter_options or {})) if safety_filter else None
 

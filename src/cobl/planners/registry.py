@@ -20,6 +20,8 @@ PLANNERS: dict[str, tuple[str, str, dict]] = {
     "dcobl": (*_COBL, {"guidance": {"safety": "dcbf", "goal": "dclf"}}),
     # DCoL: distance reward + CLF
     "dcol": (*_COBL, {"guidance": {"safety": "dist", "goal": "clf"}}),
+    # CoBL⁻: CoBL sampled from a model trained without the temporal covariance weighting V
+    "cobl-minus": (*_COBL, {"shipped_checkpoint": "cobl-minus"}),
     # Diffuser (joint states and controls, goal by inpainting) filtered by the CBF-QP
     "diffuser": ("cobl.planners.diffuser", "DiffuserPlanner", {}),
 }
