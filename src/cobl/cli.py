@@ -9,6 +9,7 @@ Subcommands (each an ``_add_X_parser(sub)`` / ``_run_X(args)`` pair, listed in
   name such as ``ucy/goal3``, or a scenario JSON file) and write plans, metrics and a figure.
 * ``benchmark --suite single-agent|ucy|knowledge|human --planners a,b,c`` — Table I / II rows.
 * ``train --config FILE`` — train a diffusion model (checkpoints every N steps, ``--resume``).
+* ``reproduce`` — the paper's Table I / Table II and Figs. 3–4 in one run.
 * ``data check`` — validate the ETH/UCY files of the data folder.
 
 User errors (bad arguments, invalid scenario files, missing or malformed data) print one
@@ -284,6 +285,26 @@ def _run_train(args) -> int:
     return 0
 
 
+# ---------------------------------------------------------------------------- reproduce
+def _add_reproduce_parser(sub) -> None:
+    p = sub.add_parser("reproduce", help="the paper's Table I and Table II and Figs. 3-4, beside the paper")
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT / "reproduce", help="output folder (default: out/reproduce)")
+    p.add_argument("--quick", action="store_true", help="reduced episode counts (for tests)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    _add_data_dir(p)
+
+
+def _run_reproduce(args) -> int:
+    from cobl.eval.reproduce import reproduce
+
+    result = reproduce(args.out, args.data_dir, quick=args.quick, seed=args.seed, progress=not args.no_progress)
+    for name in ("table1.md", "table2.md"):
+        print((args.out / name).read_text())
+    print(f"wrote {args.out} in {result['wall_time_s']:.0f} s (table1.md, table2.md, results.json, fig3.png, fig4.png)")
+    return 0
+
+
 # ---------------------------------------------------------------------------- data
 def _add_data_parser(sub) -> None:
     p = sub.add_parser("data", help="ETH/UCY data utilities")
@@ -339,6 +360,7 @@ SUBCOMMANDS: dict[str, tuple[Callable, Callable]] = {
     "plan": (_add_plan_parser, _run_plan),
     "benchmark": (_add_benchmark_parser, _run_benchmark),
     "train": (_add_train_parser, _run_train),
+    "reproduce": (_add_reproduce_parser, _run_reproduce),
     "data": (_add_data_parser, _run_data),
 }
 

@@ -82,14 +82,14 @@ def _fmt_pair(mean, std) -> str:
     return f"{mean:.2f}" if std is None else f"{mean:.2f} ± {std:.2f}"
 
 
-def _ours(aggregate: Mapping, key: str) -> str:
+def ours_cell(aggregate: Mapping, key: str) -> str:
     if key == "collision_rate":
         return f"{aggregate['collision_rate']:.1f}"
     value = aggregate[key]
     return _fmt_pair(value.get("mean"), value.get("std"))
 
 
-def _paper(row: Mapping | None, key: str) -> str:
+def paper_cell(row: Mapping | None, key: str) -> str:
     if row is None or row.get(key) is None:
         return "–"
     if key == "collision_rate":
@@ -113,9 +113,9 @@ def format_table(results_planners: Mapping[str, Mapping], paper: Mapping[str, Ma
     for name, aggregate in results_planners.items():
         cells = [display_name(name)]
         for key in ("collision_rate", "goal_error", "smoothness"):
-            cell = _ours(aggregate, key)
+            cell = ours_cell(aggregate, key)
             if paper is not None:
-                cell = f"{cell} ({_paper(paper.get(name), key)})"
+                cell = f"{cell} ({paper_cell(paper.get(name), key)})"
             cells.append(cell)
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
@@ -143,9 +143,9 @@ def format_knowledge_table(
                 continue
             cells = [display_name(planner), PAPER_NAMES.get(level, level)]
             for key in ("collision_rate", "goal_error", "smoothness"):
-                cell = _ours(per_planner[planner], key)
+                cell = ours_cell(per_planner[planner], key)
                 if paper is not None:
-                    cell = f"{cell} ({_paper(paper.get(level, {}).get(planner), key)})"
+                    cell = f"{cell} ({paper_cell(paper.get(level, {}).get(planner), key)})"
                 cells.append(cell)
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
