@@ -79,6 +79,15 @@ def in_velocity_obstacle(v, rel_position, obstacle_velocity, radius: float, time
     return _closest_approach(v, rel_position, obstacle_velocity, time_horizon) < radius**2
 
 
+def _relative_quadratic(v, rel_position, obstacle_velocity, radius: float):
+    """Coefficients of ``‖p − s·w‖² − R² = ww·s² − 2·pw·s + c`` (w = v − u_q, p = rel_position):
+    ``(ww, pw, c)``, each ``[...]``."""
+    w = np.asarray(v, dtype=np.float64) - np.asarray(obstacle_velocity, dtype=np.float64)
+    p = np.asarray(rel_position, dtype=np.float64)
+    w, p = np.broadcast_arrays(w, p)
+    return np.sum(w * w, axis=-1), np.sum(p * w, axis=-1), np.sum(p * p, axis=-1) - radius**2
+
+
 def time_to_collision(v, rel_position, obstacle_velocity, radius: float) -> np.ndarray:
     """First time s ≥ 0 (s) at which ``‖s·(v − u_q) − rel_position‖`` drops below ``radius``.
 
@@ -86,12 +95,7 @@ def time_to_collision(v, rel_position, obstacle_velocity, radius: float) -> np.n
     returns float ``[...]``: 0 where the robot already overlaps (``‖rel_position‖ < R``), ``inf``
     where the relative motion never comes within R.
     """
-    w = np.asarray(v, dtype=np.float64) - np.asarray(obstacle_velocity, dtype=np.float64)
-    p = np.asarray(rel_position, dtype=np.float64)
-    w, p = np.broadcast_arrays(w, p)
-    ww = np.sum(w * w, axis=-1)
-    pw = np.sum(p * w, axis=-1)
-    c = np.sum(p * p, axis=-1) - radius**2
+    ww, pw, c = _relative_quadratic(v, rel_position, obstacle_velocity, radius)
     disc = pw * pw - ww * c  # of ww·s² − 2·pw·s + c = 0
     hits = (ww > 0.0) & (pw > 0.0) & (disc > 0.0)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -103,12 +107,7 @@ def time_to_collision(v, rel_position, obstacle_velocity, radius: float) -> np.n
 def _exit_time(v, rel_position, obstacle_velocity, radius: float) -> np.ndarray:
     """For an overlapping pair (``‖rel_position‖ < R``), the time s > 0 at which the relative
     motion leaves the disc of radius R (``inf`` at zero relative velocity); 0 for other pairs."""
-    w = np.asarray(v, dtype=np.float64) - np.asarray(obstacle_velocity, dtype=np.float64)
-    p = np.asarray(rel_position, dtype=np.float64)
-    w, p = np.broadcast_arrays(w, p)
-    ww = np.sum(w * w, axis=-1)
-    pw = np.sum(p * w, axis=-1)
-    c = np.sum(p * p, axis=-1) - radius**2
+    ww, pw, c = _relative_quadratic(v, rel_position, obstacle_velocity, radius)
     moving = ww > 0.0
     with np.errstate(divide="ignore", invalid="ignore"):
         root = (pw + np.sqrt(np.maximum(pw * pw - ww * c, 0.0))) / np.where(moving, ww, 1.0)

@@ -45,13 +45,13 @@ training windows, which also start at the origin. Metrics are translation invari
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from cobl.data.cache import file_sha256
 from cobl.data.eth_ucy import FRAME_STEP, NATIVE_DT, SceneTracks, load_scene
 from cobl.data.paths import require_file, resolve_data_dir
 from cobl.types import DT, HORIZON, Scenario
@@ -153,15 +153,6 @@ class UCYSceneChoice:
             and np.allclose(self.start, other.start, atol=atol, rtol=0)
             and np.allclose(self.goals, other.goals, atol=atol, rtol=0)
         )
-
-
-def file_sha256(path: str | Path) -> str:
-    """Hex sha256 of a file's bytes."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def _goal_directions() -> np.ndarray:
