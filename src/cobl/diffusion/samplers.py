@@ -34,7 +34,7 @@ class DDPMSampler:
         """``k``: position in :attr:`timesteps`; ``eps``, ``sample``: ``[B, C, L]``."""
         i = self.timesteps[k]
         s = self.process.schedule
-        idx = torch.full((sample.shape[0],), i, dtype=torch.long)
+        idx = torch.full((sample.shape[0],), i, dtype=torch.long, device=sample.device)
         x0 = self.process.predict_x0(sample, idx, eps)
         if self.clip_x0 is not None:
             x0 = x0.clamp(-self.clip_x0, self.clip_x0)
@@ -65,7 +65,7 @@ class DDIMSampler:
         ab = self.process.schedule.alpha_bar
         ab_i = float(ab[i])
         ab_prev = float(ab[self.timesteps[k + 1]]) if k + 1 < len(self.timesteps) else 1.0
-        idx = torch.full((sample.shape[0],), i, dtype=torch.long)
+        idx = torch.full((sample.shape[0],), i, dtype=torch.long, device=sample.device)
         x0 = self.process.predict_x0(sample, idx, eps)
         if self.clip_x0 is not None:
             x0 = x0.clamp(-self.clip_x0, self.clip_x0)

@@ -46,6 +46,9 @@ class ObstacleSet:
     present: torch.Tensor
     radius: torch.Tensor
 
+    def to(self, device) -> "ObstacleSet":
+        return ObstacleSet(*(t.to(device) for t in (self.positions, self.velocities, self.present, self.radius)))
+
     @classmethod
     def from_arrays(cls, positions: np.ndarray, radius, dt: float, dtype=torch.float32) -> "ObstacleSet":
         """From ``positions [B, Q, 2, T+1]`` m with NaN where absent and ``radius`` scalar or ``[B]``."""

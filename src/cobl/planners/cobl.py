@@ -60,10 +60,10 @@ def guided_sample(
     v = process.weights(start.new_zeros(1))
     # 1. observe start x_s and goal x_g (arguments)
     # 2. u^N ~ N(0, V)
-    u = v * torch.randn((B, 2, T), generator=generator, dtype=dtype)
+    u = v * torch.randn((B, 2, T), generator=generator, dtype=dtype).to(start.device)
     # 3. x^N: a prior trajectory, else the straight line from x_s to x_g
     if initial_states is None:
-        s = torch.linspace(0.0, 1.0, T + 1, dtype=dtype)
+        s = torch.linspace(0.0, 1.0, T + 1, dtype=dtype, device=start.device)
         initial_states = start[:, :, None] + (goal - start)[:, :, None] * s
     x_hat = initial_states
     for k, i in enumerate(sampler.timesteps):
@@ -80,7 +80,7 @@ def guided_sample(
             x_hat = torch.cat([start[:, :, None], x_hat[:, :, 1:-1], goal[:, :, None]], dim=-1)
             u = u_hat
         # 4./16. u^{i-1} ~ N(μ_θ(û^i, x̂^i), V Σ^i)
-        steps = torch.full((B,), i, dtype=torch.long)
+        steps = torch.full((B,), i, dtype=torch.long, device=start.device)
         eps = model(u, steps, x_hat)
         u = sampler.step(eps, k, u, generator).prev
     return u
@@ -210,16 +210,16 @@ class CoBLPlanner(BasePlanner):
         positions = np.full((len(scenarios), q, 2, T1), np.nan)
         for b, s in enumerate(scenarios):
             positions[b, : s.num_obstacles] = s.known_obstacles - starts[b][None, :, None]
-        obstacles = ObstacleSet.from_arrays(positions, [s.barrier_radius for s in scenarios], scenarios[0].dt)
+        obstacles = ObstacleSet.from_arrays(positions, [s.barrier_radius for s in scenarios], scenarios[0].dt).to(self.device)
         u = guided_sample(
             self.model,
             self.process,
             self.sampler,
             SingleIntegrator(scenarios[0].dt),
             guidance,
-            torch.zeros((len(scenarios), 2)),
-            torch.as_tensor(goals, dtype=torch.float32),
+            torch.zeros((len(scenarios), 2), device=self.device),
+            torch.as_tensor(goals, dtype=torch.float32, device=self.device),
             obstacles,
             generator,
         )
-        return u.double().numpy()
+        return u.double().cpu().numpy()

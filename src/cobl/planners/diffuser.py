@@ -24,10 +24,10 @@ def inpainted_sample(model, sampler, goal: torch.Tensor, position_scale: float, 
     """Reverse diffusion of ``[B, 4, T]`` sequences with the goal ``[B, 2]`` m inpainted into
     the last state before every network call and after the last step."""
     B, T = goal.shape[0], sampler.process.v.shape[0]
-    x = torch.randn((B, 4, T), generator=generator, dtype=goal.dtype)
+    x = torch.randn((B, 4, T), generator=generator, dtype=goal.dtype).to(goal.device)
     for k, i in enumerate(sampler.timesteps):
         x = diffuser_inpaint(x, goal, position_scale)
-        eps = model(x, torch.full((B,), i, dtype=torch.long))
+        eps = model(x, torch.full((B,), i, dtype=torch.long, device=goal.device))
         x = sampler.step(eps, k, x, generator).prev
     return diffuser_inpaint(x, goal, position_scale)
 
@@ -47,9 +47,9 @@ class DiffuserPlanner(CoBLPlanner):
 
     def _sample(self, scenarios: list[Scenario], guidance, generator: torch.Generator) -> np.ndarray:
         starts = np.stack([s.start for s in scenarios])
-        goals = torch.as_tensor(np.stack([s.goal for s in scenarios]) - starts, dtype=torch.float32)
+        goals = torch.as_tensor(np.stack([s.goal for s in scenarios]) - starts, dtype=torch.float32, device=self.device)
         sequence = inpainted_sample(self.model, self.sampler, goals, self.train_config.model.position_scale, generator)
-        nominal = sequence[:, 2:].double().numpy()  # [B, 2, T] m/s planned velocities
+        nominal = sequence[:, 2:].double().cpu().numpy()  # [B, 2, T] m/s planned velocities
         if self.safety_filter is None:
             return nominal
         return np.stack([self.safety_filter.filter_sequence(s, u) for s, u in zip(scenarios, nominal)])
