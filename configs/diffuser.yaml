@@ -28,7 +28,7 @@ diffusion:
   traj_loss_weight: 0.0        # Diffuser: L_simple only
   traj_loss_snr_weighting: true
 train:
-  steps: 10000
+  steps: 6000                  # CPU budget: trained beside the CoBL run; compare with CoBL at 6000 steps
   batch_size: 128
   lr: 0.0002                   # 10x the paper's 2e-5: a CPU budget of 10k steps instead of the paper's long GPU run
   betas: [0.9, 0.999]

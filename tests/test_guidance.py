@@ -147,14 +147,14 @@ def test_mask_zeroes_gradient_where_the_condition_holds():
     start = torch.zeros(1, 2, dtype=torch.float64)
     far = np.zeros((1, 1, 2, 4))
     far[0, 0, 0] = 5.0
-    guidance = Guidance(GuidanceConfig(goal="none"), DT)
+    guidance = Guidance(GuidanceConfig(goal="none", gradient="direct"), DT)
     assert torch.count_nonzero(guidance.gradient(ROLL, start, u, start, scene_obstacles(far))) == 0
     # same obstacle 0.5 m away: h < 0 -> W < 0 -> push away from it (negative x)
     near = far.copy()
     near[0, 0, 0] = 0.5
     g = guidance.gradient(ROLL, start, u, start, scene_obstacles(near))
     np.testing.assert_allclose(g[0, 0].numpy(), 0.3 * 2 * (0 - 0.5))
-    unmasked = Guidance(GuidanceConfig(goal="none", mask=False), DT)
+    unmasked = Guidance(GuidanceConfig(goal="none", mask=False, gradient="direct"), DT)
     np.testing.assert_allclose(unmasked.gradient(ROLL, start, u, start, scene_obstacles(far))[0, 0].numpy(), 0.3 * 2 * (0 - 5.0))
 
 
@@ -167,11 +167,11 @@ def test_nearest_all_and_absent_obstacles():
     positions[0, 2, 0] = 0.1  # nearest of all, but absent
     positions[0, 2, :, :] = np.nan
     obstacles = scene_obstacles(positions)
-    nearest = Guidance(GuidanceConfig(goal="none", obstacles="nearest"), DT).gradient(ROLL, start, u, start, obstacles)
+    nearest = Guidance(GuidanceConfig(goal="none", obstacles="nearest", gradient="direct"), DT).gradient(ROLL, start, u, start, obstacles)
     np.testing.assert_allclose(nearest[0, 0].numpy(), 0.3 * 2 * (0 - 0.5))
-    both = Guidance(GuidanceConfig(goal="none", obstacles="all"), DT).gradient(ROLL, start, u, start, obstacles)
+    both = Guidance(GuidanceConfig(goal="none", obstacles="all", gradient="direct"), DT).gradient(ROLL, start, u, start, obstacles)
     np.testing.assert_allclose(both[0, 0].numpy(), 0.3 * 2 * ((0 - 0.5) + (0 + 0.8)))
-    two = Guidance(GuidanceConfig(goal="none", obstacles="k-nearest", k_nearest=2), DT).gradient(ROLL, start, u, start, obstacles)
+    two = Guidance(GuidanceConfig(goal="none", obstacles="k-nearest", k_nearest=2, gradient="direct"), DT).gradient(ROLL, start, u, start, obstacles)
     np.testing.assert_allclose(two.numpy(), both.numpy())
     assert obstacles.present[0, 2].any().item() is False
 

@@ -80,17 +80,24 @@ class TrainRunConfig:
 
 @dataclass(frozen=True)
 class GuidanceConfig:
+    """Reward guidance of the reverse diffusion (Algorithm 1). Defaults: the paper's rewards and
+    coefficients; the fields the paper leaves open were chosen on a held-out family of random
+    crossing scenes (``crossing_scenarios(seed=100)``, never on the benchmark scenes); see the
+    README's *Guidance defaults*."""
+
     safety: str = "cbf"  # "cbf" | "dcbf" | "dist" | "none"
     goal: str = "clf"  # "clf" | "dclf" | "none"
     safety_coef: float = 0.3  # paper: 0.3 (CBF and distance)
-    goal_coef: float = 0.1  # paper: 0.1 single-agent, 0.01 multi-agent
-    alpha: float = 1.0  # class-K gain of the CBF: alpha(h) = alpha * h
-    clf_alpha: float = 1.0  # class-K gain of the CLF (and gamma of the discrete CLF)
+    goal_coef: float = 0.1  # paper: 0.1 single-agent, 0.01 multi-agent (the planner applies the preset)
+    alpha: float = 3.0  # 1/s, class-K gain of the CBF, alpha(h) = alpha·h (paper: unspecified)
+    clf_alpha: float = 0.1  # 1/s, rate λ of the CLF, and gamma of the discrete CLF (paper: unspecified)
     dcbf_alpha: float = 0.5  # discrete CBF gain, must lie in (0, 1] so that alpha(h) < h
     obstacles: str = "nearest"  # "nearest" (paper) | "all" | "k-nearest"
     k_nearest: int = 3  # used when obstacles == "k-nearest"
-    gradient: str = "direct"  # "direct" (paper: L_g h) | "dynamics" (autograd through the rollout)
-    iterations: int = 1  # guidance updates per denoising step
+    gradient: str = "dynamics"  # "dynamics": autograd through the rollout | "direct": the paper's L_g h
+    iterations: int = 3  # guidance updates per denoising step
+    noise_scaling: str = "uncertainty"  # g on u^i scaled by √ᾱ_i·√(1−ᾱ_i) | "signal": √ᾱ_i | "none": 1 (paper)
+    evaluate_on: str = "prediction"  # rewards on the predicted clean controls | "sample": the noisy u^i (paper)
     mask: bool = True  # zero the gradient where W_k >= 0 (Algorithm 1 line 9)
 
 

@@ -77,6 +77,8 @@ class Guidance:
             ("goal", config.goal, GOAL),
             ("obstacles", config.obstacles, SELECTION),
             ("gradient", config.gradient, ("direct", "dynamics")),
+            ("noise_scaling", config.noise_scaling, ("signal", "uncertainty", "none")),
+            ("evaluate_on", config.evaluate_on, ("sample", "prediction")),
         ):
             if value not in allowed:
                 raise ValueError(f"guidance.{name} must be one of {allowed}, got {value!r}")

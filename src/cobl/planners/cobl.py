@@ -66,15 +66,25 @@ def guided_sample(
         s = torch.linspace(0.0, 1.0, T + 1, dtype=dtype, device=start.device)
         initial_states = start[:, :, None] + (goal - start)[:, :, None] * s
     x_hat = initial_states
+    pred_x0 = u
     for k, i in enumerate(sampler.timesteps):
         if k > 0:
             u_hat = u
             if guidance is not None and guidance.active:
-                for _ in range(guidance.config.iterations):
+                c = guidance.config
+                # u^i = √ᾱ_i·u^0 + noise: a push of g on the clean controls is √ᾱ_i·g on u^i
+                # (noise_scaling "signal"); the paper adds g unscaled ("none").
+                ab = float(process.schedule.alpha_bar[i])
+                scale = {"signal": ab**0.5, "uncertainty": (ab * (1 - ab)) ** 0.5, "none": 1.0}[c.noise_scaling]
+                # the paper evaluates the rewards on the noisy u^i ("sample"); "prediction"
+                # evaluates them on the previous step's predicted clean controls instead
+                probe = u_hat if c.evaluate_on == "sample" else pred_x0
+                for _ in range(c.iterations):
                     # 6.–9. x^i from x_s, u^i; rewards; gradient masked where W_k >= 0
-                    g = guidance.gradient(dynamics.rollout, start, u_hat, goal, obstacles)
+                    g = guidance.gradient(dynamics.rollout, start, probe, goal, obstacles)
                     # 11. û^i = u^i + g
-                    u_hat = u_hat + g
+                    u_hat = u_hat + scale * g
+                    probe = probe + (scale * g if c.evaluate_on == "sample" else g)
             # 12. x̂^i from x_s, û^i;  14. pin x̂_0, x̂_T to x_s, x_g
             x_hat = dynamics.rollout(start, u_hat)
             x_hat = torch.cat([start[:, :, None], x_hat[:, :, 1:-1], goal[:, :, None]], dim=-1)
@@ -82,7 +92,8 @@ def guided_sample(
         # 4./16. u^{i-1} ~ N(μ_θ(û^i, x̂^i), V Σ^i)
         steps = torch.full((B,), i, dtype=torch.long, device=start.device)
         eps = model(u, steps, x_hat)
-        u = sampler.step(eps, k, u, generator).prev
+        result = sampler.step(eps, k, u, generator)
+        u, pred_x0 = result.prev, result.pred_x0
     return u
 
 
@@ -94,8 +105,11 @@ class CoBLPlanner(BasePlanner):
             ``shipped_checkpoint`` (``cobl``; the ``cobl-minus`` preset uses ``cobl-minus``).
         sampler: ``"ddim"`` (default) or ``"ddpm"`` (ancestral, all N steps, as in the paper).
         steps: DDIM steps.
-        eta: DDIM stochasticity (0 = deterministic given the initial noise).
+        eta: DDIM stochasticity: 1 (default) draws fresh noise like DDPM on the strided
+            schedule, 0 is deterministic given the initial noise.
         clip_controls: m/s, clamp the predicted clean controls each step (``None`` = off).
+            ᾱ at the noisiest step is 2.4e-7, so the first x0 estimate divides the ε error by
+            5e-4; 3 m/s is twice a brisk walk.
         guidance: a :class:`GuidanceConfig` or a dict of its fields; ``goal_coef`` left unset
             follows the paper's single-/multi-agent presets.
         batch_size: samples per network call when planning many scenarios at once.
@@ -110,8 +124,8 @@ class CoBLPlanner(BasePlanner):
         checkpoint: str | Path | None = None,
         sampler: str = "ddim",
         steps: int = 20,
-        eta: float = 0.0,
-        clip_controls: float | None = None,
+        eta: float = 1.0,
+        clip_controls: float | None = 3.0,
         guidance: GuidanceConfig | dict | None = None,
         batch_size: int = 1024,
         device: str = "cpu",
