@@ -155,3 +155,40 @@ def test_reward_ablations_are_presets(tiny_checkpoint, name, safety, goal):
     config = planner._guidance_for(scenario()).config
     assert (planner.name, config.safety, config.goal, config.goal_coef) == (name, safety, goal, 0.1)
     assert planner.plan(scenario(), 2).planner == name
+
+
+class RecordingGuidance(Guidance):
+    """Records the controls the rewards are evaluated on and pushes by a constant."""
+
+    def __init__(self, config):
+        super().__init__(config, 0.1)
+        self.probes = []
+
+    def gradient(self, rollout, start, u, goal, obstacles):
+        self.probes.append(u.clone())
+        return torch.ones_like(u)
+
+
+@pytest.mark.parametrize("evaluate_on", ["sample", "prediction"])
+@pytest.mark.parametrize("noise_scaling", ["none", "signal", "uncertainty"])
+def test_guidance_is_evaluated_where_configured_and_scaled_by_noise_level(evaluate_on, noise_scaling):
+    process = ForwardProcess(make_schedule("cosine", 10), temporal_weights(T, 0.5, 1.0))
+    sampler = make_sampler(process, "ddim", 3, eta=0.0)
+    guidance = RecordingGuidance(GuidanceConfig(evaluate_on=evaluate_on, noise_scaling=noise_scaling, iterations=2))
+    start, goal = torch.zeros(1, 2), torch.tensor([[1.0, 0.0]])
+    generator = torch.Generator().manual_seed(0)
+    zero = lambda u, i, s: torch.zeros_like(u)
+    guided_sample(zero, process, sampler, SingleIntegrator(0.1), guidance, start, goal, None, generator)
+    # replay the first (unguided) step to know u^i and the predicted clean controls at step 1
+    g2 = torch.Generator().manual_seed(0)
+    u_N = process.v.float() * torch.randn((1, 2, T), generator=g2)
+    first = sampler.step(torch.zeros_like(u_N), 0, u_N, g2)
+    i = sampler.timesteps[1]
+    ab = float(process.schedule.alpha_bar[i])
+    scale = {"none": 1.0, "signal": ab**0.5, "uncertainty": (ab * (1 - ab)) ** 0.5}[noise_scaling]
+    expected = first.prev if evaluate_on == "sample" else first.pred_x0
+    torch.testing.assert_close(guidance.probes[0], expected)
+    # the second iteration sees the first push: scale·g on the sample, g on the clean estimate
+    step = scale if evaluate_on == "sample" else 1.0
+    torch.testing.assert_close(guidance.probes[1], expected + step)
+    assert len(guidance.probes) == 2 * (len(sampler.timesteps) - 1)
