@@ -192,3 +192,20 @@ def test_guidance_is_evaluated_where_configured_and_scaled_by_noise_level(evalua
     step = scale if evaluate_on == "sample" else 1.0
     torch.testing.assert_close(guidance.probes[1], expected + step)
     assert len(guidance.probes) == 2 * (len(sampler.timesteps) - 1)
+
+
+def test_guidance_overrides_from_the_command_line(tiny_checkpoint):
+    import argparse
+
+    from cobl.cli import _guidance_overrides, _make_planners
+
+    assert _guidance_overrides(["alpha=2.5", "gradient=direct", "mask=false", "iterations=2"]) == {
+        "alpha": 2.5, "gradient": "direct", "mask": False, "iterations": 2}
+    with pytest.raises(ValueError, match="KEY=VALUE"):
+        _guidance_overrides(["alhpa=2"])
+    with pytest.raises(ValueError, match="expected a float"):
+        _guidance_overrides(["alpha=fast"])
+    args = argparse.Namespace(checkpoint=tiny_checkpoint, sampler=None, steps=2, guidance=["gradient=direct"])
+    (dcol,) = _make_planners(["dcol"], args)
+    config = dcol._guidance_for(scenario()).config
+    assert (config.safety, config.gradient, config.goal_coef) == ("dist", "direct", 0.1)

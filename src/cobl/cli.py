@@ -64,15 +64,52 @@ def _add_planner_options(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--checkpoint", type=Path, default=None, help="checkpoint folder (default: the shipped model)")
     g.add_argument("--sampler", choices=("ddim", "ddpm"), default=None, help="reverse process (default: ddim)")
     g.add_argument("--steps", type=_positive_int, default=None, help="DDIM steps (default: the planner's)")
+    g.add_argument("--guidance", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a guidance setting (cobl.config.GuidanceConfig), e.g. --guidance gradient=direct; repeatable")
+
+
+def _guidance_overrides(items: list[str]) -> dict:
+    """``["alpha=3", "gradient=direct"]`` -> typed GuidanceConfig fields."""
+    import dataclasses
+
+    from cobl.config import GuidanceConfig
+
+    fields = {f.name: type(f.default) for f in dataclasses.fields(GuidanceConfig)}
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or key not in fields:
+            raise ValueError(f"--guidance {item!r}: expected KEY=VALUE with KEY one of {', '.join(fields)}")
+        kind = fields[key]
+        if kind is bool:
+            if value.lower() not in ("true", "false", "1", "0"):
+                raise ValueError(f"--guidance {key}: expected true or false, got {value!r}")
+            out[key] = value.lower() in ("true", "1")
+        else:
+            try:
+                out[key] = kind(value)
+            except ValueError:
+                raise ValueError(f"--guidance {key}: expected a {kind.__name__}, got {value!r}") from None
+    return out
 
 
 def _make_planners(names: list[str], args) -> list:
-    """Planner objects for ``names``; the diffusion ones get --checkpoint/--sampler/--steps."""
-    from cobl.planners.registry import make_planner
+    """Planner objects for ``names``; the diffusion ones get --checkpoint/--sampler/--steps/--guidance."""
+    from cobl.planners.registry import PLANNERS, make_planner
 
     options = {k: getattr(args, k, None) for k in ("checkpoint", "sampler", "steps")}
     options = {k: v for k, v in options.items() if v is not None}
-    return [make_planner(n, **(options if n in DIFFUSION_PLANNERS else {})) for n in names]
+    overrides = _guidance_overrides(getattr(args, "guidance", []) or [])
+    planners = []
+    for n in names:
+        if n not in DIFFUSION_PLANNERS:
+            planners.append(make_planner(n))
+            continue
+        extra = dict(options)
+        if overrides:
+            extra["guidance"] = {**PLANNERS[n][2].get("guidance", {}), **overrides}
+        planners.append(make_planner(n, **extra))
+    return planners
 
 
 def _add_data_dir(parser: argparse.ArgumentParser) -> None:
