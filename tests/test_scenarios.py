@@ -198,7 +198,7 @@ def test_round_trip_keeps_everything(tmp_path):
 
 # ---------------------------------------------------------------- suites
 def test_get_suite_single_agent_and_levels():
-    assert SUITES == ("single-agent", "ucy", "knowledge", "human", "crossing")
+    assert SUITES == ("single-agent", "ucy", "knowledge", "human", "crossing", "crossing-dev")
     (s,) = get_suite("single-agent")
     assert s.name == "single-agent"
     (init,) = get_suite("single-agent", knowledge="init")
@@ -243,4 +243,5 @@ def test_crossing_scenes_are_seeded_and_cross_the_path():
         line = s.start[:, None] + (s.goal - s.start)[:, None] * np.linspace(0, 1, 81)
         closest = np.linalg.norm(s.obstacles - line[None], axis=1).min(axis=1)
         assert closest.min() < 1.5
-    assert len(get_suite("crossing")) == 40
+    assert len(get_suite("crossing")) == 40 and len(get_suite("crossing-dev")) == 20
+    assert get_suite("crossing-dev")[0].name == "crossing/100-0"

@@ -64,6 +64,7 @@ def _add_planner_options(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--checkpoint", type=Path, default=None, help="checkpoint folder (default: the shipped model)")
     g.add_argument("--sampler", choices=("ddim", "ddpm"), default=None, help="reverse process (default: ddim)")
     g.add_argument("--steps", type=_positive_int, default=None, help="DDIM steps (default: the planner's)")
+    g.add_argument("--eta", type=float, default=None, help="DDIM stochasticity (default 1: fresh noise each step)")
     g.add_argument("--guidance", action="append", default=[], metavar="KEY=VALUE",
                    help="override a guidance setting (cobl.config.GuidanceConfig), e.g. --guidance gradient=direct; repeatable")
 
@@ -97,7 +98,7 @@ def _make_planners(names: list[str], args) -> list:
     """Planner objects for ``names``; the diffusion ones get --checkpoint/--sampler/--steps/--guidance."""
     from cobl.planners.registry import PLANNERS, make_planner
 
-    options = {k: getattr(args, k, None) for k in ("checkpoint", "sampler", "steps")}
+    options = {k: getattr(args, k, None) for k in ("checkpoint", "sampler", "steps", "eta")}
     options = {k: v for k, v in options.items() if v is not None}
     overrides = _guidance_overrides(getattr(args, "guidance", []) or [])
     planners = []

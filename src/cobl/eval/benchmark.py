@@ -41,7 +41,7 @@ from cobl.eval.report import format_knowledge_table, format_table, paper_rows, P
 from cobl.planners.registry import make_planner
 from cobl.types import Plan, Scenario
 
-DEFAULT_EPISODES: dict[str, int] = {"single-agent": 50, "ucy": 25, "knowledge": 25, "human": 1, "crossing": 10}
+DEFAULT_EPISODES: dict[str, int] = {"single-agent": 50, "ucy": 25, "knowledge": 25, "human": 1, "crossing": 10, "crossing-dev": 10}
 FALLBACK_EPISODES = 25  # suites not in DEFAULT_EPISODES (e.g. a user file)
 
 

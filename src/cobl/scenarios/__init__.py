@@ -10,6 +10,8 @@ ucy            8 goals in one UCY students003 scene, 8 pedestrians (§V-C) stude
 knowledge      the ucy scenarios under each knowledge level (Table II)    students003.txt
 human          200 real pedestrians of students003 replayed (Table I)     students003.txt
 crossing       40 random scenes, 1–4 walkers crossing the path (ours)     no
+crossing-dev   20 other random crossing scenes (seed 100): the set on     no
+               which the guidance defaults were chosen
 ============== ========================================================== ==============
 """
 
@@ -25,7 +27,7 @@ from cobl.scenarios.single_agent import single_agent_scenario
 from cobl.scenarios.ucy import ucy_scenarios
 from cobl.types import Scenario
 
-SUITES: tuple[str, ...] = ("single-agent", "ucy", "knowledge", "human", "crossing")
+SUITES: tuple[str, ...] = ("single-agent", "ucy", "knowledge", "human", "crossing", "crossing-dev")
 
 __all__ = [
     "LEVELS",
@@ -60,6 +62,8 @@ def get_suite(name: str, data_dir: str | Path | None = None, knowledge: str = "f
         scenarios = human_scenarios(data_dir)
     elif name == "crossing":
         scenarios = crossing_scenarios()
+    elif name == "crossing-dev":
+        scenarios = crossing_scenarios(20, seed=100)
     else:
         raise ValueError(f"unknown suite {name!r}; known: {', '.join(SUITES)}")
     if knowledge != "full":
