@@ -12,7 +12,8 @@ Writes ``table1.md``, ``table2.md`` (cells "ours (paper)"), ``results.json`` (``
 {NAME: <benchmark results.json>}, "wall_time_s", "quick"}``), one benchmark folder per suite
 (plans, per-suite tables), ``fig3.png`` (single-agent, one panel per planner) and ``fig4.png``
 (the UCY scene with CoBL's trajectories to all eight goals). ``quick`` runs 4 single-agent
-samples and 2 per goal, for tests.
+samples and 2 per goal, for tests. A diffusion planner whose checkpoint is not shipped is
+listed under ``not_run`` (and below the table) with the command that trains it.
 """
 
 from __future__ import annotations
@@ -66,11 +67,18 @@ def reproduce(out_dir: str | Path, data_dir=None, quick: bool = False, seed: int
     options = planner_options or {}
     cache: dict[str, object] = {}
 
+    missing: dict[str, str] = {}
+
     def planners(names):
+        """The planners of ``names`` that can be built; a diffusion planner whose checkpoint is
+        not shipped (and not given) is recorded in ``missing`` with the reason, not run."""
         for n in names:
-            if n not in cache:
-                cache[n] = make_planner(n, **options.get(n, {}))
-        return [cache[n] for n in names]
+            if n not in cache and n not in missing:
+                try:
+                    cache[n] = make_planner(n, **options.get(n, {}))
+                except FileNotFoundError as error:
+                    missing[n] = str(error)
+        return [cache[n] for n in names if n in cache]
 
     t0 = time.perf_counter()
     results, suites = {}, {}
@@ -87,9 +95,10 @@ def reproduce(out_dir: str | Path, data_dir=None, quick: bool = False, seed: int
         suites[name] = results_dict(result)
 
     multi_rows = {**multi.aggregates, **human.aggregates}
+    not_run = "".join(f"\nNot run: {n}: {reason}\n" for n, reason in missing.items())
     (out / "table1.md").write_text(
         f"# Table I (seed {seed}{', quick' if quick else ''})\n\n" + table1_markdown(single.aggregates, multi_rows)
-        + "\nCells: ours (paper). Multi-agent = the ucy suite at full knowledge; Human = the human suite.\n"
+        + "\nCells: ours (paper). Multi-agent = the ucy suite at full knowledge; Human = the human suite.\n" + not_run
     )
     (out / "table2.md").write_text(
         f"# Table II (seed {seed}{', quick' if quick else ''})\n\n"
@@ -98,6 +107,6 @@ def reproduce(out_dir: str | Path, data_dir=None, quick: bool = False, seed: int
     )
     save_figure(plot_trajectories({n: r.plans[0] for n, r in single.planners.items()}, single.scenarios[0], title="single-agent"), out / "fig3.png")
     save_figure(plot_scene(multi.scenarios, multi.planners[TABLE2_PLANNER].plans), out / "fig4.png")
-    results = {"quick": quick, "seed": seed, "hardware": hardware_string(), "wall_time_s": wall, "suites": suites}
+    results = {"quick": quick, "seed": seed, "hardware": hardware_string(), "wall_time_s": wall, "suites": suites, "not_run": missing}
     (out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
     return results

@@ -7,6 +7,7 @@ start, goal and obstacles; :class:`CoBLPlanner` batches whole benchmark suites t
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import dataclasses
 import time
@@ -26,6 +27,12 @@ from cobl.guidance import Guidance, ObstacleSet
 from cobl.planners.base import BasePlanner
 from cobl.types import Plan, Scenario
 
+
+# Below this many samples per network call, sampling runs on one CPU thread: the per-step
+# tensors are tiny, and torch's thread pool then costs more than it saves (measured on the
+# 2-core reference machine: 0.14 s per plan with one thread, several times that with two
+# threads when anything else is running).
+SINGLE_THREAD_BELOW = 32
 
 # Paper §V-B / §V-C coefficients: the single-agent scene uses CLF 0.1, the crowd 0.01 (safety
 # weighted more as obstacles multiply). A scenario with more than one obstacle gets the
@@ -95,6 +102,18 @@ def guided_sample(
         result = sampler.step(eps, k, u, generator)
         u, pred_x0 = result.prev, result.pred_x0
     return u
+
+
+@contextlib.contextmanager
+def _cpu_threads(n: int | None):
+    """Temporarily use ``n`` torch CPU threads (``None``: leave the setting alone)."""
+    previous = torch.get_num_threads()
+    if n is not None:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
 
 
 class CoBLPlanner(BasePlanner):
@@ -225,15 +244,17 @@ class CoBLPlanner(BasePlanner):
         for b, s in enumerate(scenarios):
             positions[b, : s.num_obstacles] = s.known_obstacles - starts[b][None, :, None]
         obstacles = ObstacleSet.from_arrays(positions, [s.barrier_radius for s in scenarios], scenarios[0].dt).to(self.device)
-        u = guided_sample(
-            self.model,
-            self.process,
-            self.sampler,
-            SingleIntegrator(scenarios[0].dt),
-            guidance,
-            torch.zeros((len(scenarios), 2), device=self.device),
-            torch.as_tensor(goals, dtype=torch.float32, device=self.device),
-            obstacles,
-            generator,
-        )
+        small = self.device.type == "cpu" and len(scenarios) < SINGLE_THREAD_BELOW
+        with _cpu_threads(1 if small else None):
+            u = guided_sample(
+                self.model,
+                self.process,
+                self.sampler,
+                SingleIntegrator(scenarios[0].dt),
+                guidance,
+                torch.zeros((len(scenarios), 2), device=self.device),
+                torch.as_tensor(goals, dtype=torch.float32, device=self.device),
+                obstacles,
+                generator,
+            )
         return u.double().cpu().numpy()
