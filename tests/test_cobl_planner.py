@@ -209,3 +209,12 @@ def test_guidance_overrides_from_the_command_line(tiny_checkpoint):
     (dcol,) = _make_planners(["dcol"], args)
     config = dcol._guidance_for(scenario()).config
     assert (config.safety, config.gradient, config.goal_coef) == ("dist", "direct", 0.1)
+
+
+def test_shipped_checkpoint_lookup():
+    from cobl.checkpoints import shipped
+
+    folder = shipped("cobl")
+    assert (folder / "weights.safetensors").is_file() and (folder / "config.yaml").is_file()
+    with pytest.raises(FileNotFoundError, match=r"no shipped checkpoint 'nope' \(available: .*cobl.*configs/nope.yaml"):
+        shipped("nope")

@@ -1,0 +1,147 @@
+"""Configuration as frozen dataclasses, saved next to every checkpoint (YAML or JSON).
+
+A training run is described by one :class:`TrainRunConfig`; guidance settings for planning
+live in :class:`GuidanceConfig`. Unknown keys in a config file are an error, never ignored.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    kind: str = "cobl"  # "cobl": controls [B,2,T] conditioned on the states they realise;
+    # "diffuser": the Diffuser baseline, joint [x_{t+1}; u_t] sequences [B,4,T], goal by inpainting
+    base_channels: int = 32  # channels at the finest resolution
+    channel_mults: tuple[int, ...] = (1, 2, 4)  # one U-Net level per entry; T must divide by 2^(len-1)
+    kernel_size: int = 5  # temporal convolution width
+    embed_dim: int = 64  # diffusion-step embedding width
+    groups: int = 8  # group-norm groups
+    state_condition: bool = True  # inject the state trajectory into every resolution (paper §IV-B-1)
+    goal_embedding: bool = True  # also add (x_T - x_0) to the step embedding (ours; not in the paper)
+    position_scale: float = 5.0  # m; positions are divided by it inside the network / Diffuser's sequences
+
+
+@dataclass(frozen=True)
+class DiffusionConfig:
+    n_steps: int = 100  # N, discrete diffusion steps of the trained model
+    schedule: str = "cosine"  # Nichol & Dhariwal cosine schedule
+    temporal_weighting: bool = True  # V = diag(v_t^2), v linear v_start..v_end (Eq. 19); False = CoBL^-
+    v_start: float = 0.5  # v at the first control
+    v_end: float = 1.0  # v at the last control
+    traj_loss_weight: float = 1.0  # weight of L_traj beside L_simple
+    traj_loss_snr_weighting: bool = True  # scale L_traj per sample by alpha_bar_i (keeps it bounded at high noise)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    steps: int = 20000  # optimiser steps
+    batch_size: int = 256
+    lr: float = 2e-5  # paper: 2e-5
+    betas: tuple[float, float] = (0.9, 0.999)  # paper: Adam (0.9, 0.999)
+    ema_decay: float = 0.995  # EMA of the weights used for sampling
+    ema_start: int = 1000  # steps before the EMA starts tracking
+    grad_clip: float = 1.0  # max global gradient norm (0 disables)
+    val_fraction: float = 0.05  # fraction of windows held out for the validation loss
+    val_every: int = 500  # steps between validation evaluations
+    checkpoint_every: int = 1000  # steps between atomic checkpoints
+    log_every: int = 50  # steps between progress-bar loss updates
+    seed: int = 0
+    device: str = "auto"  # "auto" = CUDA when present, else CPU
+    num_threads: int = 0  # torch CPU threads (0 = torch default)
+
+
+@dataclass(frozen=True)
+class DataSourceConfig:
+    source: str = "eth_ucy"  # "eth_ucy" or "synthetic"
+    holdout: tuple[str, ...] = ("students003.txt",)  # evaluation scenes never used in training
+    stride: int = 5  # columns (0.1 s each) between window starts
+    rotate: bool = True  # random rotation augmentation of every batch
+    dt: float = 0.1  # s
+    interpolation: str = "cubic"  # resampling of the 2.5 Hz annotations: "cubic" spline or "linear"
+    horizon: int = 80  # controls per window (8 s)
+    synthetic_windows: int = 20000  # windows generated when source == "synthetic"
+
+
+@dataclass(frozen=True)
+class TrainRunConfig:
+    data: DataSourceConfig = field(default_factory=DataSourceConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+
+@dataclass(frozen=True)
+class GuidanceConfig:
+    """Reward guidance of the reverse diffusion (Algorithm 1). Defaults: the paper's rewards and
+    coefficients; the fields the paper leaves open were chosen on a held-out family of random
+    crossing scenes (``crossing_scenarios(seed=100)``, never on the benchmark scenes); see the
+    README's *Guidance defaults*."""
+
+    safety: str = "cbf"  # "cbf" | "dcbf" | "dist" | "none"
+    goal: str = "clf"  # "clf" | "dclf" | "none"
+    safety_coef: float = 0.3  # paper: 0.3 (CBF and distance)
+    goal_coef: float = 0.1  # paper: 0.1 single-agent, 0.01 multi-agent (the planner applies the preset)
+    alpha: float = 3.0  # 1/s, class-K gain of the CBF, alpha(h) = alpha·h (paper: unspecified)
+    clf_alpha: float = 0.1  # 1/s, rate λ of the CLF, and gamma of the discrete CLF (paper: unspecified)
+    dcbf_alpha: float = 0.5  # discrete CBF gain, must lie in (0, 1] so that alpha(h) < h
+    obstacles: str = "nearest"  # "nearest" (paper) | "all" | "k-nearest"
+    k_nearest: int = 3  # used when obstacles == "k-nearest"
+    gradient: str = "dynamics"  # "dynamics": autograd through the rollout | "direct": the paper's L_g h
+    iterations: int = 3  # guidance updates per denoising step
+    noise_scaling: str = "uncertainty"  # g on u^i scaled by √ᾱ_i·√(1−ᾱ_i) | "signal": √ᾱ_i | "none": 1 (paper)
+    evaluate_on: str = "prediction"  # rewards on the predicted clean controls | "sample": the noisy u^i (paper)
+    mask: bool = True  # zero the gradient where W_k >= 0 (Algorithm 1 line 9)
+
+
+def _from_dict(cls, data: dict[str, Any], where: str):
+    if not isinstance(data, dict):
+        raise ValueError(f"{where}: expected a mapping, got {type(data).__name__}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = set(data) - set(fields)
+    if unknown:
+        raise ValueError(f"{where}: unknown keys {sorted(unknown)}; known: {sorted(fields)}")
+    kwargs = {}
+    for name, value in data.items():
+        f = fields[name]
+        default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
+        if dataclasses.is_dataclass(default):
+            kwargs[name] = _from_dict(type(default), value, f"{where}.{name}")
+        elif isinstance(default, tuple):
+            kwargs[name] = tuple(value)
+        else:
+            kwargs[name] = value
+    return cls(**kwargs)
+
+
+def config_from_dict(cls, data: dict[str, Any]):
+    """Build the frozen dataclass ``cls`` from nested plain data, rejecting unknown keys."""
+    return _from_dict(cls, data, cls.__name__)
+
+
+def config_to_dict(config) -> dict[str, Any]:
+    """Nested plain data (tuples as lists) for JSON/YAML."""
+    return json.loads(json.dumps(dataclasses.asdict(config)))
+
+
+def load_config(path: str | Path, cls=TrainRunConfig):
+    """Read a YAML or JSON file into ``cls``."""
+    text = Path(path).read_text()
+    data = yaml.safe_load(text) if str(path).endswith((".yaml", ".yml")) else json.loads(text)
+    return config_from_dict(cls, data or {})
+
+
+def save_config(config, path: str | Path) -> None:
+    path = Path(path)
+    data = config_to_dict(config)
+    if str(path).endswith((".yaml", ".yml")):
+        path.write_text(yaml.safe_dump(data, sort_keys=False))
+    else:
+        path.write_text(json.dumps(data, indent=2) + "\n")

@@ -1,0 +1,1 @@
+"""Diffusion over control sequences: schedules, V-weighted forward process, samplers, training."""

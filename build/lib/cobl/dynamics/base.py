@@ -1,0 +1,27 @@
+"""The dynamics protocol every robot model implements."""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import torch
+
+
+class Dynamics(Protocol):
+    """Discrete-time control-affine dynamics x_{t+1} = f_d(x_t, u_t).
+
+    ``state_dim`` is n, ``control_dim`` is m. Tensors are batched ``[B, n]`` for a state and
+    ``[B, m, T]`` for a control sequence; everything is differentiable in torch.
+    """
+
+    dt: float
+    state_dim: int
+    control_dim: int
+
+    def rollout(self, x0: torch.Tensor, controls: torch.Tensor) -> torch.Tensor:
+        """Integrate ``controls [B, m, T]`` from ``x0 [B, n]``; returns ``[B, n, T+1]`` states."""
+        ...
+
+    def position(self, states: torch.Tensor) -> torch.Tensor:
+        """The planar position ``[B, 2, T+1]`` m of ``states [B, n, T+1]``."""
+        ...

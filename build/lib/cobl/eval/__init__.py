@@ -1,0 +1,1 @@
+"""Evaluation: per-episode metrics and their aggregation (paper §V-A)."""

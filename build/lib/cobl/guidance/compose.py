@@ -1,0 +1,167 @@
+"""Algorithm 1, lines 7–11: evaluate the rewards, mask where they already hold, sum the gradients.
+
+``g = Σ_k coef_k Σ_t mask_{k,t} · ∇_u W_k,t`` with ``mask_{k,t} = [W_k,t < 0]`` (the condition
+already holds where ``W ≥ 0``, so it is not pushed further). Safety rewards are evaluated per
+obstacle and per time step, against the nearest present obstacle (the paper), the ``k`` nearest,
+or all present ones; absent obstacles (NaN in the scenario) never contribute.
+
+Gradients: ``"direct"`` uses the paper's closed forms (the dependence of ``W_t`` on ``u_t`` only,
+:mod:`cobl.guidance.cbf`, :mod:`cobl.guidance.clf`); ``"dynamics"`` differentiates the masked sum
+``Σ_k coef_k Σ_t mask·W_k,t`` through the rollout with autograd (every earlier control moves
+``x_t`` too). Masks and obstacle selection are taken at the current controls in both modes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from cobl.config import GuidanceConfig
+from cobl.guidance.cbf import cbf_reward, dcbf_reward
+from cobl.guidance.clf import clf_reward, dclf_reward
+from cobl.guidance.distance import distance_reward
+
+FAR = 1.0e4  # m, where absent obstacles are parked (their rewards are masked out anyway)
+
+SAFETY = ("cbf", "dcbf", "dist", "none")
+GOAL = ("clf", "dclf", "none")
+SELECTION = ("nearest", "all", "k-nearest")
+
+
+@dataclass(frozen=True)
+class ObstacleSet:
+    """Per-sample obstacles for a batch.
+
+    Attributes:
+        positions: ``[B, Q, 2, T+1]`` m, absent entries replaced by ``FAR``.
+        velocities: ``[B, Q, 2, T]`` m/s forward differences, 0 where undefined.
+        present: ``[B, Q, T+1]`` bool.
+        radius: ``[B]`` m barrier radius r.
+    """
+
+    positions: torch.Tensor
+    velocities: torch.Tensor
+    present: torch.Tensor
+    radius: torch.Tensor
+
+    def to(self, device) -> "ObstacleSet":
+        return ObstacleSet(*(t.to(device) for t in (self.positions, self.velocities, self.present, self.radius)))
+
+    @classmethod
+    def from_arrays(cls, positions: np.ndarray, radius, dt: float, dtype=torch.float32) -> "ObstacleSet":
+        """From ``positions [B, Q, 2, T+1]`` m with NaN where absent and ``radius`` scalar or ``[B]``."""
+        p = np.asarray(positions, dtype=np.float64)
+        if p.ndim != 4 or p.shape[2] != 2:
+            raise ValueError(f"obstacle positions must have shape [B, Q, 2, T+1], got {p.shape}")
+        present = np.all(np.isfinite(p), axis=2)
+        vel = np.diff(p, axis=-1) / dt
+        vel = np.where(np.isfinite(vel), vel, 0.0)
+        filled = np.where(present[:, :, None, :], p, FAR)
+        r = np.broadcast_to(np.asarray(radius, dtype=np.float64), (p.shape[0],))
+        return cls(
+            torch.as_tensor(filled, dtype=dtype),
+            torch.as_tensor(vel, dtype=dtype),
+            torch.as_tensor(present),
+            torch.as_tensor(r.copy(), dtype=dtype),
+        )
+
+
+class Guidance:
+    """The reward-gradient step of Algorithm 1 for one :class:`~cobl.config.GuidanceConfig`."""
+
+    def __init__(self, config: GuidanceConfig, dt: float) -> None:
+        for name, value, allowed in (
+            ("safety", config.safety, SAFETY),
+            ("goal", config.goal, GOAL),
+            ("obstacles", config.obstacles, SELECTION),
+            ("gradient", config.gradient, ("direct", "dynamics")),
+            ("noise_scaling", config.noise_scaling, ("signal", "uncertainty", "none")),
+            ("evaluate_on", config.evaluate_on, ("sample", "prediction")),
+        ):
+            if value not in allowed:
+                raise ValueError(f"guidance.{name} must be one of {allowed}, got {value!r}")
+        if config.obstacles == "k-nearest" and config.k_nearest < 1:
+            raise ValueError(f"guidance.k_nearest must be >= 1, got {config.k_nearest}")
+        self.config = config
+        self.dt = dt
+
+    @property
+    def active(self) -> bool:
+        return self.config.safety != "none" or self.config.goal != "none"
+
+    # ------------------------------------------------------------------ rewards
+    def safety_terms(self, x, u, obstacles: ObstacleSet):
+        """Values ``[B, Q, T]``, direct gradients ``[B, Q, 2, T]`` and the selection
+        ``[B, Q, T]`` (float 0/1) of the configured safety reward."""
+        c = self.config
+        xq, uq = obstacles.positions, obstacles.velocities
+        if c.safety == "cbf":
+            value, grad = cbf_reward(x, u, xq, uq, obstacles.radius, c.alpha)
+        elif c.safety == "dcbf":
+            value, grad = dcbf_reward(x, u, xq, uq, obstacles.radius, c.dcbf_alpha, self.dt)
+        else:
+            value, grad = distance_reward(x, u, xq, uq, obstacles.radius)
+        present = obstacles.present[..., :-1]
+        if c.safety == "dcbf":
+            present = present & obstacles.present[..., 1:]
+        return value, grad, self._select(x, obstacles, present)
+
+    def _select(self, x, obstacles: ObstacleSet, present: torch.Tensor) -> torch.Tensor:
+        c = self.config
+        if c.obstacles == "all":
+            return present.to(x.dtype)
+        k = 1 if c.obstacles == "nearest" else min(c.k_nearest, present.shape[1])
+        dist = (x[:, None, :, :-1] - obstacles.positions[..., :-1]).pow(2).sum(dim=2)  # [B, Q, T]
+        dist = torch.where(present, dist, torch.full_like(dist, float("inf")))
+        ranks = dist.argsort(dim=1).argsort(dim=1)
+        return ((ranks < k) & present).to(x.dtype)
+
+    def goal_terms(self, x, u, goal):
+        c = self.config
+        if c.goal == "clf":
+            return clf_reward(x, u, goal, c.clf_alpha)
+        return dclf_reward(x, u, goal, c.clf_alpha, self.dt)
+
+    # ------------------------------------------------------------------ gradient
+    def gradient(self, rollout, start: torch.Tensor, u: torch.Tensor, goal: torch.Tensor, obstacles: ObstacleSet | None) -> torch.Tensor:
+        """``g [B, 2, T]`` m/s for controls ``u [B, 2, T]`` (Algorithm 1 lines 6–9).
+
+        ``rollout(start [B, 2], u) -> x [B, 2, T+1]``; ``goal [B, 2]`` m.
+        """
+        c = self.config
+        use_safety = c.safety != "none" and obstacles is not None and obstacles.positions.shape[1] > 0
+        use_goal = c.goal != "none"
+        if c.gradient == "dynamics":
+            return self._autograd(rollout, start, u, goal, obstacles, use_safety, use_goal)
+        x = rollout(start, u)
+        g = torch.zeros_like(u)
+        if use_safety:
+            value, grad, select = self.safety_terms(x, u, obstacles)
+            weight = select * (value < 0).to(u.dtype) if c.mask else select
+            g = g + c.safety_coef * (weight[:, :, None] * grad).sum(dim=1)
+        if use_goal:
+            value, grad = self.goal_terms(x, u, goal)
+            weight = (value < 0).to(u.dtype) if c.mask else torch.ones_like(value)
+            g = g + c.goal_coef * weight[:, None] * grad
+        return g
+
+    def _autograd(self, rollout, start, u, goal, obstacles, use_safety: bool, use_goal: bool) -> torch.Tensor:
+        c = self.config
+        with torch.enable_grad():
+            u = u.detach().requires_grad_(True)
+            x = rollout(start, u)
+            total = u.new_zeros(())
+            if use_safety:
+                value, _, select = self.safety_terms(x, u, obstacles)
+                weight = select * (value.detach() < 0).to(u.dtype) if c.mask else select
+                total = total + c.safety_coef * (weight * value).sum()
+            if use_goal:
+                value, _ = self.goal_terms(x, u, goal)
+                weight = (value.detach() < 0).to(u.dtype) if c.mask else torch.ones_like(value)
+                total = total + c.goal_coef * (weight * value).sum()
+            if not total.requires_grad:
+                return torch.zeros_like(u)
+            (g,) = torch.autograd.grad(total, u)
+        return g

@@ -1,0 +1,167 @@
+"""Temporal 1-D U-Net in the style of Diffuser (Janner et al. 2022), with state conditioning.
+
+The network maps a noisy sequence ``[B, C, T]`` and the diffusion step ``i [B]`` to a
+prediction of the noise ``[B, C, T]``. For CoBL (paper §IV-B-1) the sequence is the control
+sequence (``C = 2``) and a state trajectory ``[B, 2, T+1]`` is encoded into per-control features
+``[x_t, x_{t+1}]`` (4 channels at the T control steps), average-pooled alongside the U-Net's
+features and injected into **every** residual block at every resolution. Optionally the goal
+displacement ``x_T − x_0`` is embedded and added to the step embedding (our addition: the pinned
+last state is otherwise only one column of the condition).
+
+Positions are divided by ``position_scale`` (m) before they enter the network so that the
+condition is of unit order, like the controls.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+
+def sinusoidal_embedding(steps: torch.Tensor, dim: int) -> torch.Tensor:
+    """``steps [B]`` (diffusion step index) -> ``[B, dim]`` sin/cos features (Vaswani et al.)."""
+    half = dim // 2
+    freqs = torch.exp(-math.log(10000.0) * torch.arange(half, device=steps.device, dtype=torch.float32) / max(half - 1, 1))
+    angles = steps.float()[:, None] * freqs[None, :]
+    return torch.cat([angles.sin(), angles.cos()], dim=-1)
+
+
+class ConvBlock(nn.Sequential):
+    """Conv1d -> GroupNorm -> Mish, length preserving."""
+
+    def __init__(self, c_in: int, c_out: int, kernel_size: int, groups: int) -> None:
+        super().__init__(
+            nn.Conv1d(c_in, c_out, kernel_size, padding=kernel_size // 2),
+            nn.GroupNorm(groups, c_out),
+            nn.Mish(),
+        )
+
+
+class ResidualBlock(nn.Module):
+    """Two conv blocks; the step embedding and the pooled state condition are added after the
+    first. ``x [B, c_in, L]``, ``emb [B, E]``, ``cond [B, S, L]`` -> ``[B, c_out, L]``."""
+
+    def __init__(self, c_in: int, c_out: int, embed_dim: int, cond_channels: int, kernel_size: int, groups: int) -> None:
+        super().__init__()
+        self.block1 = ConvBlock(c_in, c_out, kernel_size, groups)
+        self.block2 = ConvBlock(c_out, c_out, kernel_size, groups)
+        self.embed = nn.Sequential(nn.Mish(), nn.Linear(embed_dim, c_out))
+        self.cond = nn.Conv1d(cond_channels, c_out, 1) if cond_channels else None
+        self.skip = nn.Conv1d(c_in, c_out, 1) if c_in != c_out else nn.Identity()
+
+    def forward(self, x: torch.Tensor, emb: torch.Tensor, cond: torch.Tensor | None) -> torch.Tensor:
+        h = self.block1(x) + self.embed(emb)[:, :, None]
+        if self.cond is not None:
+            h = h + self.cond(cond)
+        return self.block2(h) + self.skip(x)
+
+
+class TemporalUnet(nn.Module):
+    """U-Net over time with ``len(channel_mults)`` resolutions (T, T/2, T/4, …).
+
+    Args:
+        channels: C, channels of the denoised sequence (2 for controls, 4 for Diffuser's [x, u]).
+        base_channels, channel_mults: widths per resolution.
+        kernel_size, embed_dim, groups: conv width, step-embedding width, group-norm groups.
+        state_condition: encode a state trajectory ``[B, 2, T+1]`` and inject it at every level.
+        goal_embedding: add an embedding of the state condition's ``x_T − x_0`` to the step embedding.
+        position_scale: m, positions are divided by it before entering the network.
+    """
+
+    def __init__(
+        self,
+        channels: int = 2,
+        base_channels: int = 32,
+        channel_mults: tuple[int, ...] = (1, 2, 4),
+        kernel_size: int = 5,
+        embed_dim: int = 64,
+        groups: int = 8,
+        state_condition: bool = True,
+        goal_embedding: bool = True,
+        position_scale: float = 5.0,
+    ) -> None:
+        super().__init__()
+        if goal_embedding and not state_condition:
+            raise ValueError("goal_embedding needs state_condition")
+        self.channels = channels
+        self.levels = len(channel_mults)
+        self.state_condition = state_condition
+        self.position_scale = position_scale
+        cond_ch = 4 if state_condition else 0
+        self.step_mlp = nn.Sequential(nn.Linear(embed_dim, 2 * embed_dim), nn.Mish(), nn.Linear(2 * embed_dim, embed_dim))
+        self.goal_mlp = (
+            nn.Sequential(nn.Linear(2, embed_dim), nn.Mish(), nn.Linear(embed_dim, embed_dim)) if goal_embedding else None
+        )
+        self.embed_dim = embed_dim
+        widths = [base_channels * m for m in channel_mults]
+        self.inp = ConvBlock(channels, widths[0], kernel_size, groups)
+        self.down = nn.ModuleList()
+        c_prev = widths[0]
+        for level, width in enumerate(widths):
+            self.down.append(
+                nn.ModuleList(
+                    [
+                        ResidualBlock(c_prev, width, embed_dim, cond_ch, kernel_size, groups),
+                        ResidualBlock(width, width, embed_dim, cond_ch, kernel_size, groups),
+                        nn.Conv1d(width, width, 3, stride=2, padding=1) if level < self.levels - 1 else nn.Identity(),
+                    ]
+                )
+            )
+            c_prev = width
+        self.mid = nn.ModuleList(
+            [ResidualBlock(c_prev, c_prev, embed_dim, cond_ch, kernel_size, groups) for _ in range(2)]
+        )
+        self.up = nn.ModuleList()
+        for level in reversed(range(self.levels - 1)):
+            width = widths[level]
+            self.up.append(
+                nn.ModuleList(
+                    [
+                        nn.ConvTranspose1d(c_prev, c_prev, 4, stride=2, padding=1),
+                        ResidualBlock(c_prev + widths[level], width, embed_dim, cond_ch, kernel_size, groups),
+                        ResidualBlock(width, width, embed_dim, cond_ch, kernel_size, groups),
+                    ]
+                )
+            )
+            c_prev = width
+        self.out = nn.Conv1d(c_prev, channels, 1)
+
+    def encode_states(self, states: torch.Tensor) -> list[torch.Tensor]:
+        """``states [B, 2, T+1]`` m -> per-level features ``[B, 4, T / 2^level]``."""
+        scaled = states / self.position_scale
+        feats = torch.cat([scaled[:, :, :-1], scaled[:, :, 1:]], dim=1)  # [B, 4, T]
+        pyramid = [feats]
+        for _ in range(self.levels - 1):
+            pyramid.append(nn.functional.avg_pool1d(pyramid[-1], 2))
+        return pyramid
+
+    def forward(self, x: torch.Tensor, steps: torch.Tensor, states: torch.Tensor | None = None) -> torch.Tensor:
+        """``x [B, C, T]``, ``steps [B]`` int, ``states [B, 2, T+1]`` m (when conditioned)."""
+        T = x.shape[-1]
+        if T % (2 ** (self.levels - 1)):
+            raise ValueError(f"sequence length {T} must be divisible by {2 ** (self.levels - 1)}")
+        if self.state_condition:
+            if states is None or states.shape != (x.shape[0], 2, T + 1):
+                got = None if states is None else tuple(states.shape)
+                raise ValueError(f"states must have shape [{x.shape[0]}, 2, {T + 1}], got {got}")
+            cond = self.encode_states(states)
+        else:
+            cond = [None] * self.levels
+        emb = self.step_mlp(sinusoidal_embedding(steps, self.embed_dim))
+        if self.goal_mlp is not None:
+            emb = emb + self.goal_mlp((states[:, :, -1] - states[:, :, 0]) / self.position_scale)
+        h = self.inp(x)
+        skips = []
+        for level, (res1, res2, down) in enumerate(self.down):
+            h = res2(res1(h, emb, cond[level]), emb, cond[level])
+            skips.append(h)
+            h = down(h)
+        for block in self.mid:
+            h = block(h, emb, cond[-1])
+        for i, (upsample, res1, res2) in enumerate(self.up):
+            level = self.levels - 2 - i
+            h = torch.cat([upsample(h), skips[level]], dim=1)
+            h = res2(res1(h, emb, cond[level]), emb, cond[level])
+        return self.out(h)

@@ -1,0 +1,41 @@
+"""Planner registry: name -> (module, class, preset options). An explicit dict; modules import
+on first use. The CoBL reward ablations of paper §V-A are presets of one class."""
+
+from __future__ import annotations
+
+import importlib
+
+_COBL = ("cobl.planners.cobl", "CoBLPlanner")
+
+PLANNERS: dict[str, tuple[str, str, dict]] = {
+    "straight": ("cobl.planners.straight", "StraightLinePlanner", {}),
+    "cbf-qp": ("cobl.planners.cbf_qp", "CBFQPPlanner", {}),
+    "vo": ("cobl.planners.velocity_obstacle", "VelocityObstaclePlanner", {}),
+    "human": ("cobl.planners.human", "HumanReplayPlanner", {}),
+    # CoBL-Diffusion: continuous-time CBF + CLF rewards
+    "cobl": (*_COBL, {}),
+    # CoB: CBF reward only
+    "cob": (*_COBL, {"guidance": {"safety": "cbf", "goal": "none"}}),
+    # dCoBL: discrete-time CBF + discrete-time CLF
+    "dcobl": (*_COBL, {"guidance": {"safety": "dcbf", "goal": "dclf"}}),
+    # DCoL: distance reward + CLF
+    "dcol": (*_COBL, {"guidance": {"safety": "dist", "goal": "clf"}}),
+    # CoBL⁻: CoBL sampled from a model trained without the temporal covariance weighting V
+    "cobl-minus": (*_COBL, {"shipped_checkpoint": "cobl-minus"}),
+    # Diffuser (joint states and controls, goal by inpainting) filtered by the CBF-QP
+    "diffuser": ("cobl.planners.diffuser", "DiffuserPlanner", {}),
+}
+
+# Planners built on a diffusion checkpoint (they take checkpoint / sampler / steps options).
+DIFFUSION_PLANNERS: tuple[str, ...] = tuple(n for n, (m, c, _) in PLANNERS.items() if (m, c) == _COBL) + ("diffuser",)
+
+
+def make_planner(name: str, **options):
+    """Instantiate the planner registered as ``name``; ``options`` override its preset."""
+    if name not in PLANNERS:
+        raise ValueError(f"unknown planner {name!r}; known: {', '.join(sorted(PLANNERS))}")
+    module, cls, preset = PLANNERS[name]
+    kwargs = {**preset, **options}
+    if name in DIFFUSION_PLANNERS:
+        kwargs.setdefault("name", name)
+    return getattr(importlib.import_module(module), cls)(**kwargs)

@@ -1,0 +1,135 @@
+"""Core value types shared by every layer.
+
+Shape conventions (used throughout the package):
+  controls  ``[n, 2, T]``    m/s   single-integrator velocities u_0 … u_{T-1}
+  states    ``[n, 2, T+1]``  m     positions x_0 … x_T, x_{t+1} = x_t + dt·u_t
+  obstacles ``[Q, 2, T+1]``  m     obstacle centre positions over the horizon; NaN where an
+                                   obstacle is absent (it entered late or left early)
+Arrays are NumPy ``float64`` at this level; the diffusion code works on torch tensors and
+converts at the planner boundary.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+DT = 0.1  # s, control period used throughout the paper
+HORIZON = 80  # steps, 8 s plans
+
+
+def _as_points(value, name: str, length: int | None = None) -> np.ndarray:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.shape != (2,):
+        raise ValueError(f"{name} must be a 2-vector [x, y], got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
+    return arr
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One planning problem.
+
+    Attributes:
+        name: human-readable identifier (``single-agent``, ``ucy/goal3`` …).
+        start: ``[2]`` m robot start position.
+        goal: ``[2]`` m robot goal position.
+        obstacles: ``[Q, 2, T+1]`` m true obstacle trajectories (used by the metrics).
+        known_obstacles: ``[Q, 2, T+1]`` m the trajectories the planner may use; equal to
+            ``obstacles`` under full knowledge, extrapolated under partial knowledge.
+        dt: s control period.
+        horizon: T, number of control steps.
+        barrier_radius: m radius r in the barrier h = ‖x − x_q‖² − r² used by planners.
+        collision_radius: m centre distance below which an episode counts as a collision.
+        reference_states: optional ``[2, T+1]`` m a recorded trajectory (the ``human`` rows).
+    """
+
+    name: str
+    start: np.ndarray
+    goal: np.ndarray
+    obstacles: np.ndarray
+    known_obstacles: np.ndarray | None = None
+    dt: float = DT
+    horizon: int = HORIZON
+    barrier_radius: float = 1.0
+    collision_radius: float = 1.0
+    reference_states: np.ndarray | None = None
+    metadata: dict = field(default_factory=dict, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "start", _as_points(self.start, "start"))
+        object.__setattr__(self, "goal", _as_points(self.goal, "goal"))
+        if not (isinstance(self.dt, (int, float)) and np.isfinite(self.dt) and self.dt > 0):
+            raise ValueError(f"dt must be a positive number of seconds, got {self.dt!r}")
+        if not (isinstance(self.horizon, (int, np.integer)) and self.horizon > 0):
+            raise ValueError(f"horizon must be a positive integer, got {self.horizon!r}")
+        for radius in ("barrier_radius", "collision_radius"):
+            value = getattr(self, radius)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{radius} must be positive, got {value!r}")
+        obstacles = np.asarray(self.obstacles, dtype=np.float64)
+        if obstacles.size == 0:
+            obstacles = np.zeros((0, 2, self.horizon + 1))
+        expected = (2, self.horizon + 1)
+        if obstacles.ndim != 3 or obstacles.shape[1:] != expected:
+            raise ValueError(
+                f"obstacles must have shape [Q, 2, {self.horizon + 1}], got {obstacles.shape}"
+            )
+        object.__setattr__(self, "obstacles", obstacles)
+        known = obstacles if self.known_obstacles is None else np.asarray(self.known_obstacles, dtype=np.float64)
+        if known.shape != obstacles.shape:
+            raise ValueError(
+                f"known_obstacles must match obstacles' shape {obstacles.shape}, got {known.shape}"
+            )
+        object.__setattr__(self, "known_obstacles", known)
+        if self.reference_states is not None:
+            ref = np.asarray(self.reference_states, dtype=np.float64)
+            if ref.shape != expected:
+                raise ValueError(f"reference_states must have shape {list(expected)}, got {ref.shape}")
+            object.__setattr__(self, "reference_states", ref)
+
+    @property
+    def num_obstacles(self) -> int:
+        return int(self.obstacles.shape[0])
+
+    @property
+    def known_obstacle_velocities(self) -> np.ndarray:
+        """``[Q, 2, T]`` m/s finite-difference velocities of the known obstacle trajectories."""
+        return np.diff(self.known_obstacles, axis=-1) / self.dt
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The output of a planner for one scenario.
+
+    Attributes:
+        planner: registry name of the planner that made it.
+        controls: ``[n, 2, T]`` m/s.
+        states: ``[n, 2, T+1]`` m, the integration of ``controls`` from the scenario's start.
+        plan_time_s: ``[n]`` s wall time attributed to each sample (batch time / n for
+            batched planners).
+    """
+
+    planner: str
+    controls: np.ndarray
+    states: np.ndarray
+    plan_time_s: np.ndarray
+
+    def __post_init__(self) -> None:
+        controls = np.asarray(self.controls, dtype=np.float64)
+        states = np.asarray(self.states, dtype=np.float64)
+        if controls.ndim != 3 or controls.shape[1] != 2:
+            raise ValueError(f"controls must have shape [n, 2, T], got {controls.shape}")
+        n, _, T = controls.shape
+        if states.shape != (n, 2, T + 1):
+            raise ValueError(f"states must have shape [{n}, 2, {T + 1}], got {states.shape}")
+        times = np.broadcast_to(np.asarray(self.plan_time_s, dtype=np.float64), (n,)).copy()
+        object.__setattr__(self, "controls", controls)
+        object.__setattr__(self, "states", states)
+        object.__setattr__(self, "plan_time_s", times)
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.controls.shape[0])

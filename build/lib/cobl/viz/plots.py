@@ -1,0 +1,188 @@
+"""Trajectory figures in the style of the paper's Fig. 3 and Fig. 4.
+
+Figures are built with :class:`matplotlib.figure.Figure` and the Agg canvas directly, so no
+pyplot state or GUI backend is involved and nothing needs closing; save them with
+:func:`save_figure` (or ``fig.savefig``). Colours: robot samples blue, colliding samples red,
+pedestrians / obstacles purple, start a red dot, goals blue markers.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle
+
+from cobl.eval.metrics import centre_distances
+from cobl.types import Plan, Scenario
+
+ROBOT = "tab:blue"
+COLLIDED = "tab:red"
+PEDESTRIAN = "tab:purple"
+GOAL = "tab:blue"
+START = "tab:red"
+
+
+def _new_figure(width: float, height: float) -> Figure:
+    fig = Figure(figsize=(width, height), dpi=100)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def save_figure(fig: Figure, path: str | Path, dpi: int = 120) -> Path:
+    """Write ``fig`` to ``path`` (PNG by the suffix); returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi, bbox_inches="tight")
+    return path
+
+
+def _as_named_plans(plans) -> list[tuple[str, Plan]]:
+    if isinstance(plans, Plan):
+        return [(plans.planner, plans)]
+    if isinstance(plans, Mapping):
+        return [(str(k), v) for k, v in plans.items()]
+    return [(p.planner, p) for p in plans]
+
+
+def _collided(states: np.ndarray, obstacles: np.ndarray, radius: float) -> np.ndarray:
+    """``[n]`` bool: the sample comes within ``radius`` of a present obstacle."""
+    if obstacles.shape[0] == 0:
+        return np.zeros(states.shape[0], dtype=bool)
+    return centre_distances(states, obstacles).reshape(states.shape[0], -1).min(axis=1) < radius
+
+
+def _draw_obstacles(ax, obstacles: np.ndarray, radius: float | None, label: str = "pedestrian") -> None:
+    for q, trajectory in enumerate(obstacles):
+        present = np.flatnonzero(np.all(np.isfinite(trajectory), axis=0))
+        if present.size == 0:
+            continue
+        ax.plot(trajectory[0], trajectory[1], color=PEDESTRIAN, lw=2.0, alpha=0.5, zorder=2,
+                label=label if q == 0 else None)
+        first = trajectory[:, present[0]]
+        if radius is not None:
+            ax.add_patch(Circle(first, radius, fill=False, color=PEDESTRIAN, lw=1.0, alpha=0.8, zorder=2))
+        ax.plot(*first, "o", color=PEDESTRIAN, ms=3, zorder=2)
+        last = trajectory[:, present[-1]]
+        if present.size > 1:  # an arrowhead at the end shows the direction of motion
+            before = trajectory[:, present[-2]]
+            ax.annotate("", last, before, arrowprops={"arrowstyle": "-|>", "color": PEDESTRIAN, "lw": 1.0}, zorder=2)
+
+
+def _draw_samples(ax, states: np.ndarray, collided: np.ndarray, max_samples: int) -> None:
+    order = np.argsort(collided, kind="stable")[::-1]  # colliding first, so they stay in view
+    shown = order[:max_samples] if max_samples else order
+    for i in shown[::-1]:
+        ax.plot(states[i, 0], states[i, 1], color=COLLIDED if collided[i] else ROBOT, lw=1.2, alpha=0.7, zorder=3)
+
+
+def plot_trajectories(
+    plans,
+    scenario_or_obstacles: Scenario | np.ndarray,
+    *,
+    collision_radius: float | None = None,
+    start: Sequence[float] | None = None,
+    goal: Sequence[float] | None = None,
+    max_samples: int = 100,
+    panel_size: float = 3.6,
+    title: str | None = None,
+) -> Figure:
+    """Fig. 3: one panel per planner with its robot trajectories on one scenario.
+
+    Args:
+        plans: a :class:`Plan`, a list of them, or ``{title: Plan}``.
+        scenario_or_obstacles: the :class:`Scenario` (its true obstacles, radius, start and
+            goal are used) or an obstacle array ``[Q, 2, T+1]`` m.
+        collision_radius: m, overrides the scenario's (needed to mark collisions when only
+            obstacles are given; without it nothing is marked red).
+        start, goal: ``[2]`` m markers, override the scenario's.
+        max_samples: at most this many samples drawn per panel (colliding ones first).
+    """
+    if isinstance(scenario_or_obstacles, Scenario):
+        scenario = scenario_or_obstacles
+        obstacles = scenario.obstacles
+        radius = scenario.collision_radius if collision_radius is None else collision_radius
+        start = scenario.start if start is None else start
+        goal = scenario.goal if goal is None else goal
+    else:
+        obstacles = np.asarray(scenario_or_obstacles, dtype=np.float64)
+        radius = collision_radius
+    named = _as_named_plans(plans)
+    if not named:
+        raise ValueError("plot_trajectories needs at least one plan")
+    cols = min(3, len(named))
+    rows = -(-len(named) // cols)
+    fig = _new_figure(panel_size * cols, panel_size * rows)
+    axes = fig.subplots(rows, cols, squeeze=False)
+    for ax in axes.flat[len(named):]:
+        ax.set_visible(False)
+    for ax, (name, plan) in zip(axes.flat, named):
+        collided = _collided(plan.states, obstacles, radius) if radius is not None else np.zeros(plan.n_samples, bool)
+        _draw_obstacles(ax, obstacles, radius, label="obstacle")
+        _draw_samples(ax, plan.states, collided, max_samples)
+        if start is not None:
+            ax.plot(*np.asarray(start), "o", color=START, ms=6, zorder=5)
+        if goal is not None:
+            ax.plot(*np.asarray(goal), "*", color=GOAL, ms=10, zorder=5)
+        rate = 100.0 * collided.mean() if plan.n_samples else 0.0
+        ax.set_title(f"{name} (n={plan.n_samples}, {rate:.0f}% collide)", fontsize=9)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(True, lw=0.3, alpha=0.5)
+        ax.set_xlabel("x [m]", fontsize=8)
+        ax.set_ylabel("y [m]", fontsize=8)
+        ax.tick_params(labelsize=7)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def plot_scene(
+    scenarios: Sequence[Scenario],
+    plans: Sequence[Plan] | None = None,
+    *,
+    title: str | None = None,
+    max_samples: int = 25,
+    size: float = 6.0,
+) -> Figure:
+    """Fig. 4: the pedestrians' trajectories (purple, circles of the collision radius at their
+    initial positions), the robot start (red dot), every scenario's goal (blue dots, labelled
+    by index) and, optionally, robot trajectories (``plans[i]`` for ``scenarios[i]``;
+    colliding samples red). Obstacles are drawn from ``scenarios[0]`` (the ucy goals share
+    them)."""
+    if not scenarios:
+        raise ValueError("plot_scene needs at least one scenario")
+    if plans is not None and len(plans) != len(scenarios):
+        raise ValueError(f"got {len(plans)} plans for {len(scenarios)} scenarios")
+    fig = _new_figure(size, size)
+    ax = fig.add_subplot(1, 1, 1)
+    first = scenarios[0]
+    _draw_obstacles(ax, first.obstacles, first.collision_radius)
+    collided_total = 0
+    samples_total = 0
+    if plans is not None:
+        for scenario, plan in zip(scenarios, plans):
+            collided = _collided(plan.states, scenario.obstacles, scenario.collision_radius)
+            collided_total += int(collided.sum())
+            samples_total += plan.n_samples
+            _draw_samples(ax, plan.states, collided, max_samples)
+    for k, scenario in enumerate(scenarios):
+        ax.plot(*scenario.goal, "o", color=GOAL, ms=7, zorder=5)
+        ax.annotate(str(scenario.metadata.get("goal_index", k)), scenario.goal, textcoords="offset points",
+                    xytext=(4, 4), fontsize=8, color=GOAL)
+    ax.plot(*first.start, "o", color=START, ms=8, zorder=6)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, lw=0.3, alpha=0.5)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    label = title or first.name.split("/")[0]
+    if plans is not None:
+        planner = plans[0].planner if plans else ""
+        rate = 100.0 * collided_total / max(samples_total, 1)
+        label = f"{label}: {planner} (n={samples_total}, {rate:.1f}% collide)"
+    ax.set_title(label, fontsize=10)
+    fig.tight_layout()
+    return fig
