@@ -1,0 +1,44 @@
+# The Diffuser baseline (Janner et al. 2022; src/cobl/checkpoints/diffuser/): joint
+# [x_{t+1}; u_t] sequences, goal by inpainting, no state condition; trained with
+#   cobl train --config configs/diffuser.yaml --data-dir $COBL_DATA_DIR --out runs/diffuser
+# Sized for a 2-core CPU (about an hour); see README "Shipped checkpoint".
+data:
+  source: eth_ucy
+  holdout: [students003.txt]   # the `ucy` evaluation scene is never trained on
+  stride: 5                    # 0.5 s between window starts
+  rotate: true
+  dt: 0.1
+  interpolation: cubic         # spline through the 2.5 Hz annotations (continuous velocity)
+  horizon: 80
+model:
+  kind: diffuser
+  base_channels: 32
+  channel_mults: [1, 2, 4]     # 80 -> 40 -> 20 steps
+  kernel_size: 5
+  embed_dim: 64
+  groups: 8
+  state_condition: false        # Diffuser has no state condition
+  goal_embedding: false
+diffusion:
+  n_steps: 100
+  schedule: cosine
+  temporal_weighting: false    # Diffuser: plain DDPM noise
+  v_start: 0.5
+  v_end: 1.0
+  traj_loss_weight: 0.0        # Diffuser: L_simple only
+  traj_loss_snr_weighting: true
+train:
+  steps: 6000                  # CPU budget: trained beside the CoBL run; compare with CoBL at 6000 steps
+  batch_size: 128
+  lr: 0.0002                   # 10x the paper's 2e-5: a CPU budget of 10k steps instead of the paper's long GPU run
+  betas: [0.9, 0.999]
+  ema_decay: 0.995
+  ema_start: 500
+  grad_clip: 1.0
+  val_fraction: 0.05
+  val_every: 500
+  checkpoint_every: 500
+  log_every: 50
+  seed: 0
+  device: auto
+  num_threads: 1
