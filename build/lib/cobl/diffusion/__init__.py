@@ -1,1 +1,0 @@
-"""Diffusion over control sequences: schedules, V-weighted forward process, samplers, training."""

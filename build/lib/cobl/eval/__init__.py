@@ -1,1 +1,0 @@
-"""Evaluation: per-episode metrics and their aggregation (paper §V-A)."""
