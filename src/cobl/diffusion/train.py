@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from cobl.config import TrainRunConfig
+from cobl.config import TrainRunConfig, config_from_dict
 from cobl.data.cache import cached_windows
 from cobl.data.paths import KNOWN_FILES, resolve_data_dir
 from cobl.data.synthetic import synthetic_states
@@ -171,8 +171,6 @@ class Trainer:
 
     def resume(self) -> None:
         """Continue from ``out_dir``; the data/model/diffusion config must match the saved one."""
-        from cobl.config import config_from_dict
-
         meta = read_meta(self.out_dir)
         saved = config_from_dict(TrainRunConfig, meta["config"])
         diff = config_differences(self.config, saved)

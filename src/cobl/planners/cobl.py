@@ -24,7 +24,7 @@ from cobl.diffusion.forward import ForwardProcess
 from cobl.diffusion.samplers import make_sampler
 from cobl.dynamics import SingleIntegrator
 from cobl.guidance import Guidance, ObstacleSet
-from cobl.planners.base import BasePlanner
+from cobl.planners.base import BasePlanner, rollout_np
 from cobl.types import Plan, Scenario
 
 
@@ -228,9 +228,7 @@ class CoBLPlanner(BasePlanner):
                 controls[j] = out[owners == j]
         plans = []
         for j, s in enumerate(scenarios):
-            states = s.start[None, :, None] + np.concatenate(
-                [np.zeros((n_samples, 2, 1)), np.cumsum(controls[j] * s.dt, axis=-1)], axis=-1
-            )
+            states = rollout_np(s.start, controls[j], s.dt)
             plans.append(Plan(self.name, controls[j], states, np.full(n_samples, times[j] / n_samples)))
         return plans
 

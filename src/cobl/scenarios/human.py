@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from cobl.data.eth_ucy import SceneTracks, load_scene
+from cobl.data.windows import make_windows
 from cobl.data.paths import require_file, resolve_data_dir
 from cobl.types import DT, HORIZON, Scenario
 
@@ -44,22 +45,12 @@ STRIDE = 5  # columns between candidate window starts
 
 def candidate_windows(scene: SceneTracks, horizon: int = HORIZON, stride: int = STRIDE) -> dict[int, list[tuple[int, int]]]:
     """``{ped_id: [(row, column), ...]}`` of the windows of rule 1 (module docstring)."""
-    if stride < 1:
-        raise ValueError(f"stride must be >= 1, got {stride}")
-    present = scene.present  # [P, F]
+    windows = make_windows(scene, horizon=horizon, stride=stride)
+    displacement = np.linalg.norm(windows.states[:, :, -1], axis=1)  # windows start at the origin
+    keep = (MIN_DISPLACEMENT <= displacement) & (displacement <= MAX_DISPLACEMENT)
     out: dict[int, list[tuple[int, int]]] = {}
-    for row in range(scene.num_rows):
-        columns = np.flatnonzero(present[row])
-        if columns.size < horizon + 1:
-            continue
-        first = -(-int(columns[0]) // stride) * stride  # first multiple of stride in the track
-        for column in range(first, int(columns[-1]) - horizon + 1, stride):
-            if not present[row, column : column + horizon + 1].all():
-                continue
-            xy = scene.positions[row]
-            displacement = float(np.linalg.norm(xy[:, column + horizon] - xy[:, column]))
-            if MIN_DISPLACEMENT <= displacement <= MAX_DISPLACEMENT:
-                out.setdefault(int(scene.ped_ids[row]), []).append((row, column))
+    for row, column in zip(windows.row[keep], windows.start_col[keep]):
+        out.setdefault(int(scene.ped_ids[row]), []).append((int(row), int(column)))
     return dict(sorted(out.items()))
 
 
