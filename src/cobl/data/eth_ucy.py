@@ -14,6 +14,8 @@ pedestrians line up on one grid.
 
 from __future__ import annotations
 
+from cobl.errors import CoblError
+
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,7 +38,7 @@ INTERPOLATION = ("cubic", "linear")
 _GRID_TOL = 1e-6
 
 
-class DataFormatError(ValueError):
+class DataFormatError(CoblError, ValueError):
     """A malformed line in an ETH/UCY file; the message starts with ``file:line:``."""
 
     def __init__(self, path: str | Path, line: int, message: str) -> None:

@@ -12,6 +12,8 @@ error, never a silent fall-through to the next source):
 
 from __future__ import annotations
 
+from cobl.errors import CoblError
+
 import os
 from pathlib import Path
 
@@ -35,7 +37,7 @@ _HOW_TO = (
 )
 
 
-class DataNotFoundError(FileNotFoundError):
+class DataNotFoundError(CoblError, FileNotFoundError):
     """The ETH/UCY folder or one of its files is missing; the message says how to fix it."""
 
 

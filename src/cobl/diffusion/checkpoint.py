@@ -15,6 +15,8 @@ so an interrupted save leaves the previous checkpoint usable.
 
 from __future__ import annotations
 
+from cobl.errors import CoblError
+
 import json
 import os
 import tempfile
@@ -33,7 +35,7 @@ FORMAT = 1
 META, WEIGHTS, STATE = "checkpoint.json", "weights.safetensors", "trainer_state.pt"
 
 
-class CheckpointError(ValueError):
+class CheckpointError(CoblError, ValueError):
     """A checkpoint folder is missing, malformed, or does not match the expected config."""
 
 

@@ -26,6 +26,8 @@ trajectories; partial knowledge is applied afterwards (:mod:`cobl.scenarios.know
 
 from __future__ import annotations
 
+from cobl.errors import CoblError
+
 import json
 import math
 from pathlib import Path
@@ -39,7 +41,7 @@ REQUIRED_KEYS = ("start", "goal", "obstacles")
 DEFAULTS = {"dt": DT, "horizon": HORIZON, "barrier_radius": 1.0, "collision_radius": 1.0}
 
 
-class ScenarioFormatError(ValueError):
+class ScenarioFormatError(CoblError, ValueError):
     """An invalid scenario file; ``field`` names the offending entry."""
 
     def __init__(self, field: str, message: str, path: str | Path | None = None) -> None:

@@ -44,6 +44,8 @@ training windows, which also start at the origin. Metrics are translation invari
 
 from __future__ import annotations
 
+from cobl.errors import CoblError
+
 import argparse
 import json
 from dataclasses import dataclass
@@ -79,7 +81,7 @@ MIN_START_CLEARANCE = 1.5  # m
 MIN_GOAL_CLEARANCE = 1.0  # m
 
 
-class DataChecksumError(ValueError):
+class DataChecksumError(CoblError, ValueError):
     """The data file is not the one the committed scene was chosen on."""
 
 
