@@ -92,13 +92,15 @@ class GuidanceConfig:
     alpha: float = 3.0  # 1/s, class-K gain of the CBF, alpha(h) = alpha·h (paper: unspecified)
     clf_alpha: float = 0.1  # 1/s, rate λ of the CLF, and gamma of the discrete CLF (paper: unspecified)
     dcbf_alpha: float = 0.5  # discrete CBF gain, must lie in (0, 1] so that alpha(h) < h
-    obstacles: str = "nearest"  # "nearest" (paper) | "all" | "k-nearest"
-    k_nearest: int = 3  # used when obstacles == "k-nearest"
+    obstacles: str = "nearest"  # "nearest" (paper) | "all" | "k-nearest" | "worst-k": the k most violating, weighted k:…:1 (authors' code)
+    k_nearest: int = 3  # k of "k-nearest" and "worst-k"
     gradient: str = "dynamics"  # "dynamics": autograd through the rollout | "direct": the paper's L_g h
     iterations: int = 3  # guidance updates per denoising step
     noise_scaling: str = "uncertainty"  # g on u^i scaled by √ᾱ_i·√(1−ᾱ_i) | "signal": √ᾱ_i | "none": 1 (paper)
     evaluate_on: str = "prediction"  # rewards on the predicted clean controls | "sample": the noisy u^i (paper)
     mask: bool = True  # zero the gradient where W_k >= 0 (Algorithm 1 line 9)
+    normalize: str = "none"  # "per-step": each reward's gradient rescaled at every time step to the norm of the controls it is evaluated on (authors' code) | "none"
+    final_guidance: bool = False  # also guide the output of the last denoising step, so the returned plan is the guided one (authors' code)
 
 
 def _from_dict(cls, data: dict[str, Any], where: str):

@@ -30,8 +30,12 @@ class DDPMSampler:
         self.clip_x0 = clip_x0
         self.timesteps = list(range(process.schedule.n_steps - 1, -1, -1))
 
-    def step(self, eps: torch.Tensor, k: int, sample: torch.Tensor, generator: torch.Generator | None = None) -> StepResult:
-        """``k``: position in :attr:`timesteps`; ``eps``, ``sample``: ``[B, C, L]``."""
+    def step(
+        self, eps: torch.Tensor, k: int, sample: torch.Tensor, generator: torch.Generator | None = None,
+        noise: torch.Tensor | None = None,
+    ) -> StepResult:
+        """``k``: position in :attr:`timesteps`; ``eps``, ``sample``: ``[B, C, L]``; ``noise``:
+        the standard normal draw ``[B, C, L]`` of this step (default: drawn from ``generator``)."""
         i = self.timesteps[k]
         s = self.process.schedule
         idx = torch.full((sample.shape[0],), i, dtype=torch.long, device=sample.device)
@@ -41,7 +45,8 @@ class DDPMSampler:
         mean = float(s.posterior_coef_x0[i]) * x0 + float(s.posterior_coef_xt[i]) * sample
         if i == 0:
             return StepResult(mean, x0)
-        noise = torch.randn(sample.shape, generator=generator, dtype=sample.dtype).to(sample.device)
+        if noise is None:
+            noise = torch.randn(sample.shape, generator=generator, dtype=sample.dtype).to(sample.device)
         std = float(s.posterior_variance[i]) ** 0.5
         return StepResult(mean + std * self.process.weights(sample) * noise, x0)
 
@@ -60,7 +65,11 @@ class DDIMSampler:
         spaced = torch.linspace(N - 1, 0, n_steps).round().long().tolist()
         self.timesteps = list(dict.fromkeys(spaced))
 
-    def step(self, eps: torch.Tensor, k: int, sample: torch.Tensor, generator: torch.Generator | None = None) -> StepResult:
+    def step(
+        self, eps: torch.Tensor, k: int, sample: torch.Tensor, generator: torch.Generator | None = None,
+        noise: torch.Tensor | None = None,
+    ) -> StepResult:
+        """As :meth:`DDPMSampler.step`."""
         i = self.timesteps[k]
         ab = self.process.schedule.alpha_bar
         ab_i = float(ab[i])
@@ -74,7 +83,8 @@ class DDIMSampler:
         v = self.process.weights(sample)
         prev = ab_prev**0.5 * x0 + max(1 - ab_prev - sigma**2, 0.0) ** 0.5 * v * eps
         if sigma > 0:
-            noise = torch.randn(sample.shape, generator=generator, dtype=sample.dtype).to(sample.device)
+            if noise is None:
+                noise = torch.randn(sample.shape, generator=generator, dtype=sample.dtype).to(sample.device)
             prev = prev + sigma * v * noise
         return StepResult(prev, x0)
 

@@ -27,7 +27,9 @@ FAR = 1.0e4  # m, where absent obstacles are parked (their rewards are masked ou
 
 SAFETY = ("cbf", "dcbf", "dist", "none")
 GOAL = ("clf", "dclf", "none")
-SELECTION = ("nearest", "all", "k-nearest")
+SELECTION = ("nearest", "all", "k-nearest", "worst-k")
+NORMALIZE = ("none", "per-step")
+NORM_EPS = 1e-8  # m/s, guards the per-step normalisation against zero gradients
 
 
 @dataclass(frozen=True)
@@ -79,10 +81,11 @@ class Guidance:
             ("gradient", config.gradient, ("direct", "dynamics")),
             ("noise_scaling", config.noise_scaling, ("signal", "uncertainty", "none")),
             ("evaluate_on", config.evaluate_on, ("sample", "prediction")),
+            ("normalize", config.normalize, NORMALIZE),
         ):
             if value not in allowed:
                 raise ValueError(f"guidance.{name} must be one of {allowed}, got {value!r}")
-        if config.obstacles == "k-nearest" and config.k_nearest < 1:
+        if config.obstacles in ("k-nearest", "worst-k") and config.k_nearest < 1:
             raise ValueError(f"guidance.k_nearest must be >= 1, got {config.k_nearest}")
         self.config = config
         self.dt = dt
@@ -106,13 +109,19 @@ class Guidance:
         present = obstacles.present[..., :-1]
         if c.safety == "dcbf":
             present = present & obstacles.present[..., 1:]
-        return value, grad, self._select(x, obstacles, present)
+        return value, grad, self._select(x, obstacles, present, value)
 
-    def _select(self, x, obstacles: ObstacleSet, present: torch.Tensor) -> torch.Tensor:
+    def _select(self, x, obstacles: ObstacleSet, present: torch.Tensor, value: torch.Tensor) -> torch.Tensor:
+        """Per-obstacle weights ``[B, Q, T]``: 0/1 for "all", "nearest", "k-nearest"; for
+        "worst-k" the k lowest (most violated) values at each step get k, k−1, …, 1."""
         c = self.config
         if c.obstacles == "all":
             return present.to(x.dtype)
         k = 1 if c.obstacles == "nearest" else min(c.k_nearest, present.shape[1])
+        if c.obstacles == "worst-k":
+            v = torch.where(present, value.detach(), torch.full_like(value, float("inf")))
+            ranks = v.argsort(dim=1).argsort(dim=1)
+            return torch.where((ranks < k) & present, (k - ranks).to(x.dtype), torch.zeros_like(v))
         dist = (x[:, None, :, :-1] - obstacles.positions[..., :-1]).pow(2).sum(dim=2)  # [B, Q, T]
         dist = torch.where(present, dist, torch.full_like(dist, float("inf")))
         ranks = dist.argsort(dim=1).argsort(dim=1)
@@ -134,34 +143,54 @@ class Guidance:
         use_safety = c.safety != "none" and obstacles is not None and obstacles.positions.shape[1] > 0
         use_goal = c.goal != "none"
         if c.gradient == "dynamics":
-            return self._autograd(rollout, start, u, goal, obstacles, use_safety, use_goal)
-        x = rollout(start, u)
+            terms = self._autograd(rollout, start, u, goal, obstacles, use_safety, use_goal)
+        else:
+            terms = self._direct(rollout, start, u, goal, obstacles, use_safety, use_goal)
         g = torch.zeros_like(u)
+        for coef, term in terms:
+            if c.normalize == "per-step":
+                # the authors' rescaling: at every step the push has the norm of the controls
+                term = term * u.norm(dim=1, keepdim=True) / (term.norm(dim=1, keepdim=True) + NORM_EPS)
+            g = g + coef * term
+        return g
+
+    def _direct(self, rollout, start, u, goal, obstacles, use_safety: bool, use_goal: bool) -> list:
+        """``[(coef, ∇ [B, 2, T])]`` per reward from the closed-form direct gradients."""
+        c = self.config
+        x = rollout(start, u)
+        terms = []
         if use_safety:
             value, grad, select = self.safety_terms(x, u, obstacles)
             weight = select * (value < 0).to(u.dtype) if c.mask else select
-            g = g + c.safety_coef * (weight[:, :, None] * grad).sum(dim=1)
+            terms.append((c.safety_coef, (weight[:, :, None] * grad).sum(dim=1)))
         if use_goal:
             value, grad = self.goal_terms(x, u, goal)
             weight = (value < 0).to(u.dtype) if c.mask else torch.ones_like(value)
-            g = g + c.goal_coef * weight[:, None] * grad
-        return g
+            terms.append((c.goal_coef, weight[:, None] * grad))
+        return terms
 
-    def _autograd(self, rollout, start, u, goal, obstacles, use_safety: bool, use_goal: bool) -> torch.Tensor:
+    def _autograd(self, rollout, start, u, goal, obstacles, use_safety: bool, use_goal: bool) -> list:
+        """``[(coef, ∇ [B, 2, T])]`` per reward, differentiated through the rollout; one
+        backward pass for the weighted sum unless the rewards are normalised separately."""
         c = self.config
         with torch.enable_grad():
             u = u.detach().requires_grad_(True)
             x = rollout(start, u)
-            total = u.new_zeros(())
+            sums = []
             if use_safety:
                 value, _, select = self.safety_terms(x, u, obstacles)
                 weight = select * (value.detach() < 0).to(u.dtype) if c.mask else select
-                total = total + c.safety_coef * (weight * value).sum()
+                sums.append((c.safety_coef, (weight * value).sum()))
             if use_goal:
                 value, _ = self.goal_terms(x, u, goal)
                 weight = (value.detach() < 0).to(u.dtype) if c.mask else torch.ones_like(value)
-                total = total + c.goal_coef * (weight * value).sum()
-            if not total.requires_grad:
-                return torch.zeros_like(u)
-            (g,) = torch.autograd.grad(total, u)
-        return g
+                sums.append((c.goal_coef, (weight * value).sum()))
+            if c.normalize == "none" and sums:
+                sums = [(1.0, sum(coef * s for coef, s in sums))]
+            terms = []
+            for n, (coef, s) in enumerate(sums):
+                if not s.requires_grad:
+                    continue
+                (g,) = torch.autograd.grad(s, u, retain_graph=n + 1 < len(sums))
+                terms.append((coef, g))
+        return terms

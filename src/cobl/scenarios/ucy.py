@@ -169,7 +169,7 @@ def _clearance(points: np.ndarray, obstacles: np.ndarray) -> np.ndarray:
     return np.sqrt(np.sum(diff * diff, axis=2)).min(axis=(1, 2))
 
 
-def _choose_in_window(
+def choose_in_window(
     scene: SceneTracks, column: int, centre: np.ndarray, lo: np.ndarray, hi: np.ndarray, horizon: int
 ) -> dict | None:
     """Apply rules 3–5 to the window starting at ``column``; None if it is not a candidate."""
@@ -233,7 +233,7 @@ def select_ucy_scene(data_dir: str | Path | None = None) -> UCYSceneChoice:
 
     best = None
     for column in range(0, scene.num_columns - horizon, WINDOW_STRIDE):
-        choice = _choose_in_window(scene, column, centre, lo, hi, horizon)
+        choice = choose_in_window(scene, column, centre, lo, hi, horizon)
         if choice is None:
             continue
         if choice["start_clearance"] < MIN_START_CLEARANCE or min(choice["goal_clearances"]) < MIN_GOAL_CLEARANCE:
