@@ -53,7 +53,8 @@ def test_algorithm1_pins_start_and_goal_per_sample(sampler_name):
     goal = torch.tensor([[3.0, 0.0], [-1.0, 5.0]])
     obstacles = ObstacleSet.from_arrays(np.full((2, 1, 2, T + 1), 0.5), 0.3, 0.1)
     spy = Spy()
-    u = guided_sample(spy, process, sampler, SingleIntegrator(0.1), Guidance(GuidanceConfig(), 0.1), start, goal, obstacles, torch.Generator().manual_seed(0))
+    u = guided_sample(spy, process, sampler, SingleIntegrator(0.1), Guidance(GuidanceConfig(), 0.1), start, goal, obstacles,
+                      torch.randn((2, len(sampler.timesteps) + 1, 2, T), generator=torch.Generator().manual_seed(0)))
     assert u.shape == (2, 2, T)
     assert len(spy.conditions) == len(sampler.timesteps)
     # the first denoising step is conditioned on the straight line x^N
@@ -77,6 +78,20 @@ def test_plans_are_dynamically_consistent_and_seeded(tiny_checkpoint):
     again = planner.plan(sc, n_samples=4, seed=3)
     np.testing.assert_array_equal(plan.controls, again.controls)
     assert not np.array_equal(plan.controls[0], plan.controls[1])
+
+
+def test_samples_depend_only_on_seed_scenario_and_index(tiny_checkpoint):
+    """Issue 7: sample j of a scenario is the same alone, with more samples, or in a suite."""
+    planner = CoBLPlanner(tiny_checkpoint, steps=5, clip_controls=3.0)
+    a, b = scenario(name="a"), scenario(goal=(1.0, 1.0), name="b")
+    four = planner.plan(a, n_samples=4, seed=3).controls
+    eight = planner.plan(a, n_samples=8, seed=3).controls
+    np.testing.assert_allclose(eight[:4], four, atol=1e-5)
+    in_suite = planner.plan_many([b, a], n_samples=4, seed=3)[1].controls
+    np.testing.assert_allclose(in_suite, four, atol=1e-5)
+    planner.batch_size = 3  # chunking changes nothing either
+    np.testing.assert_allclose(planner.plan_many([b, a], n_samples=4, seed=3)[1].controls, four, atol=1e-5)
+    assert not np.allclose(planner.plan(a, n_samples=4, seed=4).controls, four, atol=1e-3)
 
 
 def test_plan_many_keeps_each_scenario_apart(tiny_checkpoint):
@@ -176,22 +191,38 @@ def test_guidance_is_evaluated_where_configured_and_scaled_by_noise_level(evalua
     sampler = make_sampler(process, "ddim", 3, eta=0.0)
     guidance = RecordingGuidance(GuidanceConfig(evaluate_on=evaluate_on, noise_scaling=noise_scaling, iterations=2))
     start, goal = torch.zeros(1, 2), torch.tensor([[1.0, 0.0]])
-    generator = torch.Generator().manual_seed(0)
+    noise = torch.randn((1, len(sampler.timesteps) + 1, 2, T), generator=torch.Generator().manual_seed(0))
     zero = lambda u, i, s: torch.zeros_like(u)
-    guided_sample(zero, process, sampler, SingleIntegrator(0.1), guidance, start, goal, None, generator)
+    guided_sample(zero, process, sampler, SingleIntegrator(0.1), guidance, start, goal, None, noise)
     # replay the first (unguided) step to know u^i and the predicted clean controls at step 1
-    g2 = torch.Generator().manual_seed(0)
-    u_N = process.v.float() * torch.randn((1, 2, T), generator=g2)
-    first = sampler.step(torch.zeros_like(u_N), 0, u_N, g2)
+    u_N = process.v.float() * noise[:, 0]
+    first = sampler.step(torch.zeros_like(u_N), 0, u_N, noise=noise[:, 1])
     i = sampler.timesteps[1]
     ab = float(process.schedule.alpha_bar[i])
     scale = {"none": 1.0, "signal": ab**0.5, "uncertainty": (ab * (1 - ab)) ** 0.5}[noise_scaling]
     expected = first.prev if evaluate_on == "sample" else first.pred_x0
     torch.testing.assert_close(guidance.probes[0], expected)
-    # the second iteration sees the first push: scale·g on the sample, g on the clean estimate
-    step = scale if evaluate_on == "sample" else 1.0
+    # the second iteration sees the first push: scale·g on the sample, which moves the clean
+    # estimate by scale·g/√ᾱ_i (u^i = √ᾱ_i·u^0 + noise)
+    step = scale if evaluate_on == "sample" else scale / ab**0.5
     torch.testing.assert_close(guidance.probes[1], expected + step)
     assert len(guidance.probes) == 2 * (len(sampler.timesteps) - 1)
+
+
+def test_final_guidance_pushes_the_returned_plan():
+    process = ForwardProcess(make_schedule("cosine", 10), temporal_weights(T, 0.5, 1.0))
+    sampler = make_sampler(process, "ddim", 3, eta=0.0)
+    start, goal = torch.zeros(1, 2), torch.tensor([[1.0, 0.0]])
+    noise = torch.randn((1, len(sampler.timesteps) + 1, 2, T), generator=torch.Generator().manual_seed(0))
+    zero = lambda u, i, s: torch.zeros_like(u)
+    plain = RecordingGuidance(GuidanceConfig(noise_scaling="none", iterations=1))
+    final = RecordingGuidance(GuidanceConfig(noise_scaling="none", iterations=1, final_guidance=True))
+    u_plain = guided_sample(zero, process, sampler, SingleIntegrator(0.1), plain, start, goal, None, noise)
+    u_final = guided_sample(zero, process, sampler, SingleIntegrator(0.1), final, start, goal, None, noise)
+    assert len(final.probes) == len(plain.probes) + 1
+    torch.testing.assert_close(final.probes[-1], u_plain)  # the last push is evaluated on the plan itself
+    # RecordingGuidance pushes g = 1 everywhere; after the last step u is clean, so it moves by g/√ᾱ_0
+    torch.testing.assert_close(u_final, u_plain + 1.0 / float(process.schedule.alpha_bar[0]) ** 0.5)
 
 
 def test_guidance_overrides_from_the_command_line(tiny_checkpoint):

@@ -40,7 +40,8 @@ def test_inpainted_sampling_pins_the_goal():
     process = build_process(DIFFUSER)
     sampler = make_sampler(process, "ddim", 4)
     goal = torch.tensor([[3.0, 1.0], [-2.0, 0.5]])
-    out = inpainted_sample(lambda x, i: torch.zeros_like(x), sampler, goal, 5.0, torch.Generator().manual_seed(0))
+    noise = torch.randn((2, len(sampler.timesteps) + 1, 4, process.v.shape[0]), generator=torch.Generator().manual_seed(0))
+    out = inpainted_sample(lambda x, i: torch.zeros_like(x), sampler, goal, 5.0, noise)
     torch.testing.assert_close(out[:, :2, -1], goal / 5.0)
 
 

@@ -21,6 +21,7 @@ from cobl.checkpoints import shipped
 from cobl.config import GuidanceConfig
 from cobl.diffusion.checkpoint import load_checkpoint
 from cobl.diffusion.forward import ForwardProcess
+from cobl.diffusion.noise import sample_noise
 from cobl.diffusion.samplers import make_sampler
 from cobl.dynamics import SingleIntegrator
 from cobl.guidance import Guidance, ObstacleSet
@@ -41,6 +42,30 @@ SINGLE_AGENT_GOAL_COEF = 0.1
 MULTI_AGENT_GOAL_COEF = 0.01
 
 
+def _guide(guidance: Guidance, process: ForwardProcess, dynamics, i: int, u, probe, start, goal, obstacles, final: bool = False):
+    """Algorithm 1 lines 6–11 at diffusion step ``i``: ``iterations`` reward-gradient pushes on
+    ``u [B, 2, T]``; the rewards are evaluated on ``probe`` (``u`` itself, or the predicted
+    clean controls), which moves as the clean controls do. ``final``: ``u`` is the finished
+    plan (after the last step), pushed as the clean controls were at step ``i``.
+    Returns the pushed ``u``."""
+    c = guidance.config
+    # u^i = √ᾱ_i·u^0 + noise: a push p on u^i moves the clean controls by p/√ᾱ_i.
+    # noise_scaling: "none" pushes g (the paper), "signal" √ᾱ_i·g, "uncertainty" √ᾱ_i·√(1−ᾱ_i)·g.
+    ab = float(process.schedule.alpha_bar[i])
+    scale = {"signal": ab**0.5, "uncertainty": (ab * (1 - ab)) ** 0.5, "none": 1.0}[c.noise_scaling]
+    clean_push = scale / ab**0.5
+    if final:
+        scale, probe = clean_push, u
+    probe_shift = scale if c.evaluate_on == "sample" or final else clean_push
+    for _ in range(c.iterations):
+        # 6.–9. x^i from x_s and the probe; rewards; gradient masked where W_k >= 0
+        g = guidance.gradient(dynamics.rollout, start, probe, goal, obstacles)
+        # 11. û^i = u^i + g (scaled)
+        u = u + scale * g
+        probe = probe + probe_shift * g
+    return u
+
+
 @torch.no_grad()
 def guided_sample(
     model,
@@ -51,7 +76,7 @@ def guided_sample(
     start: torch.Tensor,
     goal: torch.Tensor,
     obstacles: ObstacleSet | None,
-    generator: torch.Generator,
+    noise: torch.Tensor,
     initial_states: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Algorithm 1 for a batch. Returns controls ``[B, 2, T]`` m/s.
@@ -60,14 +85,17 @@ def guided_sample(
         start, goal: ``[B, 2]`` m (the planner's frame; the model was trained on windows that
             start at the origin).
         obstacles: per-sample obstacles (``None`` or ``guidance=None``: unguided).
+        noise: ``[B, K + 1, 2, T]`` standard normal draws, K = ``len(sampler.timesteps)``: row
+            0 is u^N, row k + 1 the noise of step k (see :mod:`cobl.diffusion.noise`).
         initial_states: ``[B, 2, T+1]`` m prior trajectory x^N; default the straight line.
     """
     B, T = start.shape[0], process.v.shape[0]
     dtype = start.dtype
     v = process.weights(start.new_zeros(1))
+    guided = guidance is not None and guidance.active
     # 1. observe start x_s and goal x_g (arguments)
     # 2. u^N ~ N(0, V)
-    u = v * torch.randn((B, 2, T), generator=generator, dtype=dtype).to(start.device)
+    u = v * noise[:, 0].to(dtype=dtype, device=start.device)
     # 3. x^N: a prior trajectory, else the straight line from x_s to x_g
     if initial_states is None:
         s = torch.linspace(0.0, 1.0, T + 1, dtype=dtype, device=start.device)
@@ -76,31 +104,20 @@ def guided_sample(
     pred_x0 = u
     for k, i in enumerate(sampler.timesteps):
         if k > 0:
-            u_hat = u
-            if guidance is not None and guidance.active:
-                c = guidance.config
-                # u^i = √ᾱ_i·u^0 + noise: a push of g on the clean controls is √ᾱ_i·g on u^i
-                # (noise_scaling "signal"); the paper adds g unscaled ("none").
-                ab = float(process.schedule.alpha_bar[i])
-                scale = {"signal": ab**0.5, "uncertainty": (ab * (1 - ab)) ** 0.5, "none": 1.0}[c.noise_scaling]
-                # the paper evaluates the rewards on the noisy u^i ("sample"); "prediction"
-                # evaluates them on the previous step's predicted clean controls instead
-                probe = u_hat if c.evaluate_on == "sample" else pred_x0
-                for _ in range(c.iterations):
-                    # 6.–9. x^i from x_s, u^i; rewards; gradient masked where W_k >= 0
-                    g = guidance.gradient(dynamics.rollout, start, probe, goal, obstacles)
-                    # 11. û^i = u^i + g
-                    u_hat = u_hat + scale * g
-                    probe = probe + (scale * g if c.evaluate_on == "sample" else g)
+            if guided:
+                probe = u if guidance.config.evaluate_on == "sample" else pred_x0
+                u = _guide(guidance, process, dynamics, i, u, probe, start, goal, obstacles)
             # 12. x̂^i from x_s, û^i;  14. pin x̂_0, x̂_T to x_s, x_g
-            x_hat = dynamics.rollout(start, u_hat)
+            x_hat = dynamics.rollout(start, u)
             x_hat = torch.cat([start[:, :, None], x_hat[:, :, 1:-1], goal[:, :, None]], dim=-1)
-            u = u_hat
         # 4./16. u^{i-1} ~ N(μ_θ(û^i, x̂^i), V Σ^i)
         steps = torch.full((B,), i, dtype=torch.long, device=start.device)
         eps = model(u, steps, x_hat)
-        result = sampler.step(eps, k, u, generator)
+        result = sampler.step(eps, k, u, noise=noise[:, k + 1].to(dtype=dtype, device=start.device))
         u, pred_x0 = result.prev, result.pred_x0
+    if guided and guidance.config.final_guidance:
+        # the authors guide the output of the last step too, so the returned plan is the guided one
+        u = _guide(guidance, process, dynamics, sampler.timesteps[-1], u, u, start, goal, obstacles, final=True)
     return u
 
 
@@ -208,7 +225,6 @@ class CoBLPlanner(BasePlanner):
             raise ValueError(f"n_samples must be >= 1, got {n_samples}")
         for s in scenarios:
             self._check(s)
-        generator = torch.Generator().manual_seed(seed)
         controls: list[np.ndarray | None] = [None] * len(scenarios)
         times = np.zeros(len(scenarios))
         groups: dict[GuidanceConfig, list[int]] = {}
@@ -217,13 +233,14 @@ class CoBLPlanner(BasePlanner):
         for config, members in groups.items():
             guidance = Guidance(config, scenarios[members[0]].dt)
             owners = np.repeat(np.asarray(members), n_samples)
+            index = np.tile(np.arange(n_samples), len(members))
             out = np.zeros((len(owners), 2, scenarios[members[0]].horizon))
             for lo in range(0, len(owners), self.batch_size):
-                chunk = owners[lo : lo + self.batch_size]
+                chunk = slice(lo, lo + self.batch_size)
                 t0 = time.perf_counter()
-                out[lo : lo + len(chunk)] = self._sample([scenarios[j] for j in chunk], guidance, generator)
+                out[chunk] = self._sample([scenarios[j] for j in owners[chunk]], index[chunk], guidance, seed)
                 elapsed = time.perf_counter() - t0
-                np.add.at(times, chunk, elapsed / len(chunk))
+                np.add.at(times, owners[chunk], elapsed / len(owners[chunk]))
             for j in members:
                 controls[j] = out[owners == j]
         plans = []
@@ -232,8 +249,9 @@ class CoBLPlanner(BasePlanner):
             plans.append(Plan(self.name, controls[j], states, np.full(n_samples, times[j] / n_samples)))
         return plans
 
-    def _sample(self, scenarios: list[Scenario], guidance: Guidance, generator: torch.Generator) -> np.ndarray:
-        """One batch; every sample in the frame of its own start (start at the origin)."""
+    def _sample(self, scenarios: list[Scenario], indices: np.ndarray, guidance: Guidance, seed: int) -> np.ndarray:
+        """One batch; sample b is number ``indices[b]`` of ``scenarios[b]``, drawn in the frame
+        of its own start (start at the origin) from its own noise (:mod:`cobl.diffusion.noise`)."""
         starts = np.stack([s.start for s in scenarios])  # [B, 2]
         goals = np.stack([s.goal for s in scenarios]) - starts
         q = max(s.num_obstacles for s in scenarios)
@@ -242,6 +260,7 @@ class CoBLPlanner(BasePlanner):
         for b, s in enumerate(scenarios):
             positions[b, : s.num_obstacles] = s.known_obstacles - starts[b][None, :, None]
         obstacles = ObstacleSet.from_arrays(positions, [s.barrier_radius for s in scenarios], scenarios[0].dt).to(self.device)
+        noise = sample_noise(seed, [s.name for s in scenarios], indices, (len(self.sampler.timesteps) + 1, 2, T1 - 1))
         small = self.device.type == "cpu" and len(scenarios) < SINGLE_THREAD_BELOW
         with _cpu_threads(1 if small else None):
             u = guided_sample(
@@ -253,6 +272,6 @@ class CoBLPlanner(BasePlanner):
                 torch.zeros((len(scenarios), 2), device=self.device),
                 torch.as_tensor(goals, dtype=torch.float32, device=self.device),
                 obstacles,
-                generator,
+                noise.to(self.device),
             )
         return u.double().cpu().numpy()

@@ -14,21 +14,23 @@ import numpy as np
 import torch
 
 from cobl.diffusion.forward import diffuser_inpaint
+from cobl.diffusion.noise import sample_noise
 from cobl.planners.cbf_qp import CBFQPPlanner
 from cobl.planners.cobl import CoBLPlanner
 from cobl.types import Scenario
 
 
 @torch.no_grad()
-def inpainted_sample(model, sampler, goal: torch.Tensor, position_scale: float, generator: torch.Generator) -> torch.Tensor:
+def inpainted_sample(model, sampler, goal: torch.Tensor, position_scale: float, noise: torch.Tensor) -> torch.Tensor:
     """Reverse diffusion of ``[B, 4, T]`` sequences with the goal ``[B, 2]`` m inpainted into
-    the last state before every network call and after the last step."""
-    B, T = goal.shape[0], sampler.process.v.shape[0]
-    x = torch.randn((B, 4, T), generator=generator, dtype=goal.dtype).to(goal.device)
+    the last state before every network call and after the last step; ``noise``
+    ``[B, K + 1, 4, T]`` standard normal (row 0 the initial sample, row k + 1 step k's)."""
+    B = goal.shape[0]
+    x = noise[:, 0].to(dtype=goal.dtype, device=goal.device)
     for k, i in enumerate(sampler.timesteps):
         x = diffuser_inpaint(x, goal, position_scale)
         eps = model(x, torch.full((B,), i, dtype=torch.long, device=goal.device))
-        x = sampler.step(eps, k, x, generator).prev
+        x = sampler.step(eps, k, x, noise=noise[:, k + 1].to(dtype=goal.dtype, device=goal.device)).prev
     return diffuser_inpaint(x, goal, position_scale)
 
 
@@ -45,10 +47,12 @@ class DiffuserPlanner(CoBLPlanner):
         super().__init__(checkpoint, name=name, **options)
         self.safety_filter = CBFQPPlanner(**(filter_options or {})) if safety_filter else None
 
-    def _sample(self, scenarios: list[Scenario], guidance, generator: torch.Generator) -> np.ndarray:
+    def _sample(self, scenarios: list[Scenario], indices: np.ndarray, guidance, seed: int) -> np.ndarray:
         starts = np.stack([s.start for s in scenarios])
         goals = torch.as_tensor(np.stack([s.goal for s in scenarios]) - starts, dtype=torch.float32, device=self.device)
-        sequence = inpainted_sample(self.model, self.sampler, goals, self.train_config.model.position_scale, generator)
+        T = scenarios[0].horizon
+        noise = sample_noise(seed, [s.name for s in scenarios], indices, (len(self.sampler.timesteps) + 1, 4, T))
+        sequence = inpainted_sample(self.model, self.sampler, goals, self.train_config.model.position_scale, noise)
         nominal = sequence[:, 2:].double().cpu().numpy()  # [B, 2, T] m/s planned velocities
         if self.safety_filter is None:
             return nominal

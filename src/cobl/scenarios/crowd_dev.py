@@ -33,9 +33,9 @@ FILES = (
     "students001.txt", "crowds_zara01.txt", "crowds_zara02.txt", "crowds_zara03.txt",
     "uni_examples.txt", "biwi_hotel.txt", "biwi_eth.txt",
 )
-WINDOWS_PER_FILE = 3
+WINDOWS_PER_FILE = 4
 MIN_WINDOW_GAP = HORIZON  # columns: kept windows of one file do not overlap in time
-MIN_STRAIGHT_COLLISIONS = 3  # of 8 goals, so every kept window is a real crowd problem
+MIN_STRAIGHT_COLLISIONS = 4  # of 8 goals: every kept window is a real crowd problem
 
 
 def _scene_area(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
