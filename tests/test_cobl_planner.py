@@ -221,8 +221,8 @@ def test_final_guidance_pushes_the_returned_plan():
     u_final = guided_sample(zero, process, sampler, SingleIntegrator(0.1), final, start, goal, None, noise)
     assert len(final.probes) == len(plain.probes) + 1
     torch.testing.assert_close(final.probes[-1], u_plain)  # the last push is evaluated on the plan itself
-    # RecordingGuidance pushes g = 1 everywhere; after the last step u is clean, so it moves by g/√ᾱ_0
-    torch.testing.assert_close(u_final, u_plain + 1.0 / float(process.schedule.alpha_bar[0]) ** 0.5)
+    # RecordingGuidance pushes g = 1 everywhere; after the last step the plan is clean: pushed by g
+    torch.testing.assert_close(u_final, u_plain + 1.0)
 
 
 def test_guidance_overrides_from_the_command_line(tiny_checkpoint):

@@ -181,3 +181,29 @@ def test_invalid_config_is_rejected():
         Guidance(GuidanceConfig(safety="cbff"), DT)
     with pytest.raises(ValueError, match="k_nearest"):
         Guidance(GuidanceConfig(obstacles="k-nearest", k_nearest=0), DT)
+
+
+def test_barrier_accepts_a_radius_per_step():
+    from cobl.guidance.cbf import barrier
+
+    x = torch.zeros((1, 2, 3), dtype=torch.float64)
+    xq = torch.tensor([[[[2.0, 2.0, 2.0], [0.0, 0.0, 0.0]]]], dtype=torch.float64)  # 2 m away throughout
+    h = barrier(x, xq, torch.tensor([[1.0, 1.5, 2.0]], dtype=torch.float64))
+    torch.testing.assert_close(h, torch.tensor([[[3.0, 1.75, 0.0]]], dtype=torch.float64))
+
+
+def test_worst_k_weights_the_most_violated_obstacles_k_to_1():
+    config = GuidanceConfig(obstacles="worst-k", k_nearest=2, mask=False)
+    guidance = Guidance(config, DT)
+    value = torch.tensor([[[-1.0], [-3.0], [2.0]]])  # [B=1, Q=3, T=1]
+    present = torch.ones((1, 3, 1), dtype=torch.bool)
+    weights = guidance._select(torch.zeros((1, 2, 2)), None, present, value)
+    torch.testing.assert_close(weights, torch.tensor([[[1.0], [2.0], [0.0]]]))
+
+
+def test_per_step_normalisation_gives_each_reward_the_norm_of_the_controls():
+    u = torch.tensor([[[3.0, 0.0, 1.0], [4.0, 2.0, 0.0]]])  # step norms 5, 2, 1
+    config = GuidanceConfig(safety="none", goal="clf", goal_coef=0.5, normalize="per-step", gradient="direct", mask=False)
+    g = Guidance(config, DT).gradient(lambda s, c: torch.cat([s[:, :, None], s[:, :, None] + DT * c.cumsum(-1)], -1),
+                                      torch.zeros((1, 2)), u, torch.tensor([[10.0, 0.0]]), None)
+    torch.testing.assert_close(g.norm(dim=1), 0.5 * u.norm(dim=1))

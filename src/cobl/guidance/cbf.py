@@ -19,8 +19,10 @@ import torch
 
 
 def barrier(x: torch.Tensor, xq: torch.Tensor, radius: torch.Tensor | float) -> torch.Tensor:
-    """``h [B, Q, T+1]`` m² for ``x [B, 2, T+1]``, ``xq [B, Q, 2, T+1]``, radius scalar or ``[B]``."""
-    r = torch.as_tensor(radius, dtype=x.dtype, device=x.device).reshape(-1, 1, 1)
+    """``h [B, Q, T+1]`` m² for ``x [B, 2, T+1]``, ``xq [B, Q, 2, T+1]``; radius scalar, ``[B]``,
+    or ``[B, T+1]`` (a radius per time step, e.g. inflated where the obstacles are predicted)."""
+    r = torch.as_tensor(radius, dtype=x.dtype, device=x.device)
+    r = r.reshape(-1, 1, r.shape[-1]) if r.dim() == 2 else r.reshape(-1, 1, 1)
     return (x[:, None] - xq).pow(2).sum(dim=2) - r**2
 
 

@@ -40,7 +40,7 @@ class ObstacleSet:
         positions: ``[B, Q, 2, T+1]`` m, absent entries replaced by ``FAR``.
         velocities: ``[B, Q, 2, T]`` m/s forward differences, 0 where undefined.
         present: ``[B, Q, T+1]`` bool.
-        radius: ``[B]`` m barrier radius r.
+        radius: ``[B, T+1]`` m barrier radius r at every step.
     """
 
     positions: torch.Tensor
@@ -53,7 +53,8 @@ class ObstacleSet:
 
     @classmethod
     def from_arrays(cls, positions: np.ndarray, radius, dt: float, dtype=torch.float32) -> "ObstacleSet":
-        """From ``positions [B, Q, 2, T+1]`` m with NaN where absent and ``radius`` scalar or ``[B]``."""
+        """From ``positions [B, Q, 2, T+1]`` m with NaN where absent and ``radius`` m: a scalar,
+        ``[B]``, or ``[B, T+1]`` per step."""
         p = np.asarray(positions, dtype=np.float64)
         if p.ndim != 4 or p.shape[2] != 2:
             raise ValueError(f"obstacle positions must have shape [B, Q, 2, T+1], got {p.shape}")
@@ -61,7 +62,8 @@ class ObstacleSet:
         vel = np.diff(p, axis=-1) / dt
         vel = np.where(np.isfinite(vel), vel, 0.0)
         filled = np.where(present[:, :, None, :], p, FAR)
-        r = np.broadcast_to(np.asarray(radius, dtype=np.float64), (p.shape[0],))
+        r = np.asarray(radius, dtype=np.float64)
+        r = np.broadcast_to(r if r.ndim == 2 else r.reshape(-1, 1), (p.shape[0], p.shape[-1]))
         return cls(
             torch.as_tensor(filled, dtype=dtype),
             torch.as_tensor(vel, dtype=dtype),
@@ -85,6 +87,8 @@ class Guidance:
         ):
             if value not in allowed:
                 raise ValueError(f"guidance.{name} must be one of {allowed}, got {value!r}")
+        if not config.radius_growth >= 0:
+            raise ValueError(f"guidance.radius_growth must be >= 0 m/s, got {config.radius_growth}")
         if config.obstacles in ("k-nearest", "worst-k") and config.k_nearest < 1:
             raise ValueError(f"guidance.k_nearest must be >= 1, got {config.k_nearest}")
         self.config = config

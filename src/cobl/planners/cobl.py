@@ -45,8 +45,8 @@ MULTI_AGENT_GOAL_COEF = 0.01
 def _guide(guidance: Guidance, process: ForwardProcess, dynamics, i: int, u, probe, start, goal, obstacles, final: bool = False):
     """Algorithm 1 lines 6–11 at diffusion step ``i``: ``iterations`` reward-gradient pushes on
     ``u [B, 2, T]``; the rewards are evaluated on ``probe`` (``u`` itself, or the predicted
-    clean controls), which moves as the clean controls do. ``final``: ``u`` is the finished
-    plan (after the last step), pushed as the clean controls were at step ``i``.
+    clean controls), which moves as the clean controls do. ``final``: ``u`` is the finished,
+    noise-free plan (after the last step); it and the probe are pushed by ``g`` unscaled.
     Returns the pushed ``u``."""
     c = guidance.config
     # u^i = √ᾱ_i·u^0 + noise: a push p on u^i moves the clean controls by p/√ᾱ_i.
@@ -55,8 +55,8 @@ def _guide(guidance: Guidance, process: ForwardProcess, dynamics, i: int, u, pro
     scale = {"signal": ab**0.5, "uncertainty": (ab * (1 - ab)) ** 0.5, "none": 1.0}[c.noise_scaling]
     clean_push = scale / ab**0.5
     if final:
-        scale, probe = clean_push, u
-    probe_shift = scale if c.evaluate_on == "sample" or final else clean_push
+        scale, clean_push, probe = 1.0, 1.0, u
+    probe_shift = scale if c.evaluate_on == "sample" else clean_push
     for _ in range(c.iterations):
         # 6.–9. x^i from x_s and the probe; rewards; gradient masked where W_k >= 0
         g = guidance.gradient(dynamics.rollout, start, probe, goal, obstacles)
@@ -117,7 +117,7 @@ def guided_sample(
         u, pred_x0 = result.prev, result.pred_x0
     if guided and guidance.config.final_guidance:
         # the authors guide the output of the last step too, so the returned plan is the guided one
-        u = _guide(guidance, process, dynamics, sampler.timesteps[-1], u, u, start, goal, obstacles, final=True)
+        u = _guide(guidance, process, dynamics, 0, u, u, start, goal, obstacles, final=True)
     return u
 
 
@@ -207,6 +207,15 @@ class CoBLPlanner(BasePlanner):
             config = dataclasses.replace(config, goal_coef=coef)
         return Guidance(config, scenario.dt)
 
+    @staticmethod
+    def _barrier_radius(scenario: Scenario, config: GuidanceConfig) -> np.ndarray:
+        """``[T+1]`` m: the scenario's barrier radius, grown by ``radius_growth`` m/s over the
+        steps after ``metadata["known_index"]`` (the last step of true obstacle motion the
+        planner was given; absent = everything is known)."""
+        steps = np.arange(scenario.horizon + 1)
+        known = scenario.metadata.get("known_index", scenario.horizon)
+        return scenario.barrier_radius + config.radius_growth * scenario.dt * np.maximum(steps - known, 0)
+
     def _check(self, scenario: Scenario) -> None:
         d = self.train_config.data
         if scenario.horizon != d.horizon or abs(scenario.dt - d.dt) > 1e-9:
@@ -259,7 +268,8 @@ class CoBLPlanner(BasePlanner):
         positions = np.full((len(scenarios), q, 2, T1), np.nan)
         for b, s in enumerate(scenarios):
             positions[b, : s.num_obstacles] = s.known_obstacles - starts[b][None, :, None]
-        obstacles = ObstacleSet.from_arrays(positions, [s.barrier_radius for s in scenarios], scenarios[0].dt).to(self.device)
+        radius = np.stack([self._barrier_radius(s, guidance.config) for s in scenarios])  # [B, T+1]
+        obstacles = ObstacleSet.from_arrays(positions, radius, scenarios[0].dt).to(self.device)
         noise = sample_noise(seed, [s.name for s in scenarios], indices, (len(self.sampler.timesteps) + 1, 2, T1 - 1))
         small = self.device.type == "cpu" and len(scenarios) < SINGLE_THREAD_BELOW
         with _cpu_threads(1 if small else None):
