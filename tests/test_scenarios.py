@@ -1,4 +1,5 @@
-"""Scenario builders without data: single-agent geometry, knowledge levels, JSON files, suites."""
+"""Scenario builders: single-agent geometry, knowledge levels, JSON files, suites (without data);
+the human suite's windows against the raw file (with data)."""
 
 from __future__ import annotations
 
@@ -245,3 +246,24 @@ def test_crossing_scenes_are_seeded_and_cross_the_path():
         assert closest.min() < 1.5
     assert len(get_suite("crossing")) == 40 and len(get_suite("crossing-dev")) == 20
     assert get_suite("crossing-dev")[0].name == "crossing/100-0"
+
+
+# ---------------------------------------------------------------- human suite (data)
+@pytest.mark.parametrize("seed", [0, 1])
+def test_every_human_window_is_covered_by_recorded_annotations(data_dir, seed):
+    """Issue 7: each chosen pedestrian's raw 2.5 Hz annotations cover the whole 8 s window
+    without a missing annotation, so all 81 states are interpolated inside the recorded track."""
+    from cobl.data.eth_ucy import FRAME_STEP, NATIVE_DT
+    from cobl.scenarios.human import human_scenarios
+
+    raw = np.loadtxt(data_dir / "students003.txt")
+    scenarios = human_scenarios(data_dir, seed=seed)
+    assert len(scenarios) == 200
+    for s in scenarios:
+        frames = set(raw[raw[:, 1] == s.metadata["pedestrian_id"], 0].astype(int).tolist())
+        first = s.metadata["start_time_s"] / NATIVE_DT * FRAME_STEP  # fractional between annotations
+        last = first + s.horizon * s.dt / NATIVE_DT * FRAME_STEP
+        lo = int(np.floor(first / FRAME_STEP + 1e-9)) * FRAME_STEP
+        hi = int(np.ceil(last / FRAME_STEP - 1e-9)) * FRAME_STEP
+        assert set(range(lo, hi + 1, FRAME_STEP)) <= frames, s.name
+        assert s.reference_states.shape == (2, 81) and np.all(np.isfinite(s.reference_states))

@@ -358,9 +358,10 @@ def _run_data(args) -> int:
 
 
 def _data_check(data_dir) -> int:
-    """Per-file report; 1 when a file is malformed, 2 (via DataNotFoundError) when none exist."""
+    """Per-file report; 1 when a file is malformed (``file:line: problem``, an empty file
+    included) or unreadable, 2 (via DataNotFoundError) when none exist."""
     from cobl.data.eth_ucy import DataFormatError, load_scene, scene_velocities
-    from cobl.data.paths import KNOWN_FILES, resolve_data_dir
+    from cobl.data.paths import KNOWN_FILES, DataUnreadableError, resolve_data_dir
     from cobl.data.windows import make_windows
 
     folder = resolve_data_dir(data_dir)
@@ -374,9 +375,9 @@ def _data_check(data_dir) -> int:
             continue
         try:
             scene = load_scene(path)
-        except DataFormatError as err:
+        except (DataFormatError, DataUnreadableError) as err:
             bad += 1
-            print(f"{name:<20} MALFORMED")
+            print(f"{name:<20} {'MALFORMED' if isinstance(err, DataFormatError) else 'UNREADABLE'}")
             print(f"error: {err}", file=sys.stderr)
             continue
         speeds = np.linalg.norm(scene_velocities(scene), axis=1)
@@ -385,7 +386,7 @@ def _data_check(data_dir) -> int:
         pedestrians = len(np.unique(scene.ped_ids))
         print(f"{name:<20} {pedestrians:>11} {scene.num_rows:>7} {windows:>8} {mean_speed:>10.2f}")
     if bad:
-        print(f"{bad} malformed file(s)", file=sys.stderr)
+        print(f"{bad} malformed or unreadable file(s)", file=sys.stderr)
         return 1
     print("all present files are valid")
     return 0

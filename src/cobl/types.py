@@ -17,6 +17,9 @@ import numpy as np
 
 DT = 0.1  # s, control period used throughout the paper
 HORIZON = 80  # steps, 8 s plans
+# m, the largest |x| or |y| accepted from a user's file (ETH/UCY data or scenario JSON):
+# 10 km, far beyond any scene, and small enough that distances and plots stay finite
+MAX_COORDINATE = 1e4
 
 
 def _as_points(value, name: str, length: int | None = None) -> np.ndarray:

@@ -10,18 +10,25 @@ metres in the scene's world frame). The pipeline here is
 
 Times are absolute seconds ``frame / FRAME_STEP * NATIVE_DT`` so that tracks of different
 pedestrians line up on one grid.
+
+Files are read line by line in bounded pieces and checked against the limits below
+(:data:`MAX_LINE_BYTES` …), so a corrupt or hostile file fails fast with ``file:line: problem``
+instead of exhausting memory or surfacing as an arithmetic error later on.
 """
 
 from __future__ import annotations
 
-from cobl.errors import CoblError
-
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from scipy.interpolate import CubicSpline
+
+from cobl.data.paths import DataUnreadableError
+from cobl.errors import CoblError
+from cobl.types import MAX_COORDINATE
 
 # s between consecutive annotations: the ETH/UCY annotations are 2.5 Hz (see the data README).
 NATIVE_DT = 0.4
@@ -36,6 +43,17 @@ INTERPOLATION = ("cubic", "linear")
 
 # Tolerance (in units of dt) when placing observation times on the dt grid.
 _GRID_TOL = 1e-6
+
+# Limits on one file. The eight real files stay far inside them (longest line 46 bytes, at most
+# 21 813 lines, frame ids <= 18 060, pedestrian ids <= 434, |x|, |y| < 16 m, at most 0.71
+# million scene cells); anything beyond is a DataFormatError at its line. |x| and |y| are
+# bounded by cobl.types.MAX_COORDINATE.
+MAX_LINE_BYTES = 4096  # bytes per line, newline included
+MAX_LINES = 1_000_000  # lines per file, blank lines included
+MAX_ID = 10**7  # |frame id| and |pedestrian id|; frame 10^7 is 4.6 days of 25 fps video
+# tracks x annotation steps spanned by the file; the 10 Hz grid of load_scene holds 4x as
+# many columns, i.e. at most 1.6·10^7 cells (256 MB of float64 positions)
+MAX_SCENE_CELLS = 4 * 10**6
 
 
 class DataFormatError(CoblError, ValueError):
@@ -72,38 +90,73 @@ def frame_to_time(frames) -> np.ndarray:
     return np.asarray(frames, dtype=np.float64) / FRAME_STEP * NATIVE_DT
 
 
+def _read_lines(path: Path) -> Iterator[tuple[int, str]]:
+    """Yield ``(line number, text)`` of ``path``, reading at most MAX_LINE_BYTES + 1 bytes at a
+    time (undecodable bytes become U+FFFD, which no number contains).
+
+    Raises:
+        DataFormatError: a NUL byte (binary data), a line longer than MAX_LINE_BYTES or more
+            than MAX_LINES lines.
+        DataUnreadableError: the file cannot be opened or read.
+    """
+    try:
+        with path.open("rb") as handle:
+            number = 0
+            while raw := handle.readline(MAX_LINE_BYTES + 1):
+                number += 1
+                if number > MAX_LINES:
+                    raise DataFormatError(path, number, f"more than {MAX_LINES} lines; is this an ETH/UCY file?")
+                if b"\0" in raw:
+                    raise DataFormatError(
+                        path, number, "binary data (a NUL byte); expected text lines of 4 columns (frame ped x y)"
+                    )
+                if len(raw) > MAX_LINE_BYTES:
+                    raise DataFormatError(
+                        path, number, f"line longer than {MAX_LINE_BYTES} bytes; expected 4 columns (frame ped x y)"
+                    )
+                yield number, raw.decode("utf-8", errors="replace")
+    except OSError as err:
+        raise DataUnreadableError(f"{path}: cannot read: {err.strerror or err}") from None
+
+
 def _parse_lines(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Parse into (frames [R] int64, ped ids [R] int64, xy [R, 2] float64, line numbers [R])."""
+    """Parse into (frames [R] int64, ped ids [R] int64, xy [R, 2] float64 m, line numbers [R])."""
     frames: list[int] = []
     peds: list[int] = []
     xy: list[tuple[float, float]] = []
     line_numbers: list[int] = []
-    with open(path, encoding="utf-8", errors="replace") as handle:
-        for number, line in enumerate(handle, start=1):
-            fields = line.split()
-            if not fields:
-                continue
-            if len(fields) != 4:
+    for number, line in _read_lines(path):
+        fields = line.split()
+        if not fields:
+            continue
+        if len(fields) != 4:
+            raise DataFormatError(
+                path, number, f"expected 4 columns (frame ped x y), got {len(fields)}: {line.strip()[:80]!r}"
+            )
+        values = []
+        for column, text in zip(("frame", "ped", "x", "y"), fields):
+            try:
+                value = float(text)
+            except ValueError:
+                raise DataFormatError(path, number, f"{column} is not a number: {text[:80]!r}") from None
+            if not math.isfinite(value):
+                raise DataFormatError(path, number, f"{column} is not finite: {text[:80]!r}")
+            values.append(value)
+        frame, ped, x, y = values
+        for column, value, text in (("frame", frame, fields[0]), ("ped", ped, fields[1])):
+            if value != round(value):
+                raise DataFormatError(path, number, f"{column} id is not an integer: {text[:80]!r}")
+            if abs(value) > MAX_ID:
+                raise DataFormatError(path, number, f"{column} id {text[:80]} is out of range (|id| <= {MAX_ID})")
+        for column, value, text in (("x", x, fields[2]), ("y", y, fields[3])):
+            if abs(value) > MAX_COORDINATE:
                 raise DataFormatError(
-                    path, number, f"expected 4 columns (frame ped x y), got {len(fields)}: {line.strip()!r}"
+                    path, number, f"{column} = {text[:80]} is out of range (|{column}| <= {MAX_COORDINATE:g} m)"
                 )
-            values = []
-            for column, text in zip(("frame", "ped", "x", "y"), fields):
-                try:
-                    value = float(text)
-                except ValueError:
-                    raise DataFormatError(path, number, f"{column} is not a number: {text!r}") from None
-                if not math.isfinite(value):
-                    raise DataFormatError(path, number, f"{column} is not finite: {text!r}")
-                values.append(value)
-            frame, ped, x, y = values
-            for column, value, text in (("frame", frame, fields[0]), ("ped", ped, fields[1])):
-                if value != round(value):
-                    raise DataFormatError(path, number, f"{column} id is not an integer: {text!r}")
-            frames.append(int(round(frame)))
-            peds.append(int(round(ped)))
-            xy.append((x, y))
-            line_numbers.append(number)
+        frames.append(int(frame))
+        peds.append(int(ped))
+        xy.append((x, y))
+        line_numbers.append(number)
     return (
         np.asarray(frames, dtype=np.int64),
         np.asarray(peds, dtype=np.int64),
@@ -121,14 +174,19 @@ def read_tracks(path: str | Path) -> list[Track]:
 
     Raises:
         DataFormatError: wrong column count, a non-numeric or non-finite field, a
-            non-integer frame or pedestrian id, a duplicate frame for one pedestrian (at the
-            line of the later duplicate) or a frame difference that is not a multiple of
-            FRAME_STEP (at the line of the later frame). Messages start with ``file:line:``.
+            non-integer frame or pedestrian id, an id, coordinate, line length or line count
+            beyond the limits (:data:`MAX_ID`, :data:`MAX_COORDINATE`, :data:`MAX_LINE_BYTES`,
+            :data:`MAX_LINES`), binary data, no observation at all, a duplicate frame for one
+            pedestrian (at the line of the later duplicate), a frame difference that is not a
+            multiple of FRAME_STEP (at the line of the later frame) or frames so far apart that
+            the scene would exceed :data:`MAX_SCENE_CELLS` (at the line of the latest frame).
+            Messages start with ``file:line:``.
+        DataUnreadableError: the file cannot be read.
     """
     path = Path(path)
     frames, peds, xy, lines = _parse_lines(path)
     if frames.size == 0:
-        return []
+        raise DataFormatError(path, 1, "no observations (the file is empty or blank); expected lines 'frame ped x y'")
     # Sort by (ped, frame, line) so duplicates are reported at their later line.
     order = np.lexsort((lines, frames, peds))
     frames, peds, xy, lines = frames[order], peds[order], xy[order], lines[order]
@@ -158,6 +216,16 @@ def read_tracks(path: str | Path) -> list[Track]:
     # A new track starts at every pedestrian change or gap.
     breaks = np.flatnonzero(~same_ped | (step != FRAME_STEP)) + 1
     bounds = np.concatenate([[0], breaks, [frames.size]])
+    steps_spanned = int(frames.max() - frames.min()) // FRAME_STEP + 1
+    cells = (bounds.size - 1) * steps_spanned
+    if cells > MAX_SCENE_CELLS:
+        latest = int(np.argmax(frames))
+        raise DataFormatError(
+            path,
+            lines[latest],
+            f"frame {frames[latest]} is {steps_spanned - 1} annotations after the first frame {frames.min()}: "
+            f"{bounds.size - 1} tracks over that span need {cells} grid cells, more than {MAX_SCENE_CELLS}",
+        )
     return [
         Track(ped_id=int(peds[a]), frames=frames[a:b].copy(), positions=xy[a:b].copy())
         for a, b in zip(bounds[:-1], bounds[1:])

@@ -41,6 +41,10 @@ class DataNotFoundError(CoblError, FileNotFoundError):
     """The ETH/UCY folder or one of its files is missing; the message says how to fix it."""
 
 
+class DataUnreadableError(CoblError, OSError):
+    """An ETH/UCY file exists but cannot be read (permissions, I/O error); the message names it."""
+
+
 def cache_root() -> Path:
     """Root of cobl's user cache: ``$COBL_CACHE_DIR``, else ``$XDG_CACHE_HOME/cobl``, else
     ``~/.cache/cobl``."""
@@ -100,11 +104,20 @@ def resolve_data_dir(data_dir: str | Path | None = None) -> Path:
 
 
 def require_file(data_dir: str | Path, name: str) -> Path:
-    """``data_dir / name``, raising :class:`DataNotFoundError` naming the file when absent."""
+    """``data_dir / name``, checked to be a readable file.
+
+    Raises:
+        DataNotFoundError: it is absent (the message names the file and how to provide it).
+        DataUnreadableError: it exists but cannot be opened for reading.
+    """
     path = Path(data_dir) / name
     if not path.is_file():
         raise DataNotFoundError(
             f"ETH/UCY file {name!r} not found in {Path(data_dir)} (looked for {path}). "
             f"Expected files: {_expected_list()}. {_HOW_TO}"
         )
+    try:
+        path.open("rb").close()
+    except OSError as err:
+        raise DataUnreadableError(f"{path}: cannot read: {err.strerror or err}") from None
     return path

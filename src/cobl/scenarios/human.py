@@ -5,12 +5,20 @@ Each scenario is one 8 s window of one real pedestrian of UCY ``students003.txt`
 ``human`` planner (:class:`~cobl.planners.human.HumanReplayPlanner`) replays it and the metrics
 score it like a robot plan.
 
+The data file must be the standard ``students003.txt``: its sha256 is checked against the one
+recorded in ``ucy_scene.json`` (as the ``ucy`` suite does), since another file would give other
+pedestrians.
+
 Selection (deterministic for a given ``seed``):
 
 1. *Candidate windows* of a pedestrian: 81 consecutive columns (8 s at 10 Hz) starting at a
    column that is a multiple of ``stride`` (default 5, as the training windows), in which one
    of its tracks is present in every column and whose displacement ``‖x_80 − x_0‖`` lies in
-   ``[3, 8]`` m.
+   ``[3, 8]`` m. As in the authors' notebook, only pedestrians whose recorded track covers the
+   whole 8 s window qualify: a track is a run of annotations exactly 0.4 s apart (a missing
+   annotation starts a new track) and resampling never extrapolates, so all 81 states lie
+   between the first and the last annotation of one track, with no annotation missing. On the standard file 290
+   of the 434 pedestrians have candidates (4 360 windows).
 2. ``rng = numpy.random.default_rng(seed)``; ``n`` distinct pedestrians are drawn without
    replacement from those with at least one candidate (sorted by id) with ``rng.choice``;
    then, for each drawn pedestrian in ascending id order, one of its candidate windows with
@@ -28,9 +36,11 @@ from pathlib import Path
 
 import numpy as np
 
+from cobl.data.cache import file_sha256
 from cobl.data.eth_ucy import SceneTracks, load_scene
-from cobl.data.windows import make_windows
 from cobl.data.paths import require_file, resolve_data_dir
+from cobl.data.windows import make_windows
+from cobl.scenarios.ucy import SCENE_JSON, DataChecksumError, load_scene_choice
 from cobl.types import DT, HORIZON, Scenario
 
 DATA_FILE = "students003.txt"
@@ -41,6 +51,25 @@ MAX_DISPLACEMENT = 8.0  # m
 COLLISION_RADIUS = 0.7  # m, as the UCY scene
 BARRIER_RADIUS = 1.0  # m
 STRIDE = 5  # columns between candidate window starts
+
+
+def data_file(data_dir: str | Path | None = None) -> Path:
+    """The path of ``students003.txt``, checked against the sha256 recorded in ``ucy_scene.json``.
+
+    Raises:
+        DataNotFoundError: the data is missing.
+        DataChecksumError: the file's sha256 differs from the recorded one.
+    """
+    path = require_file(resolve_data_dir(data_dir), DATA_FILE)
+    expected = load_scene_choice().sha256
+    digest = file_sha256(path)
+    if digest != expected:
+        raise DataChecksumError(
+            f"{path} has sha256 {digest}, but the human suite is defined on the {DATA_FILE} with sha256 "
+            f"{expected} (recorded in {SCENE_JSON.name}). Point --data-dir / COBL_DATA_DIR at the standard "
+            f"distribution of the ETH/UCY files (the SHA256SUMS beside the data lists the checksums)."
+        )
+    return path
 
 
 def candidate_windows(scene: SceneTracks, horizon: int = HORIZON, stride: int = STRIDE) -> dict[int, list[tuple[int, int]]]:
@@ -96,11 +125,12 @@ def human_scenarios(
 
     Raises:
         DataNotFoundError: the data is missing.
+        DataChecksumError: the file is not the standard ``students003.txt``.
         ValueError: fewer than ``n`` pedestrians qualify, or ``n < 1``.
     """
     if n < 1:
         raise ValueError(f"n must be >= 1, got {n}")
-    scene = load_scene(require_file(resolve_data_dir(data_dir), DATA_FILE), dt=DT)
+    scene = load_scene(data_file(data_dir), dt=DT)
     candidates = candidate_windows(scene, horizon, stride)
     if len(candidates) < n:
         raise ValueError(

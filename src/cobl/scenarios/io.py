@@ -4,13 +4,13 @@ Schema (metres, seconds, m/s)::
 
     {
       "name": "my-scene",                    optional, default: the file's stem
-      "dt": 0.1,                             optional, > 0, default 0.1
-      "horizon": 80,                         optional, integer > 0, default 80
+      "dt": 0.1,                             optional, in [MIN_DT, MAX_DT], default 0.1
+      "horizon": 80,                         optional, integer in [1, MAX_HORIZON], default 80
       "start": [x, y],                       required
       "goal": [x, y],                        required
-      "barrier_radius": 1.0,                 optional, > 0, default 1.0
-      "collision_radius": 0.7,               optional, > 0, default 1.0
-      "obstacles": [                         required (may be empty)
+      "barrier_radius": 1.0,                 optional, in (0, MAX_RADIUS], default 1.0
+      "collision_radius": 0.7,               optional, in (0, MAX_RADIUS], default 1.0
+      "obstacles": [                         required (may be empty, at most MAX_OBSTACLES)
         {"trajectory": [[x, y], ...]},       horizon + 1 points; a point may be null
                                              (the obstacle is absent at that step)
         {"position": [x, y], "velocity": [vx, vy]}   constant velocity, expanded to
@@ -18,15 +18,21 @@ Schema (metres, seconds, m/s)::
       ]
     }
 
-Numbers must be finite (``NaN``/``Infinity`` literals are rejected); unknown keys are errors.
-Every problem raises :class:`ScenarioFormatError` whose message names the field, e.g.
-``obstacles[2].trajectory: expected 81 points, got 80``. The file holds the TRUE obstacle
+Limits (a hostile or corrupt file fails fast instead of exhausting memory or breaking a plot
+later): the file is UTF-8 (a BOM is accepted) of at most :data:`MAX_FILE_BYTES`, with no key
+twice in one object; numbers are finite (``NaN``/``Infinity`` literals are rejected); every
+coordinate (start, goal, obstacle points, given or extrapolated) lies within
+±:data:`~cobl.types.MAX_COORDINATE` m; a constant-velocity obstacle moves at most
+:data:`MAX_OBSTACLE_SPEED`; unknown keys are errors. The name (given, or the file's stem) keeps
+printable characters only; others (undecodable bytes of a file name, control characters) become
+``?`` so that it prints and plots.
+
+Every problem raises :class:`ScenarioFormatError` whose message names the file and the field,
+e.g. ``obstacles[2].trajectory: expected 81 points, got 80``. The file holds the TRUE obstacle
 trajectories; partial knowledge is applied afterwards (:mod:`cobl.scenarios.knowledge`).
 """
 
 from __future__ import annotations
-
-from cobl.errors import CoblError
 
 import json
 import math
@@ -34,11 +40,24 @@ from pathlib import Path
 
 import numpy as np
 
-from cobl.types import DT, HORIZON, Scenario
+from cobl.errors import CoblError
+from cobl.types import DT, HORIZON, MAX_COORDINATE, Scenario
 
 TOP_LEVEL_KEYS = ("name", "dt", "horizon", "start", "goal", "barrier_radius", "collision_radius", "obstacles")
 REQUIRED_KEYS = ("start", "goal", "obstacles")
 DEFAULTS = {"dt": DT, "horizon": HORIZON, "barrier_radius": 1.0, "collision_radius": 1.0}
+
+MAX_FILE_BYTES = 64 * 2**20  # 64 MiB; 1000 obstacle trajectories of 81 points take about 3 MB
+# steps; the diffusion planners need exactly HORIZON (80), straight / cbf-qp / vo take any
+MAX_HORIZON = 10_000
+MIN_DT, MAX_DT = 1e-3, 10.0  # s, the control period
+MAX_RADIUS = 100.0  # m, barrier and collision radii
+MAX_OBSTACLE_SPEED = 10.0  # m/s, ‖velocity‖ of a constant-velocity obstacle
+# obstacles per scenario; 1000 × (MAX_HORIZON + 1) points × 2 float64 = 160 MB at most
+MAX_OBSTACLES = 1000
+MAX_NAME_LENGTH = 200  # characters
+
+_SHOW_LENGTH = 60  # characters of a value quoted in a message
 
 
 class ScenarioFormatError(CoblError, ValueError):
@@ -52,38 +71,63 @@ class ScenarioFormatError(CoblError, ValueError):
         super().__init__(f"{prefix}{field}: {message}")
 
 
-def _number(value, field: str) -> float:
+def _show(value) -> str:
+    """``value`` as (at most _SHOW_LENGTH characters of) JSON, for messages."""
+    try:
+        text = json.dumps(value)
+    except (ValueError, TypeError, RecursionError):  # ints beyond str()'s digit limit, deep nesting
+        text = f"<{type(value).__name__}>"
+    return text if len(text) <= _SHOW_LENGTH else text[: _SHOW_LENGTH - 3] + "..."
+
+
+def _number(value, field: str) -> float | int:
+    """A finite JSON number (bools are not numbers); ints stay ints (they may be huge)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ScenarioFormatError(field, f"expected a number, got {json.dumps(value)}")
-    if not math.isfinite(value):
+        raise ScenarioFormatError(field, f"expected a number, got {_show(value)}")
+    if isinstance(value, float) and not math.isfinite(value):
         raise ScenarioFormatError(field, f"must be finite, got {value}")
-    return float(value)
+    return value
 
 
-def _positive(value, field: str) -> float:
+def _bounded(value, field: str, low: float, high: float, unit: str) -> float:
+    """A positive number in ``[low, high]`` (``low = 0``: in ``(0, high]``), as a float."""
     number = _number(value, field)
     if number <= 0:
-        raise ScenarioFormatError(field, f"must be positive, got {value}")
-    return number
+        raise ScenarioFormatError(field, f"must be positive, got {_show(value)}")
+    if number < low:
+        raise ScenarioFormatError(field, f"must be at least {low:g} {unit}, got {_show(value)}")
+    if number > high:
+        raise ScenarioFormatError(field, f"must be at most {high:g} {unit}, got {_show(value)}")
+    return float(number)
 
 
-def _point(value, field: str) -> np.ndarray:
+def _coordinate(value, field: str, bound: float = MAX_COORDINATE, unit: str = "m") -> float:
+    number = _number(value, field)
+    if not -bound <= number <= bound:
+        raise ScenarioFormatError(field, f"must be within ±{bound:g} {unit}, got {_show(value)}")
+    return float(number)
+
+
+def _point(value, field: str, bound: float = MAX_COORDINATE, unit: str = "m") -> np.ndarray:
+    """``[x, y]`` -> ``[2]``, each component within ±bound."""
     if not isinstance(value, list) or len(value) != 2:
-        raise ScenarioFormatError(field, f"expected [x, y], got {json.dumps(value)}")
-    return np.array([_number(v, f"{field}[{i}]") for i, v in enumerate(value)])
+        raise ScenarioFormatError(field, f"expected [x, y], got {_show(value)}")
+    return np.array([_coordinate(v, f"{field}[{i}]", bound, unit) for i, v in enumerate(value)])
 
 
 def _check_keys(data: dict, allowed, field: str) -> None:
-    unknown = sorted(set(data) - set(allowed))
+    unknown = sorted((str(key) for key in data if key not in allowed))
     if unknown:
-        raise ScenarioFormatError(field, f"unknown keys {unknown}; allowed: {list(allowed)}")
+        shown = [key if len(key) <= _SHOW_LENGTH else key[: _SHOW_LENGTH - 3] + "..." for key in unknown[:5]]
+        more = f" and {len(unknown) - 5} more" if len(unknown) > 5 else ""
+        raise ScenarioFormatError(field, f"unknown keys {shown}{more}; allowed: {list(allowed)}")
 
 
 def _obstacle(entry, index: int, dt: float, horizon: int) -> np.ndarray:
     """One obstacle entry -> ``[2, horizon+1]`` m (NaN where absent)."""
     field = f"obstacles[{index}]"
     if not isinstance(entry, dict):
-        raise ScenarioFormatError(field, f"expected an object, got {json.dumps(entry)}")
+        raise ScenarioFormatError(field, f"expected an object, got {_show(entry)}")
     if "trajectory" in entry:
         _check_keys(entry, ("trajectory",), field)
         points = entry["trajectory"]
@@ -102,14 +146,41 @@ def _obstacle(entry, index: int, dt: float, horizon: int) -> np.ndarray:
             if key not in entry:
                 raise ScenarioFormatError(f"{field}.{key}", "missing (a constant-velocity obstacle needs position and velocity)")
         position = _point(entry["position"], f"{field}.position")
-        velocity = _point(entry["velocity"], f"{field}.velocity")
-        steps = np.arange(horizon + 1) * dt
-        return position[:, None] + velocity[:, None] * steps[None, :]
+        velocity = _point(entry["velocity"], f"{field}.velocity", MAX_OBSTACLE_SPEED, "m/s")
+        speed = float(np.linalg.norm(velocity))
+        if speed > MAX_OBSTACLE_SPEED:
+            raise ScenarioFormatError(
+                f"{field}.velocity", f"speed {speed:g} m/s is above the limit of {MAX_OBSTACLE_SPEED:g} m/s"
+            )
+        trajectory = position[:, None] + velocity[:, None] * (np.arange(horizon + 1) * dt)[None, :]
+        outside = np.flatnonzero(np.any(np.abs(trajectory) > MAX_COORDINATE, axis=0))
+        if outside.size:
+            raise ScenarioFormatError(
+                field, f"leaves the ±{MAX_COORDINATE:g} m area at step {outside[0]} (position + velocity·t·dt)"
+            )
+        return trajectory
     raise ScenarioFormatError(field, "expected a 'trajectory' or a 'position' and 'velocity'")
 
 
+def _horizon(value) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ScenarioFormatError("horizon", f"expected a positive integer, got {_show(value)}")
+    if value > MAX_HORIZON:
+        raise ScenarioFormatError("horizon", f"must be at most {MAX_HORIZON} steps, got {_show(value)}")
+    return value
+
+
+def _name(value) -> str:
+    """A non-empty name of at most MAX_NAME_LENGTH characters; unprintable ones become '?'."""
+    if not isinstance(value, str) or not value:
+        raise ScenarioFormatError("name", f"expected a non-empty string, got {_show(value)}")
+    if len(value) > MAX_NAME_LENGTH:
+        raise ScenarioFormatError("name", f"longer than {MAX_NAME_LENGTH} characters: {_show(value)}")
+    return "".join(c if c.isprintable() else "?" for c in value)
+
+
 def scenario_from_dict(data, name: str = "scenario", path: str | Path | None = None) -> Scenario:
-    """Validate the schema (module docstring) and build the :class:`Scenario`."""
+    """Validate the schema and limits (module docstring) and build the :class:`Scenario`."""
     try:
         if not isinstance(data, dict):
             raise ScenarioFormatError("(top level)", f"expected a JSON object, got {type(data).__name__}")
@@ -117,19 +188,21 @@ def scenario_from_dict(data, name: str = "scenario", path: str | Path | None = N
         for key in REQUIRED_KEYS:
             if key not in data:
                 raise ScenarioFormatError(key, "missing required key")
-        dt = _positive(data.get("dt", DEFAULTS["dt"]), "dt")
-        horizon = data.get("horizon", DEFAULTS["horizon"])
-        if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
-            raise ScenarioFormatError("horizon", f"expected a positive integer, got {json.dumps(horizon)}")
-        radii = {key: _positive(data.get(key, DEFAULTS[key]), key) for key in ("barrier_radius", "collision_radius")}
+        dt = _bounded(data.get("dt", DEFAULTS["dt"]), "dt", MIN_DT, MAX_DT, "s")
+        horizon = _horizon(data.get("horizon", DEFAULTS["horizon"]))
+        radii = {
+            key: _bounded(data.get(key, DEFAULTS[key]), key, 0.0, MAX_RADIUS, "m")
+            for key in ("barrier_radius", "collision_radius")
+        }
         start = _point(data["start"], "start")
         goal = _point(data["goal"], "goal")
         if not isinstance(data["obstacles"], list):
             raise ScenarioFormatError("obstacles", "expected a list")
+        if len(data["obstacles"]) > MAX_OBSTACLES:
+            count = len(data["obstacles"])
+            raise ScenarioFormatError("obstacles", f"{count} obstacles; at most {MAX_OBSTACLES} are allowed")
         obstacles = [_obstacle(entry, i, dt, horizon) for i, entry in enumerate(data["obstacles"])]
-        label = data.get("name", name)
-        if not isinstance(label, str) or not label:
-            raise ScenarioFormatError("name", f"expected a non-empty string, got {json.dumps(label)}")
+        label = _name(data.get("name", name))
         return Scenario(
             name=label,
             start=start,
@@ -150,19 +223,45 @@ def _reject_constant(token: str):
     raise ValueError(f"{token} is not allowed (numbers must be finite)")
 
 
+def _unique_keys(pairs: list[tuple[str, object]]) -> dict:
+    """``object_pairs_hook`` that rejects a key given twice in one object."""
+    data = {}
+    for key, value in pairs:
+        if key in data:
+            raise ScenarioFormatError("(file)", f"duplicate key {_show(key)} (each key may appear once per object)")
+        data[key] = value
+    return data
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate one scenario file.
 
     Raises:
-        ScenarioFormatError: the file is missing, not JSON, or breaks the schema.
+        ScenarioFormatError: the file is missing, unreadable, larger than MAX_FILE_BYTES, not
+            UTF-8, not JSON (nested too deeply included), has a duplicate key, or breaks the
+            schema or its limits. The message starts with the path.
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        with path.open("rb") as handle:
+            raw = handle.read(MAX_FILE_BYTES + 1)
     except OSError as err:
         raise ScenarioFormatError("(file)", f"cannot read: {err.strerror or err}", path) from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise ScenarioFormatError("(file)", f"larger than {MAX_FILE_BYTES} bytes", path)
     try:
-        data = json.loads(text, parse_constant=_reject_constant)
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as err:
+        line = raw.count(b"\n", 0, err.start) + 1
+        column = err.start - raw.rfind(b"\n", 0, err.start)
+        problem = f"not UTF-8 text (byte 0x{raw[err.start]:02x} at line {line} column {column}); save it as UTF-8"
+        raise ScenarioFormatError("(file)", problem, path) from None
+    try:
+        data = json.loads(text, parse_constant=_reject_constant, object_pairs_hook=_unique_keys)
+    except ScenarioFormatError as err:
+        raise ScenarioFormatError(err.field, err.message, path) from None
+    except RecursionError:
+        raise ScenarioFormatError("(file)", "not valid JSON: nested too deeply", path) from None
     except ValueError as err:
         raise ScenarioFormatError("(file)", f"not valid JSON: {err}", path) from None
     return scenario_from_dict(data, name=path.stem, path=path)
