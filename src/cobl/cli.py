@@ -29,6 +29,7 @@ import numpy as np
 from cobl import __version__
 from cobl.data.paths import DataNotFoundError
 from cobl.planners.registry import DIFFUSION_PLANNERS
+from cobl.sim import command as simulate_command
 
 # Planners the demo runs when --planners is not given.
 DEMO_PLANNERS: tuple[str, ...] = ("straight", "cbf-qp", "vo", "cobl")
@@ -401,6 +402,7 @@ SUBCOMMANDS: dict[str, tuple[Callable, Callable]] = {
     "train": (_add_train_parser, _run_train),
     "reproduce": (_add_reproduce_parser, _run_reproduce),
     "data": (_add_data_parser, _run_data),
+    "simulate": (simulate_command.add_parser, simulate_command.run),
 }
 
 # ScenarioFormatError, DataFormatError and CheckpointError are ValueErrors.

@@ -1,0 +1,203 @@
+"""``cobl/CrowdNav-v0``: the Gymnasium environment over :mod:`cobl.sim`.
+
+The env is the simulator's :class:`~cobl.sim.world.World` with a Gymnasium face: ``reset``
+builds a scene and its people, ``step`` is one 0.1 s tick with the action as the robot's
+velocity. Episodes run through the env are the simulator's episodes (same world, same seeds:
+:meth:`CrowdNavEnv.episode` records one as an :class:`~cobl.sim.records.Episode`), and every
+controller of :mod:`cobl.sim.controllers` can act as its policy (:class:`ControllerPolicy`).
+
+Spaces (float32, metres and m/s, scene frame):
+
+* observation ``Dict``: ``robot`` ``[4]`` = (x, y, vx, vy); ``goal`` ``[2]`` = goal − robot
+  position; ``people`` ``[K, 4]`` = the K nearest seen people's position and velocity relative
+  to the robot's, nearest first, zero rows as padding; ``mask`` ``[K]`` (MultiBinary) = 1 for a
+  real row.
+* action ``Box(−v_max, v_max, (2,))`` = the velocity command (m/s); its norm is clipped to
+  ``config.max_speed`` (2 m/s) as in the simulator.
+
+Reward (CrowdNav): +1 on reaching the goal, −0.25 on a collision, else
+``(d − 0.2)·0.5·dt`` when the smallest surface distance d (centre distance − both radii)
+during the tick is below the 0.2 m discomfort distance, else 0. ``terminated`` on success or
+collision; ``truncated`` at the timeout.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+import gymnasium as gym
+from gymnasium import spaces
+
+from cobl.errors import ConfigError
+from cobl.sim.config import SimConfig
+from cobl.sim.episode import controller_seed, make_world, record_episode
+from cobl.sim.scenes import circle_crossing, file_scene, replay_scenes, square_crossing, ucy_scenes
+
+SUCCESS_REWARD = 1.0
+COLLISION_PENALTY = -0.25
+DISCOMFORT_DISTANCE = 0.2  # m (CrowdNav discomfort_dist)
+DISCOMFORT_FACTOR = 0.5  # CrowdNav discomfort_penalty_factor
+
+
+class CrowdNavEnv(gym.Env):
+    """Crowd navigation (module docstring).
+
+    Args:
+        scene: ``circle`` | ``square`` | ``ucy`` | ``replay`` | a scenario JSON path.
+        humans: ``orca`` | ``sf`` | ``replay``.
+        people: people in circle / square scenes.
+        max_people: K, people rows in the observation (default: ``people`` for generated
+            scenes, 10 otherwise).
+        config: :class:`SimConfig` or a dict of its fields.
+        data_dir: ETH/UCY folder for ``ucy`` / ``replay``.
+        render_mode: None or ``"rgb_array"``.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, scene: str = "circle", humans: str = "orca", people: int = 5, max_people: int | None = None,
+                 config: SimConfig | dict | None = None, data_dir=None, render_mode: str | None = None) -> None:
+        self.config = SimConfig(**config) if isinstance(config, dict) else (config or SimConfig())
+        if humans == "replay" and scene in ("circle", "square"):
+            raise ConfigError(f"humans='replay' needs recorded people; scene {scene!r} generates them")
+        if render_mode not in (None, "rgb_array"):
+            raise ConfigError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.scene_kind, self.humans, self.people = scene, humans, int(people)
+        self.data_dir = data_dir
+        self.render_mode = render_mode
+        generated = scene in ("circle", "square")
+        self.K = int(max_people if max_people is not None else (max(people, 1) if generated else 10))
+        if self.K < 1:
+            raise ConfigError(f"max_people must be >= 1, got {self.K}")
+        self._pool = None  # scenes of recorded kinds, loaded on first reset
+        inf = np.float32(np.inf)
+        self.observation_space = spaces.Dict({
+            "robot": spaces.Box(-inf, inf, (4,), np.float32),
+            "goal": spaces.Box(-inf, inf, (2,), np.float32),
+            "people": spaces.Box(-inf, inf, (self.K, 4), np.float32),
+            "mask": spaces.MultiBinary(self.K),
+        })
+        v = np.float32(self.config.max_speed)
+        self.action_space = spaces.Box(-v, v, (2,), np.float32)
+        self.world = None
+        self.scene = None
+
+    # ------------------------------------------------------------------ scenes
+    def _draw_scene(self):
+        kind = self.scene_kind
+        c = self.config
+        if kind in ("circle", "square"):
+            make = circle_crossing if kind == "circle" else square_crossing
+            return make(self.people, self.np_random, human_radius=c.human_radius, robot_radius=c.robot_radius)
+        if self._pool is None:
+            if kind == "ucy":
+                self._pool = ucy_scenes(self.data_dir, config=c)
+            elif kind == "replay":
+                from cobl.sim.scenes import _load_students003, replay_candidates
+
+                _, tracks = _load_students003(self.data_dir)
+                self._pool = replay_scenes(len(replay_candidates(tracks)), seed=0, data_dir=self.data_dir, config=c)
+            else:
+                self._pool = [file_scene(kind, c.dt)]
+        return self._pool[int(self.np_random.integers(len(self._pool)))]
+
+    # ------------------------------------------------------------------ gymnasium API
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Options: ``scene`` (a :class:`~cobl.sim.scenes.Scene` to use instead of drawing one)
+        and ``episode`` = ``(seed, index)`` (the noise stream of :func:`cobl.sim.run_episode`'s
+        episode ``index`` of a run with ``seed``; default drawn from the env's generator)."""
+        super().reset(seed=seed)
+        options = options or {}
+        self.scene = options.get("scene") or self._draw_scene()
+        run_seed, index = options.get("episode") or (int(self.np_random.integers(2**31 - 1)), 0)
+        self.episode_seed, self.episode_index = int(run_seed), int(index)
+        self.world = make_world(self.scene, self.humans, self.config, self.episode_seed, self.episode_index)
+        return self._observation(), self._info(None)
+
+    def step(self, action):
+        if self.world is None:
+            raise RuntimeError("call reset() before step()")
+        u = np.asarray(action, dtype=np.float64).reshape(2)
+        result = self.world.step(u)
+        outcome = result["outcome"]
+        if outcome == "collision":
+            reward = COLLISION_PENALTY
+        elif outcome == "success":
+            reward = SUCCESS_REWARD
+        else:
+            surface = result["min_distance"] - self.config.collision_distance
+            reward = (surface - DISCOMFORT_DISTANCE) * DISCOMFORT_FACTOR * self.config.dt if surface < DISCOMFORT_DISTANCE else 0.0
+        terminated = outcome in ("success", "collision")
+        truncated = outcome == "timeout"
+        return self._observation(), float(reward), terminated, truncated, self._info(outcome)
+
+    def render(self):
+        if self.render_mode != "rgb_array" or self.world is None:
+            return None
+        import matplotlib
+
+        matplotlib.use("Agg", force=False)
+        import matplotlib.pyplot as plt
+        from matplotlib.patches import Circle
+
+        fig, ax = plt.subplots(figsize=(4, 4), dpi=64)
+        x = self.world.position
+        ax.set_xlim(x[0] - 6, x[0] + 6)
+        ax.set_ylim(x[1] - 6, x[1] + 6)
+        ax.set_aspect("equal")
+        ax.add_patch(Circle(tuple(x), self.config.robot_radius, color="tab:blue"))
+        for p in self.world.people.positions:
+            if np.all(np.isfinite(p)):
+                ax.add_patch(Circle(tuple(p), self.config.human_radius, color="tab:red", alpha=0.6))
+        ax.plot(*self.world.goal, marker="*", color="tab:green", markersize=12)
+        fig.canvas.draw()
+        image = np.asarray(fig.canvas.buffer_rgba())[:, :, :3].copy()
+        plt.close(fig)
+        return image
+
+    # ------------------------------------------------------------------ helpers
+    def _observation(self) -> dict:
+        obs = self.world.observe()
+        x, v = obs.robot_position, obs.robot_velocity
+        people = np.zeros((self.K, 4), dtype=np.float32)
+        mask = np.zeros(self.K, dtype=np.int8)
+        seen = obs.seen
+        if np.any(seen):
+            rel = obs.people_positions[seen] - x[None]
+            vel = np.where(np.isfinite(obs.people_velocities[seen]), obs.people_velocities[seen], 0.0) - v[None]
+            order = np.argsort(np.linalg.norm(rel, axis=1), kind="stable")[: self.K]
+            people[: order.size, :2] = rel[order]
+            people[: order.size, 2:] = vel[order]
+            mask[: order.size] = 1
+        return {
+            "robot": np.concatenate([x, v]).astype(np.float32),
+            "goal": (obs.goal - x).astype(np.float32),
+            "people": people,
+            "mask": mask,
+        }
+
+    def _info(self, outcome) -> dict:
+        return {"outcome": outcome, "time": self.world.tick * self.config.dt, "scene": self.scene.name}
+
+    def sim_observation(self):
+        """The simulator's full :class:`~cobl.sim.records.Observation` of now (for controllers)."""
+        return self.world.observe()
+
+    def episode(self, controller, wall_time_s: float = 0.0):
+        """The :class:`~cobl.sim.records.Episode` of the current (finished) episode."""
+        return record_episode(self.world, controller, self.episode_index, self.episode_seed, wall_time_s, self.humans)
+
+
+class ControllerPolicy:
+    """Any closed-loop controller (a planner in receding horizon, ``orca``) as the env's policy:
+    ``policy.reset(env)`` after ``env.reset``, then ``action = policy(env)`` each step."""
+
+    def __init__(self, controller) -> None:
+        self.controller = controller
+
+    def reset(self, env) -> None:
+        e = env.unwrapped
+        self.controller.reset(e.scene, e.config, seed=controller_seed(e.episode_seed, e.episode_index))
+
+    def __call__(self, env) -> np.ndarray:
+        return self.controller.act(env.unwrapped.sim_observation()).astype(np.float32)

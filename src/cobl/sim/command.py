@@ -1,0 +1,159 @@
+"""``cobl simulate``: planners in the closed loop among people (see :mod:`cobl.sim`).
+
+    cobl simulate --scene ucy|circle|square|replay|FILE --humans replay|orca|sf
+                  --planners a,b --episodes N --seed S --out DIR
+                  [--people N] [--replan-every K] [--predictor cv|full] [--invisible] [--animate]
+
+Writes ``results.json``, ``table.md``, ``episodes.npz`` (and with ``--animate`` one MP4/GIF per
+planner of its first episode) into ``DIR`` through a temporary folder renamed at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from cobl.errors import ConfigError
+
+DEFAULT_PLANNERS = ("vo", "cbf-qp", "orca", "cobl")
+GENERATED_SCENES = ("circle", "square")
+RECORDED_SCENES = ("ucy", "replay")
+DEFAULT_EPISODES = {"circle": 10, "square": 10, "ucy": 8, "replay": 10}
+DEFAULT_PEOPLE = 5
+
+
+def _names(text: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        raise argparse.ArgumentTypeError("needs at least one planner name")
+    return names
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
+    return value
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("simulate", help="closed loop: planners replanning among people who may react (CrowdNav-style)")
+    p.add_argument("--scene", required=True, help="circle | square | ucy | replay | FILE.json (a scenario file)")
+    p.add_argument("--humans", choices=("replay", "orca", "sf"), default=None,
+                   help="people: recorded replay (ucy, replay, FILE), ORCA or social force (default: orca for "
+                        "circle/square, replay otherwise)")
+    p.add_argument("--planners", type=_names, default=list(DEFAULT_PLANNERS),
+                   help=f"comma-separated registry planners and/or 'orca' (default: {','.join(DEFAULT_PLANNERS)})")
+    p.add_argument("--episodes", type=_positive_int, default=None,
+                   help="episodes per planner (default: 10; ucy 8 = one per goal; FILE 1)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, default=None, help="output folder (default: out/simulate/SCENE)")
+    p.add_argument("--people", type=_non_negative_int, default=None,
+                   help=f"people in circle / square scenes (default {DEFAULT_PEOPLE})")
+    p.add_argument("--replan-every", type=_positive_int, default=4, help="ticks of 0.1 s between replans (default 4)")
+    p.add_argument("--predictor", choices=("cv", "full"), default="cv",
+                   help="people's future: constant velocity (default) or the true one (replay only)")
+    p.add_argument("--invisible", action="store_true", help="reactive people ignore the robot")
+    p.add_argument("--animate", action="store_true", help="an MP4 (imageio-ffmpeg) or GIF of each planner's first episode")
+    p.add_argument("--timeout", type=float, default=None, help="s (default max(20, 2 × distance / 1 m/s))")
+    p.add_argument("--goal-tolerance", type=float, default=0.3, help="m (default 0.3)")
+    p.add_argument("--barrier-radius", type=float, default=1.0, help="m, the distance planners keep (default 1.0)")
+    p.add_argument("--goal-mode", choices=("carrot", "goal"), default="carrot",
+                   help="planners aim at a point 8 s ahead toward the goal (default) or at the goal itself")
+    p.add_argument("--sensing-radius", type=float, default=None, help="m, people farther away are unseen (default: all seen)")
+    p.add_argument("--position-noise", type=float, default=0.0, help="m, σ of the noise on observed positions (default 0)")
+    p.add_argument("--samples", type=_positive_int, default=1, help="plans per replan; the safest is executed (default 1)")
+    p.add_argument("--checkpoint", type=Path, default=None, help="diffusion planners: checkpoint folder")
+    p.add_argument("--steps", type=_positive_int, default=None, help="diffusion planners: DDIM steps")
+    p.add_argument("--data-dir", default=None, help="ETH/UCY folder (default: $COBL_DATA_DIR, else the user cache)")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
+
+def _validate(args) -> tuple[str, str]:
+    """(scene kind, humans) after the cross-option checks; ConfigError on a bad combination."""
+    scene = args.scene
+    generated = scene in GENERATED_SCENES
+    if not generated and scene not in RECORDED_SCENES:
+        path = Path(scene)
+        if not path.is_file():
+            raise ConfigError(f"--scene {scene!r}: expected circle, square, ucy, replay or an existing scenario JSON file")
+    humans = args.humans or ("orca" if generated else "replay")
+    if humans == "replay" and generated:
+        raise ConfigError(f"--humans replay needs recorded people; --scene {scene} generates them (use --humans orca or sf)")
+    if args.predictor == "full" and humans != "replay":
+        raise ConfigError(f"--predictor full needs the true future, which --humans {humans} (reacting to the robot) has not")
+    if args.invisible and humans == "replay":
+        raise ConfigError("--invisible applies to reactive people (--humans orca or sf); replayed people never see the robot")
+    if args.people is not None and not generated:
+        raise ConfigError(f"--people applies to --scene circle or square, not {scene}")
+    for name in ("timeout", "goal_tolerance", "barrier_radius", "sensing_radius"):
+        value = getattr(args, name)
+        if value is not None and not value > 0:
+            raise ConfigError(f"--{name.replace('_', '-')} must be positive, got {value}")
+    if not args.position_noise >= 0:
+        raise ConfigError(f"--position-noise must be >= 0, got {args.position_noise}")
+    return scene, humans
+
+
+def _controllers(args) -> list:
+    from cobl.planners.registry import DIFFUSION_PLANNERS
+    from cobl.sim.controllers import make_controller
+
+    if len(set(args.planners)) != len(args.planners):
+        raise ConfigError(f"--planners lists a planner twice: {','.join(args.planners)}")
+    controllers = []
+    for name in args.planners:
+        options = {}
+        if name in DIFFUSION_PLANNERS:
+            if args.checkpoint is not None:
+                options["checkpoint"] = args.checkpoint
+            if args.steps is not None:
+                options["steps"] = args.steps
+        controllers.append(make_controller(name, options))
+    return controllers
+
+
+def run(args) -> int:
+    from cobl.sim.config import SimConfig
+    from cobl.sim.runner import check_output_folder, run_simulation, save_simulation
+    from cobl.sim.scenes import make_scenes
+
+    scene, humans = _validate(args)
+    config = SimConfig(
+        replan_every=args.replan_every, predictor=args.predictor, goal_tolerance=args.goal_tolerance,
+        timeout_s=args.timeout, barrier_radius=args.barrier_radius, goal_mode=args.goal_mode,
+        sensing_radius=args.sensing_radius, position_noise=args.position_noise, invisible=args.invisible,
+        samples=args.samples,
+    )
+    label = scene if scene in GENERATED_SCENES + RECORDED_SCENES else Path(scene).stem
+    out = args.out if args.out is not None else Path("out") / "simulate" / label
+    check_output_folder(out)
+    episodes = args.episodes or DEFAULT_EPISODES.get(scene, 1)
+    people = DEFAULT_PEOPLE if args.people is None else args.people
+    scenes = make_scenes(scene, episodes, seed=args.seed, people=people, data_dir=args.data_dir, config=config)
+    controllers = _controllers(args)
+    result = run_simulation(label, scenes, controllers, humans, config, seed=args.seed,
+                            progress=False if args.no_progress or getattr(args, "quiet", False) else None, record_first=args.animate)
+    result.settings = {"episodes": episodes, "people": people if scene in GENERATED_SCENES else None,
+                       "planners": list(args.planners), "scene_arg": scene}
+    paths = save_simulation(result, out, animate=args.animate)
+    print((out / "table.md").read_text(encoding="utf-8"), end="")
+    failures = {n: eps for n, eps in result.episodes.items() if any(ep.planner_failures for ep in eps)}
+    for name, eps in failures.items():
+        first = next(ep for ep in eps if ep.planner_failures)
+        print(f"warning: {name} failed in {sum(ep.planner_failures for ep in eps)} replan(s); first: {first.failure_message}")
+    print(f"wrote {out} ({', '.join(p.name for p in paths.values())})")
+    return 0

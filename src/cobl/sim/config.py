@@ -1,0 +1,95 @@
+"""The simulator's settings: one frozen dataclass, one comment per field.
+
+Units: metres, seconds, m/s. The radii follow CrowdNav (robot 0.3 m, people 0.3 m): a
+collision is a centre distance below ``robot_radius + human_radius`` = 0.6 m.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from cobl.errors import ConfigError
+
+PREDICTORS: tuple[str, ...] = ("cv", "full")
+GOAL_MODES: tuple[str, ...] = ("carrot", "goal")
+MIN_TIMEOUT_S = 20.0  # s, the shortest default timeout
+TIMEOUT_REFERENCE_SPEED = 1.0  # m/s, default timeout = max(20 s, 2 × straight-line time at this speed)
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Closed-loop settings (see :mod:`cobl.sim` for the tick)."""
+
+    dt: float = 0.1  # s, one tick (= the planners' control period)
+    horizon: int = 80  # steps of each open-loop plan (8 s)
+    replan_every: int = 4  # ticks between two replans (0.4 s, the data's native period)
+    predictor: str = "cv"  # people's futures: "cv" constant velocity, "full" the true future (replay only)
+    goal_tolerance: float = 0.3  # m, success when the robot centre is this close to the goal
+    timeout_s: float | None = None  # s; None: max(20 s, 2 × ‖goal − start‖ / 1 m/s)
+    robot_radius: float = 0.3  # m (CrowdNav)
+    human_radius: float = 0.3  # m (CrowdNav); collision below robot_radius + human_radius
+    barrier_radius: float = 1.0  # m, the r the planners keep from people's centres (Scenario.barrier_radius)
+    preferred_speed: float = 1.0  # m/s, the robot's cruise speed: sets the carrot distance (below)
+    max_speed: float = 2.0  # m/s, the executed control's speed is clipped to this
+    goal_mode: str = "carrot"  # "carrot": plan to a point preferred_speed·horizon·dt ahead toward the goal
+    #                            (an 8 s plan then cruises instead of decelerating); "goal": the goal itself
+    sensing_radius: float | None = None  # m, people farther than this from the robot are unseen (None: all seen)
+    position_noise: float = 0.0  # m, σ of the Gaussian noise on each observed position coordinate
+    stop_on_collision: bool = True  # end the episode at the first collision (CrowdNav); else keep going
+    invisible: bool = False  # reactive people ignore the robot (it is not inserted into ORCA / social force)
+    samples: int = 1  # plans drawn per replan; with > 1 the safest (then closest to the goal) is executed
+    record_predictions: bool = False  # keep every replan's prediction in the Episode (for animations)
+
+    def __post_init__(self) -> None:
+        positive = ("dt", "goal_tolerance", "robot_radius", "human_radius", "barrier_radius",
+                    "preferred_speed", "max_speed")
+        for name in positive:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+                raise ConfigError(f"sim config {name}: expected a positive number, got {value!r}")
+        for name in ("horizon", "replan_every", "samples"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ConfigError(f"sim config {name}: expected a positive integer, got {value!r}")
+        if self.replan_every > self.horizon:
+            raise ConfigError(f"sim config replan_every ({self.replan_every}) exceeds the plan horizon ({self.horizon})")
+        if self.predictor not in PREDICTORS:
+            raise ConfigError(f"sim config predictor: expected one of {', '.join(PREDICTORS)}, got {self.predictor!r}")
+        if self.goal_mode not in GOAL_MODES:
+            raise ConfigError(f"sim config goal_mode: expected one of {', '.join(GOAL_MODES)}, got {self.goal_mode!r}")
+        for name in ("timeout_s", "sensing_radius"):
+            value = getattr(self, name)
+            if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ConfigError(f"sim config {name}: expected a positive number or None, got {value!r}")
+        if not (math.isfinite(self.position_noise) and self.position_noise >= 0):
+            raise ConfigError(f"sim config position_noise: expected a number >= 0, got {self.position_noise!r}")
+
+    @property
+    def collision_distance(self) -> float:
+        """m, centre distance below which the robot and a person collide."""
+        return self.robot_radius + self.human_radius
+
+    @property
+    def carrot_distance(self) -> float:
+        """m, how far ahead the planners' goal is placed in ``goal_mode="carrot"``."""
+        return self.preferred_speed * self.horizon * self.dt
+
+    def timeout_for(self, start, goal, scene_timeout: float | None = None) -> float:
+        """s, the episode's timeout: this config's ``timeout_s``, else the scene's, else
+        ``max(20 s, 2 × ‖goal − start‖ / 1 m/s)``."""
+        if self.timeout_s is not None:
+            return float(self.timeout_s)
+        if scene_timeout is not None:
+            return float(scene_timeout)
+        distance = float(np.linalg.norm(np.asarray(goal, float) - np.asarray(start, float)))
+        return max(MIN_TIMEOUT_S, 2.0 * distance / TIMEOUT_REFERENCE_SPEED)
+
+    def replace(self, **changes) -> "SimConfig":
+        unknown = sorted(set(changes) - {f.name for f in dataclasses.fields(self)})
+        if unknown:
+            raise ConfigError(f"unknown sim config field(s) {unknown}")
+        return dataclasses.replace(self, **changes)

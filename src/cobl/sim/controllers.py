@@ -1,0 +1,265 @@
+"""What drives the robot in the loop: ``act(observation) -> control``.
+
+* :class:`PlannerController` — any open-loop :class:`~cobl.planners.base.Planner` in receding
+  horizon: every ``replan_every`` ticks it predicts the seen people (:mod:`cobl.sim.predictors`),
+  builds a :class:`~cobl.types.Scenario` from the robot's position (start), the planning goal
+  (below) and the predictions (``obstacles`` = ``known_obstacles``), calls
+  ``planner.plan(scenario, n_samples, seed)`` and executes the plan's controls until the next
+  replan. The planner never knows it runs in a loop. Planning goal (``goal_mode``): ``carrot`` —
+  the point ``preferred_speed · horizon · dt`` (8 m) from the robot toward the goal, so that a
+  plan that must end at its goal after 8 s cruises at the preferred speed instead of slowing as
+  the goal nears (the simulator clips the last step so the robot stops at the goal); ``goal`` —
+  the goal itself. A planner whose ``plan`` takes a ``previous_plan`` keyword gets the previous
+  plan shifted by the ticks executed since (its first controls dropped, the last repeated; its
+  states re-rolled from the robot's position) — for warm starts; others are called without it.
+  A replan that raises or returns non-finite controls is a *planner failure*: the robot stands
+  still until the next replan.
+* :class:`ORCAPolicy` (``orca``) — RVO2's ORCA driving the robot (the field's standard
+  baseline, as CrowdNav's ``orca`` policy): every tick a fresh ORCA simulation holds the robot
+  (preferred velocity toward the goal at ``preferred_speed``) and every seen person (their
+  observed position and velocity, which they are assumed to keep); the robot takes ORCA's new
+  velocity.
+* :class:`ScriptedController` — fixed controls, for tests.
+"""
+
+from __future__ import annotations
+
+import inspect
+import time
+
+import numpy as np
+
+from cobl.sim.config import SimConfig
+from cobl.sim.predictors import make_predictor
+from cobl.sim.records import Observation
+from cobl.types import Scenario
+
+ORCA_NAME = "orca"
+
+
+def planning_goal(position: np.ndarray, goal: np.ndarray, config: SimConfig) -> np.ndarray:
+    """The goal handed to the planner (module docstring): ``[2]`` m."""
+    if config.goal_mode == "goal":
+        return np.asarray(goal, dtype=np.float64).copy()
+    delta = np.asarray(goal, dtype=np.float64) - position
+    distance = float(np.linalg.norm(delta))
+    if distance == 0.0:
+        return np.asarray(goal, dtype=np.float64).copy()
+    return position + delta / distance * config.carrot_distance
+
+
+def accepts_previous_plan(planner) -> bool:
+    """Whether ``planner.plan`` takes a ``previous_plan`` keyword."""
+    try:
+        parameters = inspect.signature(planner.plan).parameters
+    except (TypeError, ValueError):
+        return False
+    return "previous_plan" in parameters  # a bare **kwargs does not count: the planner must name it
+
+
+def replan_seed(seed: int, replan: int) -> int:
+    """The planner seed of replan ``replan`` in an episode whose controller seed is ``seed``."""
+    return int(np.random.SeedSequence([int(seed), int(replan)]).generate_state(1)[0] & 0x7FFFFFFF)
+
+
+def select_sample(controls: np.ndarray, states: np.ndarray, scenario: Scenario) -> int:
+    """Index of the sample to execute among ``controls [n, 2, T]``: the largest predicted
+    clearance (capped at the barrier radius, so every safe sample ties), then the smallest
+    distance between its end and the planning goal."""
+    n = controls.shape[0]
+    if n == 1:
+        return 0
+    obstacles = scenario.known_obstacles  # [Q, 2, T+1]
+    if obstacles.shape[0]:
+        diff = states[:, None] - obstacles[None]  # [n, Q, 2, T+1]
+        dist = np.sqrt(np.sum(diff * diff, axis=2))
+        dist = np.where(np.isfinite(dist), dist, np.inf).reshape(n, -1).min(axis=1)
+    else:
+        dist = np.full(n, np.inf)
+    clearance = np.minimum(dist, scenario.barrier_radius)
+    goal_error = np.linalg.norm(states[:, :, -1] - scenario.goal[None], axis=1)
+    return int(np.lexsort((goal_error, -clearance))[0])
+
+
+class _Stats:
+    """Per-episode bookkeeping shared by controllers."""
+
+    def _reset_stats(self) -> None:
+        self.replan_ticks: list[int] = []
+        self.replan_times_s: list[float] = []
+        self.plans: list[np.ndarray] = []
+        self.predictions: list[np.ndarray] = []
+        self.failures = 0
+        self.failure_message: str | None = None
+
+    def _fail(self, message: str) -> None:
+        self.failures += 1
+        if self.failure_message is None:
+            self.failure_message = message
+
+
+class PlannerController(_Stats):
+    """A :class:`~cobl.planners.base.Planner` in receding horizon (module docstring)."""
+
+    def __init__(self, planner, name: str | None = None) -> None:
+        self.planner = planner
+        self.name = name or getattr(planner, "name", type(planner).__name__)
+        self._warm = accepts_previous_plan(planner)
+        self._reset_stats()
+
+    def reset(self, scene, config: SimConfig, seed: int = 0) -> None:
+        self.config = config
+        self.scene_name = scene.name
+        self.seed = int(seed)
+        self.predictor = make_predictor(config.predictor)
+        self.predictor.reset()
+        self.current: np.ndarray | None = None  # [2, T] m/s controls being executed
+        self.current_states: np.ndarray | None = None
+        self.plan_tick = 0
+        self._reset_stats()
+
+    def _previous_plan(self, obs: Observation):
+        from cobl.planners.base import rollout_np
+        from cobl.types import Plan
+
+        if self.current is None or not np.all(np.isfinite(self.current)):
+            return None
+        k = obs.tick - self.plan_tick
+        controls = np.concatenate([self.current[:, k:], np.repeat(self.current[:, -1:], k, axis=1)], axis=1)[None]
+        states = rollout_np(obs.robot_position, controls, self.config.dt)
+        return Plan(self.name, controls, states, np.zeros(1))
+
+    def replan(self, obs: Observation) -> None:
+        c = self.config
+        prediction = self.predictor.predict(obs, c.horizon, c.dt)  # [P, 2, T+1]
+        seen = obs.seen
+        known = prediction[seen]
+        scenario = Scenario(
+            name=f"{self.scene_name}@{obs.tick}", start=obs.robot_position, goal=planning_goal(obs.robot_position, obs.goal, c),
+            obstacles=known, known_obstacles=known, dt=c.dt, horizon=c.horizon,
+            barrier_radius=c.barrier_radius, collision_radius=c.collision_distance,
+            metadata={"suite": "closed-loop", "tick": obs.tick},
+        )
+        kwargs = {}
+        if self._warm:
+            kwargs["previous_plan"] = self._previous_plan(obs)
+        seed = replan_seed(self.seed, len(self.replan_ticks))
+        t0 = time.perf_counter()
+        controls = states = None
+        try:
+            plan = self.planner.plan(scenario, c.samples, seed, **kwargs)
+            controls, states = np.asarray(plan.controls), np.asarray(plan.states)
+            if controls.shape[1:] != (2, c.horizon) or not np.all(np.isfinite(controls)):
+                raise FloatingPointError(f"returned controls of shape {controls.shape} with non-finite values"
+                                         if controls.shape[1:] == (2, c.horizon) else f"returned controls of shape {controls.shape}")
+            k = select_sample(controls, states, scenario)
+            controls, states = controls[k], states[k]
+        except Exception as err:  # a failing planner stops the robot; the episode records it
+            self._fail(f"{type(err).__name__}: {err}")
+            controls = np.zeros((2, c.horizon))
+            states = np.full((2, c.horizon + 1), np.nan)
+        elapsed = time.perf_counter() - t0
+        self.current, self.current_states, self.plan_tick = controls, states, obs.tick
+        self.replan_ticks.append(obs.tick)
+        self.replan_times_s.append(elapsed)
+        self.plans.append(states)
+        if c.record_predictions:
+            self.predictions.append(known)
+
+    def act(self, obs: Observation) -> np.ndarray:
+        self.predictor.observe(obs)
+        k = None if self.current is None else obs.tick - self.plan_tick
+        if k is None or k >= self.config.replan_every or k >= self.current.shape[1]:
+            self.replan(obs)
+            k = 0
+        return self.current[:, k].copy()
+
+
+class ORCAPolicy(_Stats):
+    """RVO2's ORCA as the robot's policy (module docstring); parameters as CrowdNav's.
+
+    Args:
+        safety_space: m added to the robot's radius in ORCA (CrowdNav's ``safety_space``).
+        time_horizon: s ORCA's look-ahead for other agents.
+    """
+
+    name = ORCA_NAME
+
+    def __init__(self, safety_space: float = 0.0, time_horizon: float = 5.0, neighbor_dist: float = 10.0,
+                 max_neighbors: int = 10) -> None:
+        self.safety_space = float(safety_space)
+        self.time_horizon = float(time_horizon)
+        self.neighbor_dist = float(neighbor_dist)
+        self.max_neighbors = int(max_neighbors)
+        self._reset_stats()
+
+    def reset(self, scene, config: SimConfig, seed: int = 0) -> None:
+        self.config = config
+        self._reset_stats()
+
+    def act(self, obs: Observation) -> np.ndarray:
+        import pyrvo
+
+        from cobl.sim.people import ORCA_RADIUS_MARGIN
+
+        c = self.config
+        t0 = time.perf_counter()
+        args = (self.neighbor_dist, self.max_neighbors, self.time_horizon, self.time_horizon)
+        sim = pyrvo.RVOSimulator(c.dt, *args, c.robot_radius + ORCA_RADIUS_MARGIN + self.safety_space, c.preferred_speed)
+        robot = sim.add_agent(tuple(map(float, obs.robot_position)), *args,
+                              c.robot_radius + ORCA_RADIUS_MARGIN + self.safety_space, c.preferred_speed,
+                              tuple(map(float, obs.robot_velocity)))
+        delta = obs.goal - obs.robot_position
+        distance = float(np.linalg.norm(delta))
+        speed = min(c.preferred_speed, distance / c.dt)
+        pref = delta / distance * speed if distance > 0 else np.zeros(2)
+        sim.set_agent_pref_velocity(robot, (float(pref[0]), float(pref[1])))
+        seen = obs.seen
+        for p, v in zip(obs.people_positions[seen], obs.people_velocities[seen]):
+            v = np.where(np.isfinite(v), v, 0.0)
+            agent = sim.add_agent(tuple(map(float, p)), *args, c.human_radius + ORCA_RADIUS_MARGIN,
+                                  max(float(np.linalg.norm(v)), 1e-3), tuple(map(float, v)))
+            sim.set_agent_pref_velocity(agent, (float(v[0]), float(v[1])))
+        sim.do_step()
+        out = sim.get_agent_velocity(robot)
+        u = np.array([out.x, out.y], dtype=np.float64)
+        self.replan_ticks.append(obs.tick)
+        self.replan_times_s.append(time.perf_counter() - t0)
+        return u
+
+
+class ScriptedController(_Stats):
+    """Executes ``controls [2, N]`` (then zeros); for tests and replays of recorded actions."""
+
+    def __init__(self, controls, name: str = "scripted") -> None:
+        self.script = np.asarray(controls, dtype=np.float64)
+        self.name = name
+        self._reset_stats()
+
+    def reset(self, scene, config: SimConfig, seed: int = 0) -> None:
+        self._reset_stats()
+
+    def act(self, obs: Observation) -> np.ndarray:
+        if obs.tick < self.script.shape[1]:
+            return self.script[:, obs.tick].copy()
+        return np.zeros(self.script.shape[0])
+
+
+def make_controller(name: str, planner_options: dict | None = None):
+    """``orca`` -> :class:`ORCAPolicy`; any registry planner name -> :class:`PlannerController`.
+
+    Raises:
+        ConfigError: an unknown name, or ``human`` (a replay of a recorded pedestrian, which
+            cannot react in a loop).
+    """
+    from cobl.errors import ConfigError
+    from cobl.planners.registry import PLANNERS, make_planner
+
+    if name == ORCA_NAME:
+        return ORCAPolicy()
+    if name == "human":
+        raise ConfigError("planner 'human' replays a recorded pedestrian and cannot run in the closed loop")
+    if name not in PLANNERS:
+        known = ", ".join(sorted([*(n for n in PLANNERS if n != "human"), ORCA_NAME]))
+        raise ConfigError(f"unknown planner {name!r}; known in the closed loop: {known}")
+    return PlannerController(make_planner(name, **(planner_options or {})), name=name)

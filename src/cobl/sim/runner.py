@@ -1,0 +1,186 @@
+"""Controllers × episodes -> results (``results.json``, ``table.md``, ``episodes.npz``).
+
+Every controller runs the same scenes with the same seeds (see :mod:`cobl.sim.episode`).
+``episodes.npz`` holds, for controller ``NAME`` and episode ``i``: ``NAME/i/robot [2, N+1]`` m,
+``NAME/i/controls [2, N]`` m/s, ``NAME/i/people [P, 2, N+1]`` m (NaN where absent),
+``NAME/i/start [2]``, ``NAME/i/goal [2]``, ``NAME/i/plans [R, 2, T+1]`` m (planned states of
+every replan; ``[R, 2, 0]`` for per-tick policies) and ``NAME/i/replan_ticks [R]``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from cobl.errors import OutputError
+from cobl.sim.config import SimConfig
+from cobl.sim.episode import run_episode
+from cobl.sim.metrics import summarize
+from cobl.sim.records import Episode
+
+RESULT_FILES = ("results.json", "table.md", "episodes.npz")
+
+
+@dataclass
+class SimulationResult:
+    scene: str
+    humans: str
+    seed: int
+    config: SimConfig
+    episodes: dict[str, list[Episode]] = field(default_factory=dict)
+    settings: dict = field(default_factory=dict)
+
+
+def run_simulation(scene_label: str, scenes: list, controllers: list, humans: str, config: SimConfig,
+                   seed: int = 0, progress: bool | None = None, record_first: bool = False) -> SimulationResult:
+    """Run every controller on every scene (episode i = scene i).
+
+    Args:
+        progress: tqdm bar (None: only on a terminal, False: never).
+        record_first: keep the predictions of each controller's first episode (for animations).
+    """
+    from tqdm import tqdm
+
+    result = SimulationResult(scene_label, humans, seed, config)
+    bar = tqdm(total=len(controllers) * len(scenes), desc="simulate", unit="episode",
+               disable=None if progress is None else not progress)
+    try:
+        for controller in controllers:
+            episodes = []
+            for i, scene in enumerate(scenes):
+                c = config.replace(record_predictions=True) if record_first and i == 0 else config
+                bar.set_postfix_str(f"{controller.name} {scene.name}")
+                episodes.append(run_episode(scene, controller, humans, c, seed=seed, index=i))
+                bar.update()
+            result.episodes[controller.name] = episodes
+    finally:
+        bar.close()
+    return result
+
+
+def _strict(value):
+    """Replace NaN / inf by None recursively (strict JSON)."""
+    if isinstance(value, dict):
+        return {k: _strict(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_strict(v) for v in value]
+    if isinstance(value, (float, np.floating)):
+        return float(value) if np.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.ndarray):
+        return _strict(value.tolist())
+    return value
+
+
+def results_json(result: SimulationResult) -> dict:
+    from cobl.eval.benchmark import hardware_string
+
+    return _strict({
+        "scene": result.scene,
+        "humans": result.humans,
+        "seed": result.seed,
+        "hardware": hardware_string(),
+        "config": asdict(result.config),
+        "settings": result.settings,
+        "planners": {name: summarize(eps) for name, eps in result.episodes.items()},
+    })
+
+
+def _cell(stats: dict | None, digits: int = 2) -> str:
+    if not stats or stats.get("mean") is None:
+        return "–"
+    if stats.get("std") is None:
+        return f"{stats['mean']:.{digits}f}"
+    return f"{stats['mean']:.{digits}f} ± {stats['std']:.{digits}f}"
+
+
+def table_markdown(results: dict) -> str:
+    """One row per planner with the headline metrics of ``results`` (:func:`results_json`)."""
+    header = ("| Planner | Success (%) | Collision (%) | Timeout (%) | Failure (%) | Time to goal (s) | Path (m) "
+              "| Min dist (m) | Intrusion (%) | Jerk (m/s³) | Backtrack (m) | Replan p50 / p95 (s) | RTF |")
+    lines = [header, "|" + "---|" * 13]
+    for name, r in results["planners"].items():
+        replan = r["replan_time_s"]
+        timing = "–" if replan["p50"] is None else f"{replan['p50']:.4f} / {replan['p95']:.4f}"
+        rtf = "–" if r["realtime_factor"] is None else f"{r['realtime_factor']:.1f}"
+        backtrack = r["approach_backtrack"]["max"]
+        lines.append(
+            f"| {name} | {r['success_rate']:.1f} | {r['collision_rate']:.1f} | {r['timeout_rate']:.1f} "
+            f"| {r['planner_failure_rate']:.1f} | {_cell(r['time_to_goal'], 1)} | {_cell(r['path_length'], 1)} "
+            f"| {_cell(r['min_distance'])} | {_cell(r['intrusion'], 1)} | {_cell(r['jerk'], 1)} "
+            f"| {'–' if backtrack is None else f'{backtrack:.3f}'} | {timing} | {rtf} |"
+        )
+    return "\n".join(lines)
+
+
+def episode_arrays(result: SimulationResult) -> dict[str, np.ndarray]:
+    arrays = {}
+    for name, episodes in result.episodes.items():
+        for ep in episodes:
+            key = f"{name}/{ep.index}"
+            arrays[f"{key}/robot"] = ep.robot
+            arrays[f"{key}/controls"] = ep.controls
+            arrays[f"{key}/people"] = ep.people
+            arrays[f"{key}/start"] = ep.start
+            arrays[f"{key}/goal"] = ep.goal
+            arrays[f"{key}/plans"] = ep.plans
+            arrays[f"{key}/replan_ticks"] = ep.replan_ticks
+    return arrays
+
+
+def check_output_folder(out: Path) -> None:
+    """Refuse an output path that is a file or a non-empty folder other than an earlier result.
+
+    Raises:
+        OutputError: with the reason.
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"--out {out} is a file, not a folder")
+    if out.is_dir():
+        entries = {p.name for p in out.iterdir()}
+        if entries and "results.json" not in entries:
+            raise OutputError(f"--out {out} is a non-empty folder without a results.json; refusing to replace it")
+    for parent in out.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise OutputError(f"--out {out}: {parent} is a file")
+            if not os.access(parent, os.W_OK):
+                raise OutputError(f"--out {out}: {parent} is not writable")
+            break
+
+
+def save_simulation(result: SimulationResult, out: str | Path, animate: bool = False) -> dict[str, Path]:
+    """Write the outputs into a temporary sibling folder, then rename it to ``out`` (an earlier
+    result there is replaced). Returns ``{file name: final path}``."""
+    out = Path(out)
+    check_output_folder(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    results = results_json(result)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        os.chmod(tmp, 0o755)  # mkdtemp's folder is private
+        (tmp / "results.json").write_text(json.dumps(results, indent=1, allow_nan=False) + "\n", encoding="utf-8")
+        (tmp / "table.md").write_text(table_markdown(results) + "\n", encoding="utf-8")
+        np.savez_compressed(tmp / "episodes.npz", **episode_arrays(result))
+        names = list(RESULT_FILES)
+        if animate:
+            from cobl.sim.animate import animate_episode
+
+            for planner, episodes in result.episodes.items():
+                path = animate_episode(episodes[0], tmp / f"episode_{planner}")
+                names.append(path.name)
+        if out.exists():
+            shutil.rmtree(out)
+        os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return {name: out / name for name in names}

@@ -1,0 +1,214 @@
+"""One tick of the closed loop: observe, (the controller predicts and replans), act, people move.
+
+:class:`World` holds the robot, the people and the clock; it knows nothing about planners.
+A tick k (time k·dt → (k+1)·dt):
+
+1. :meth:`World.observe` — the robot's own state, and each person's position (plus Gaussian
+   noise of σ = ``position_noise``) and velocity, NaN for people absent or farther than
+   ``sensing_radius``; with the ``full`` predictor also the people's true future.
+2. the controller turns the observation into a control ``u_k`` (a planner replans every
+   ``replan_every`` ticks and executes its plan's next control in between);
+3. :meth:`World.step` — ``u_k``'s speed is clipped to ``max_speed``; if the robot's motion in
+   this tick passes within ``goal_tolerance`` of the goal it is shortened to end at the point of
+   closest approach (no overshoot, no oscillation about the goal); the robot moves through the
+   ``Dynamics`` object while the people take their own step seeing the robot's state at the
+   tick's start (position and the velocity of the previous tick), simultaneously;
+4. collisions: the smallest centre distance during the tick (both moving linearly, closed
+   form) below ``robot_radius + human_radius``; the first one's time is the tick's end time;
+5. the episode ends with ``collision`` (if ``stop_on_collision``), else ``success`` when the
+   robot is within ``goal_tolerance`` of the goal, else ``timeout`` once the time reaches the
+   timeout.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from cobl.dynamics import Dynamics, SingleIntegrator
+from cobl.sim.config import SimConfig
+from cobl.sim.records import Observation, RobotState
+
+
+def segment_min_distance(r0: np.ndarray, r1: np.ndarray, p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
+    """Smallest centre distance ``[P]`` m during one tick when the robot moves linearly from
+    ``r0 [2]`` to ``r1 [2]`` and each person from ``p0 [P, 2]`` to ``p1 [P, 2]``.
+
+    A person present (finite) at one end only is measured at that end; absent at both: ``inf``.
+    """
+    p0 = np.asarray(p0, dtype=np.float64)
+    p1 = np.asarray(p1, dtype=np.float64)
+    d0 = np.asarray(r0, dtype=np.float64)[None, :] - p0  # [P, 2]
+    d1 = np.asarray(r1, dtype=np.float64)[None, :] - p1
+    w = d1 - d0
+    ww = np.sum(w * w, axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.clip(np.where(ww > 0, -np.sum(d0 * w, axis=1) / np.where(ww > 0, ww, 1.0), 0.0), 0.0, 1.0)
+    both = np.linalg.norm(d0 + s[:, None] * w, axis=1)
+    start, end = np.linalg.norm(d0, axis=1), np.linalg.norm(d1, axis=1)
+    out = np.where(np.isfinite(both), both, np.inf)
+    out = np.where(np.isfinite(start) & ~np.isfinite(end), start, out)
+    out = np.where(~np.isfinite(start) & np.isfinite(end), end, out)
+    return out
+
+
+def goal_fraction(p0: np.ndarray, p1: np.ndarray, goal: np.ndarray, tolerance: float) -> float:
+    """The fraction s ∈ (0, 1] of the move ``p0 → p1`` to execute so that the robot does not
+    overshoot the goal: the closest approach to ``goal`` if it lies within ``tolerance`` of it
+    before the end of the move, else 1."""
+    step = p1 - p0
+    length2 = float(step @ step)
+    if length2 == 0.0:
+        return 1.0
+    s = float(np.clip((goal - p0) @ step / length2, 0.0, 1.0))
+    if s < 1.0 and np.linalg.norm(p0 + s * step - goal) <= tolerance:
+        return s
+    return 1.0
+
+
+class World:
+    """The robot and the people of one episode (module docstring).
+
+    Args:
+        scene: a :class:`~cobl.sim.scenes.Scene` (start, goal, timeout).
+        people: a :class:`~cobl.sim.people.People`.
+        config: :class:`SimConfig`.
+        dynamics: the robot's :class:`~cobl.dynamics.Dynamics` (default the single integrator);
+            controls are ``[control_dim]``, positions come from ``dynamics.position``.
+        initial_state: ``[state_dim]`` robot state at t = 0 (default: the start position
+            followed by zeros).
+        rng: generator of the observation noise.
+    """
+
+    def __init__(self, scene, people, config: SimConfig, dynamics: Dynamics | None = None,
+                 initial_state: np.ndarray | None = None, rng: np.random.Generator | None = None) -> None:
+        self.scene = scene
+        self.people = people
+        self.config = config
+        self.dynamics = dynamics or SingleIntegrator(dt=config.dt)
+        if abs(self.dynamics.dt - config.dt) > 1e-12:
+            raise ValueError(f"dynamics dt {self.dynamics.dt} differs from the tick {config.dt}")
+        if initial_state is None:
+            initial_state = np.zeros(self.dynamics.state_dim)
+            initial_state[:2] = scene.start
+        self.state = np.asarray(initial_state, dtype=np.float64).copy()
+        self.goal = np.asarray(scene.goal, dtype=np.float64)
+        self.rng = rng or np.random.default_rng(0)
+        self.timeout_s = config.timeout_for(scene.start, scene.goal, scene.timeout_s)
+        self.max_ticks = int(round(self.timeout_s / config.dt))
+        self.tick = 0
+        self.velocity = np.zeros(2)
+        position = self._position(self.state)
+        self.robot_positions = [position]
+        self.controls: list[np.ndarray] = []
+        self.people_positions = [people.positions]
+        self.people_velocities = [people.velocities]
+        self.collision_time_s: float | None = None
+        self.collision_ticks = 0
+        self.outcome: str | None = None
+        self._observation: Observation | None = None
+
+    # ------------------------------------------------------------------ state
+    def _position(self, state: np.ndarray) -> np.ndarray:
+        x = torch.as_tensor(state, dtype=torch.float64)[None, :, None]
+        return self.dynamics.position(x)[0, :, 0].numpy().copy()
+
+    def _next_state(self, state: np.ndarray, control: np.ndarray) -> np.ndarray:
+        x0 = torch.as_tensor(state, dtype=torch.float64)[None]
+        u = torch.as_tensor(control, dtype=torch.float64)[None, :, None]
+        return self.dynamics.rollout(x0, u)[0, :, -1].numpy().copy()
+
+    @property
+    def position(self) -> np.ndarray:
+        return self.robot_positions[-1]
+
+    @property
+    def done(self) -> bool:
+        return self.outcome is not None
+
+    def robot_state(self) -> RobotState:
+        return RobotState(self.position.copy(), self.velocity.copy(), self.config.robot_radius, self.goal.copy())
+
+    # ------------------------------------------------------------------ tick
+    def observe(self) -> Observation:
+        """What the robot knows now (module docstring, stage 1); one sensor reading per tick,
+        so calling it again in the same tick returns the same observation."""
+        if self._observation is not None and self._observation.tick == self.tick:
+            return self._observation
+        c = self.config
+        positions = self.people.positions
+        velocities = self.people.velocities
+        present = np.all(np.isfinite(positions), axis=1)
+        if c.position_noise > 0:
+            positions = positions + self.rng.normal(0.0, c.position_noise, size=positions.shape)
+        if c.sensing_radius is not None:
+            far = np.linalg.norm(self.people.positions - self.position[None], axis=1) > c.sensing_radius
+            present &= ~far
+        positions = np.where(present[:, None], positions, np.nan)
+        velocities = np.where(present[:, None], velocities, np.nan)
+        future = self.people.future(c.horizon) if c.predictor == "full" else None
+        self._observation = Observation(
+            tick=self.tick, time=self.tick * c.dt, robot_position=self.position.copy(),
+            robot_velocity=self.velocity.copy(), robot_state=self.state.copy(), goal=self.goal.copy(),
+            people_positions=positions, people_velocities=velocities, future=future,
+        )
+        return self._observation
+
+    def step(self, control) -> dict:
+        """Advance one tick with ``control [control_dim]`` (stages 3–5 of the module docstring).
+
+        Returns ``{"outcome": None | str, "min_distance": m this tick, "collided": bool,
+        "control": the executed control}``. Non-finite controls are executed as zero.
+        """
+        if self.done:
+            raise RuntimeError("the episode has ended; make a new World")
+        c = self.config
+        u = np.asarray(control, dtype=np.float64).reshape(-1).copy()
+        if u.shape != (self.dynamics.control_dim,):
+            raise ValueError(f"control must have shape [{self.dynamics.control_dim}], got {u.shape}")
+        if not np.all(np.isfinite(u)):
+            u = np.zeros_like(u)
+        speed = float(np.linalg.norm(u[:2]))
+        if speed > c.max_speed:
+            u[:2] *= c.max_speed / speed
+        p0 = self.position
+        next_state = self._next_state(self.state, u)
+        p1 = self._position(next_state)
+        s = goal_fraction(p0, p1, self.goal, c.goal_tolerance)
+        if s < 1.0:
+            u = u * s
+            next_state = self._next_state(self.state, u)
+            p1 = self._position(next_state)
+        robot = self.robot_state()
+        before = self.people.positions
+        after, velocities = self.people.step(c.dt, robot)
+        distance = segment_min_distance(p0, p1, before, after)
+        min_distance = float(distance.min()) if distance.size else float("inf")
+        collided = min_distance < c.collision_distance
+        self.state = next_state
+        self.velocity = (p1 - p0) / c.dt
+        self.tick += 1
+        self.robot_positions.append(p1)
+        self.controls.append(u)
+        self.people_positions.append(np.asarray(after, dtype=np.float64).copy())
+        self.people_velocities.append(np.asarray(velocities, dtype=np.float64).copy())
+        if collided:
+            self.collision_ticks += 1
+            if self.collision_time_s is None:
+                self.collision_time_s = self.tick * c.dt
+        if collided and c.stop_on_collision:
+            self.outcome = "collision"
+        elif np.linalg.norm(p1 - self.goal) <= c.goal_tolerance:
+            self.outcome = "collision" if self.collision_ticks else "success"
+        elif self.tick >= self.max_ticks:
+            self.outcome = "collision" if self.collision_ticks else "timeout"
+        return {"outcome": self.outcome, "min_distance": min_distance, "collided": collided, "control": u}
+
+    # ------------------------------------------------------------------ records
+    def trajectories(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """robot ``[2, N+1]`` m, controls ``[m, N]``, people ``[P, 2, N+1]`` m so far."""
+        robot = np.stack(self.robot_positions, axis=-1)
+        m = self.dynamics.control_dim
+        controls = np.stack(self.controls, axis=-1) if self.controls else np.zeros((m, 0))
+        people = np.stack(self.people_positions, axis=-1) if self.people_positions[0].size else np.zeros((0, 2, len(self.people_positions)))
+        return robot, controls, people

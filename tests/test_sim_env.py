@@ -1,0 +1,86 @@
+"""The Gymnasium env: check_env, the CrowdNav reward, and episodes equal to the simulator's."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import cobl.envs  # noqa: F401  (registers cobl/CrowdNav-v0)
+from cobl.envs import ENV_ID, ControllerPolicy, CrowdNavEnv
+from cobl.envs.crowd_nav import COLLISION_PENALTY, SUCCESS_REWARD
+from cobl.errors import ConfigError
+from cobl.sim import SimConfig, make_controller, make_scenes, run_episode
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+@pytest.mark.parametrize("humans", ["orca", "sf"])
+def test_check_env(humans):
+    env = gym.make(ENV_ID, humans=humans, people=3)
+    check_env(env.unwrapped, skip_render_check=True)
+
+
+def test_observation_layout():
+    env = CrowdNavEnv(people=2, max_people=4)
+    obs, info = env.reset(seed=0)
+    np.testing.assert_allclose(obs["robot"], [0, -4, 0, 0])
+    np.testing.assert_allclose(obs["goal"], [0, 8])
+    assert obs["mask"].tolist() == [1, 1, 0, 0]
+    d = np.linalg.norm(obs["people"][:2, :2], axis=1)
+    assert d[0] <= d[1]  # nearest first
+    np.testing.assert_array_equal(obs["people"][2:], 0)
+
+
+def test_rewards_for_success_and_collision():
+    env = CrowdNavEnv(people=0)
+    env.reset(seed=0)
+    total, done = 0.0, False
+    while not done:
+        _, reward, terminated, truncated, info = env.step(np.array([0.0, 1.0]))
+        total += reward
+        done = terminated or truncated
+    assert info["outcome"] == "success" and total == pytest.approx(SUCCESS_REWARD)
+
+    env = CrowdNavEnv(people=1, humans="orca", config={"invisible": True})
+    scene = make_scenes("circle", 1, people=0)[0]
+    blocker = type(scene)(**{**scene.__dict__, "people_start": np.array([[0.0, -3.0]]),
+                             "people_goal": np.array([[0.0, -3.0]]), "people_speed": np.ones(1)})
+    env.reset(seed=0, options={"scene": blocker})
+    rewards = []
+    for _ in range(20):
+        _, reward, terminated, _, info = env.step(np.array([0.0, 1.0]))
+        rewards.append(reward)
+        if terminated:
+            break
+    assert info["outcome"] == "collision" and rewards[-1] == COLLISION_PENALTY
+    assert all(r < 0 for r in rewards[-3:-1])  # discomfort inside 0.2 m of surface distance
+
+
+def test_an_episode_through_the_env_is_the_simulators():
+    scene = make_scenes("circle", 1, seed=5, people=3)[0]
+    config = SimConfig(position_noise=0.02)
+    reference = run_episode(scene, make_controller("vo"), "orca", config, seed=5, index=0)
+    env = CrowdNavEnv(people=3, config=config)
+    env.reset(seed=123, options={"scene": scene, "episode": (5, 0)})
+    policy = ControllerPolicy(make_controller("vo"))
+    policy.reset(env)
+    done = False
+    while not done:
+        _, _, terminated, truncated, _ = env.step(policy(env))
+        done = terminated or truncated
+    through_env = env.episode(policy.controller)
+    np.testing.assert_allclose(through_env.robot, reference.robot, atol=1e-6)  # float32 actions
+    assert through_env.outcome == reference.outcome
+
+
+def test_env_argument_errors():
+    with pytest.raises(ConfigError):
+        CrowdNavEnv(scene="circle", humans="replay")
+    with pytest.raises(ConfigError):
+        CrowdNavEnv(render_mode="human")
+
+
+def test_render_rgb_array():
+    env = CrowdNavEnv(people=2, render_mode="rgb_array")
+    env.reset(seed=0)
+    image = env.render()
+    assert image.ndim == 3 and image.shape[2] == 3

@@ -1,0 +1,194 @@
+"""Each way an episode can end, with scripted controllers and hand-placed people."""
+
+import numpy as np
+import pytest
+
+from cobl.errors import ConfigError
+from cobl.sim import SimConfig
+from cobl.sim.controllers import PlannerController, ScriptedController, planning_goal
+from cobl.sim.episode import run_episode
+from cobl.sim.scenes import Scene
+from cobl.sim.world import goal_fraction, segment_min_distance
+from cobl.types import Plan
+
+
+def _scene(start, goal, tracks=None, name="test"):
+    tracks = np.zeros((0, 2, 1)) if tracks is None else np.asarray(tracks, dtype=float)
+    P = tracks.shape[0]
+    return Scene(name=name, start=np.asarray(start, float), goal=np.asarray(goal, float),
+                 people_start=tracks[:, :, 0] if P else np.zeros((0, 2)), people_goal=tracks[:, :, -1] if P else np.zeros((0, 2)),
+                 people_speed=np.ones(P), tracks=tracks, dt=0.1)
+
+
+def _constant(u, n=400):
+    return ScriptedController(np.repeat(np.asarray(u, float)[:, None], n, axis=1))
+
+
+def test_success_when_within_the_goal_tolerance():
+    # 1 m/s toward a goal 1.05 m away: 0.35 m left after 7 ticks, 0.25 m after 8 → success at 0.8 s
+    ep = run_episode(_scene([0, 0], [1.05, 0]), _constant([1.0, 0.0]), "replay", SimConfig())
+    assert ep.outcome == "success"
+    assert ep.ticks == 8
+    assert ep.duration_s == pytest.approx(0.8)
+    assert ep.collision_time_s is None
+
+
+def test_the_last_step_is_shortened_to_stop_at_the_goal():
+    # tolerance 1 cm, goal 0.25 m ahead at 1 m/s: the third tick (0.2 -> 0.3 m) is cut at 0.25 m
+    ep = run_episode(_scene([0, 0], [0.25, 0]), _constant([1.0, 0.0]), "replay", SimConfig(goal_tolerance=0.01))
+    assert ep.outcome == "success"
+    assert ep.ticks == 3
+    np.testing.assert_allclose(ep.robot[:, -1], [0.25, 0.0], atol=1e-12)
+    np.testing.assert_allclose(ep.controls[:, -1], [0.5, 0.0], atol=1e-12)
+
+
+def test_goal_fraction_only_cuts_a_move_that_passes_the_goal():
+    assert goal_fraction(np.zeros(2), np.array([1.0, 0.0]), np.array([0.5, 0.1]), 0.3) == pytest.approx(0.5)
+    assert goal_fraction(np.zeros(2), np.array([1.0, 0.0]), np.array([0.5, 0.5]), 0.3) == 1.0  # passes 0.5 m off
+    assert goal_fraction(np.zeros(2), np.array([1.0, 0.0]), np.array([2.0, 0.0]), 0.3) == 1.0  # not reached yet
+
+
+def test_timeout_when_the_robot_stands_still():
+    ep = run_episode(_scene([0, 0], [5, 0]), _constant([0.0, 0.0]), "replay", SimConfig(timeout_s=1.0))
+    assert ep.outcome == "timeout"
+    assert ep.ticks == 10
+    assert ep.duration_s == pytest.approx(1.0)
+
+
+def test_default_timeout_rule():
+    c = SimConfig()
+    assert c.timeout_for([0, 0], [3, 4]) == 20.0  # 2 × 5 m / 1 m/s = 10 s < 20 s
+    assert c.timeout_for([0, 0], [15, 0]) == 30.0
+    assert c.timeout_for([0, 0], [15, 0], scene_timeout=12.0) == 12.0
+    assert SimConfig(timeout_s=7.0).timeout_for([0, 0], [15, 0], scene_timeout=12.0) == 7.0
+
+
+def test_collision_time_with_a_standing_person():
+    # person at 2.05 m, robot at 1 m/s: the centre distance 2.05 − t drops below 0.6 m during
+    # the tick ending at 1.5 s (1.45 s < t)
+    tracks = np.repeat(np.array([[2.05, 0.0]])[:, :, None], 400, axis=2)
+    ep = run_episode(_scene([0, 0], [5, 0], tracks), _constant([1.0, 0.0]), "replay", SimConfig())
+    assert ep.outcome == "collision"
+    assert ep.collision_time_s == pytest.approx(1.5)
+    assert ep.ticks == 15
+    assert ep.collision_ticks == 1
+
+
+def test_collision_counted_between_ticks():
+    # a runner crosses the standing robot within one tick: 0.7 m away at both ends, 0 between
+    d = segment_min_distance(np.zeros(2), np.zeros(2), np.array([[-0.7, 0.0]]), np.array([[0.7, 0.0]]))
+    assert d[0] == pytest.approx(0.0)
+    tracks = np.full((1, 2, 400), np.nan)
+    tracks[0, :, 0], tracks[0, :, 1] = [-0.7, 0.0], [0.7, 0.0]
+    ep = run_episode(_scene([0, 0], [5, 5], tracks), _constant([0.0, 0.0]), "replay", SimConfig())
+    assert ep.outcome == "collision"
+    assert ep.collision_time_s == pytest.approx(0.1)
+
+
+def test_segment_distance_with_people_absent_at_one_end():
+    d = segment_min_distance(np.zeros(2), np.array([1.0, 0.0]), np.array([[np.nan, np.nan], [0.0, 1.0], [np.nan, np.nan]]),
+                             np.array([[1.0, 2.0], [np.nan, np.nan], [np.nan, np.nan]]))
+    np.testing.assert_allclose(d, [2.0, 1.0, np.inf])
+
+
+def test_without_stop_on_collision_the_episode_goes_on_but_still_counts_as_a_collision():
+    tracks = np.repeat(np.array([[1.0, 0.0]])[:, :, None], 400, axis=2)  # the robot walks through it
+    ep = run_episode(_scene([0, 0], [3, 0], tracks), _constant([1.0, 0.0]), "replay", SimConfig(stop_on_collision=False))
+    assert ep.outcome == "collision"
+    assert ep.collision_time_s == pytest.approx(0.5)  # 1.0 − 0.5 = 0.5 < 0.6 in the tick ending at 0.5 s
+    assert ep.collision_ticks == 12  # |1 − t| < 0.6 for 0.4 < t < 1.6: the ticks ending at 0.5 … 1.6 s
+    assert np.linalg.norm(ep.robot[:, -1] - ep.goal) <= 0.3
+
+
+def test_speed_is_clipped_to_max_speed():
+    ep = run_episode(_scene([0, 0], [10, 0]), _constant([30.0, 40.0]), "replay", SimConfig(timeout_s=0.3))
+    np.testing.assert_allclose(np.linalg.norm(ep.controls, axis=0), 2.0)
+
+
+class _Failing:
+    name = "failing"
+
+    def __init__(self, mode):
+        self.mode = mode
+
+    def plan(self, scenario, n_samples=1, seed=0):
+        if self.mode == "raise":
+            raise RuntimeError("boom")
+        T = scenario.horizon
+        return Plan("failing", np.full((n_samples, 2, T), np.nan), np.zeros((n_samples, 2, T + 1)), np.zeros(n_samples))
+
+
+@pytest.mark.parametrize("mode", ["raise", "nan"])
+def test_a_failing_planner_stops_the_robot_and_is_never_a_success(mode):
+    ep = run_episode(_scene([0, 0], [1, 0]), PlannerController(_Failing(mode)), "replay", SimConfig(timeout_s=1.0))
+    assert ep.outcome == "planner_failure"
+    assert ep.planner_failures == 3  # replans at ticks 0, 4, 8
+    np.testing.assert_array_equal(ep.robot, 0.0)
+    assert ("boom" in ep.failure_message) if mode == "raise" else ("non-finite" in ep.failure_message)
+
+
+class _Recording:
+    """A planner that plans straight to its goal at 1 m/s and records its inputs."""
+
+    name = "recording"
+
+    def __init__(self, warm=False):
+        self.scenarios, self.previous = [], []
+        if warm:
+            self.plan = self._plan_warm
+
+    def plan(self, scenario, n_samples=1, seed=0):
+        self.scenarios.append(scenario)
+        T = scenario.horizon
+        d = scenario.goal - scenario.start
+        u = np.repeat((d / np.linalg.norm(d))[None, :, None], T, axis=2) * np.linspace(1.0, 0.5, T)[None, None]
+        from cobl.planners.base import rollout_np
+
+        return Plan("recording", u, rollout_np(scenario.start, u, scenario.dt), np.zeros(1))
+
+    def _plan_warm(self, scenario, n_samples=1, seed=0, previous_plan=None):
+        self.previous.append(previous_plan)
+        return _Recording.plan(self, scenario, n_samples, seed)
+
+
+def test_the_planner_sees_a_scenario_built_from_the_prediction_and_the_carrot():
+    tracks = np.stack([np.stack([np.linspace(0, 4, 400), np.full(400, 3.0)])])  # walks along +x
+    planner = _Recording()
+    run_episode(_scene([0, 0], [0, 2], tracks), PlannerController(planner), "replay", SimConfig(timeout_s=0.8))
+    first, second = planner.scenarios[:2]
+    np.testing.assert_allclose(first.start, [0, 0])
+    np.testing.assert_allclose(first.goal, [0, 8.0])  # carrot: 1 m/s × 8 s toward the goal
+    assert first.horizon == 80 and first.dt == pytest.approx(0.1)
+    assert first.collision_radius == pytest.approx(0.6) and first.barrier_radius == pytest.approx(1.0)
+    np.testing.assert_array_equal(first.obstacles, first.known_obstacles)
+    step = 4.0 / 399
+    # second replan at tick 4: constant velocity from ticks 3 and 4 of the track
+    np.testing.assert_allclose(second.known_obstacles[0, :, 0], [4 * step, 3.0], atol=1e-12)
+    np.testing.assert_allclose(second.known_obstacles[0, :, 10], [14 * step, 3.0], atol=1e-12)
+
+
+def test_planning_goal_modes():
+    c = SimConfig()
+    np.testing.assert_allclose(planning_goal(np.array([1.0, 1.0]), np.array([1.0, 3.0]), c), [1.0, 9.0])
+    np.testing.assert_allclose(planning_goal(np.array([1.0, 1.0]), np.array([1.0, 3.0]), c.replace(goal_mode="goal")), [1.0, 3.0])
+
+
+def test_previous_plan_is_passed_only_to_planners_that_take_it():
+    plain, warm = _Recording(), _Recording(warm=True)
+    for planner in (plain, warm):
+        run_episode(_scene([0, 0], [0, 5]), PlannerController(planner), "replay", SimConfig(timeout_s=0.8))
+    assert plain.previous == []
+    assert warm.previous[0] is None
+    shifted = warm.previous[1]  # 4 ticks after the first plan: its controls shifted by 4
+    first = np.linspace(1.0, 0.5, 80)
+    np.testing.assert_allclose(shifted.controls[0, 1], np.concatenate([first[4:], np.full(4, first[-1])]))
+    np.testing.assert_allclose(shifted.states[0, :, 0], warm.scenarios[1].start)
+
+
+def test_config_errors_name_the_field():
+    with pytest.raises(ConfigError, match="replan_every"):
+        SimConfig(replan_every=0)
+    with pytest.raises(ConfigError, match="predictor"):
+        SimConfig(predictor="kalman")
+    with pytest.raises(ConfigError, match="goal_tolerance"):
+        SimConfig(goal_tolerance=-1.0)
