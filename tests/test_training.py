@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import shutil
 
 import pytest
 import torch
@@ -9,6 +10,7 @@ import torch
 from cobl.config import DataSourceConfig, DiffusionConfig, ModelConfig, TrainConfig, TrainRunConfig, load_config, save_config
 from cobl.diffusion.checkpoint import CheckpointError, load_checkpoint
 from cobl.diffusion.train import Trainer, load_training_data, train
+from cobl.errors import OutputError
 
 TINY = TrainRunConfig(
     data=DataSourceConfig(source="synthetic", synthetic_windows=400, horizon=16),
@@ -49,7 +51,7 @@ def test_checkpoint_round_trip_and_exact_resume(tmp_path):
     resumed, *_ = load_checkpoint(part)
     for (k, a), (_, b) in zip(model.state_dict().items(), resumed.state_dict().items()):
         torch.testing.assert_close(a, b, msg=k)
-    with pytest.raises(CheckpointError, match="--resume"):
+    with pytest.raises(OutputError, match="--resume"):
         train(TINY, part, progress=False)
 
 
@@ -60,11 +62,14 @@ def test_mismatched_config_fails_clearly(tmp_path):
         load_checkpoint(tmp_path, expected=other)
     with pytest.raises(CheckpointError, match="config differs"):
         train(other, tmp_path, resume=True, progress=False)
+    plain = tmp_path / "plain"  # the public two files alone, as the shipped checkpoints are
+    plain.mkdir()
+    shutil.copy(tmp_path / "weights.safetensors", plain)
     meta = json.loads((tmp_path / "checkpoint.json").read_text())
     meta["config"]["model"]["base_channels"] = 16  # config no longer fits the weights
-    (tmp_path / "checkpoint.json").write_text(json.dumps(meta))
+    (plain / "checkpoint.json").write_text(json.dumps(meta))
     with pytest.raises(CheckpointError, match="weights do not match"):
-        load_checkpoint(tmp_path)
+        load_checkpoint(plain)
     with pytest.raises(CheckpointError, match="not found"):
         load_checkpoint(tmp_path / "nowhere")
 

@@ -297,12 +297,16 @@ def _sampling_benchmark(args, out: Path) -> int:
 def _add_train_parser(sub) -> None:
     p = sub.add_parser("train", help="train a diffusion model from a config file")
     p.add_argument("--config", type=Path, required=True, help="YAML or JSON training config (see configs/)")
-    p.add_argument("--out", type=Path, default=None, help="checkpoint folder (default: runs/CONFIG-NAME)")
-    p.add_argument("--resume", action="store_true", help="continue the run saved in --out")
+    p.add_argument("--out", type=Path, default=None,
+                   help="new or empty checkpoint folder (default: runs/CONFIG-NAME); a folder holding a run needs --resume")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the run saved in --out up to train.steps (the config may differ from the saved one "
+                        "only in train.steps/device/num_threads); a run already at that step trains nothing and "
+                        "reports its saved losses")
     p.add_argument("--data", choices=("eth_ucy", "synthetic"), default=None,
                    help="override the config's data.source (synthetic needs no data files)")
     p.add_argument("--steps", type=_positive_int, default=None, help="override train.steps")
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar (always hidden when stderr is not a terminal)")
     _add_data_dir(p)
 
 
@@ -320,7 +324,7 @@ def _run_train(args) -> int:
     out = args.out if args.out is not None else Path("runs") / args.config.stem
     result = train(config, out, data_dir=args.data_dir, resume=args.resume, progress=not args.no_progress)
     print(f"step {result['step']}: train loss {result['train']['loss']:.4f}, val loss {result['val']['loss']:.4f}")
-    print(f"wrote {out}")
+    print(f"wrote {out}" if result["steps_run"] else f"nothing to train: {out} is already at step {result['step']}")
     return 0
 
 

@@ -1,18 +1,25 @@
 """Configuration as frozen dataclasses, saved next to every checkpoint (YAML or JSON).
 
 A training run is described by one :class:`TrainRunConfig`; guidance settings for planning
-live in :class:`GuidanceConfig`. Unknown keys in a config file are an error, never ignored.
+live in :class:`GuidanceConfig`. Loading checks every value against its field's type (an int
+field rejects ``"32"``, ``3.0`` and ``true``; a float field takes ``1``; tuple fields check
+their length and elements) and rejects unknown keys: all as :class:`~cobl.errors.ConfigError`
+naming the dotted field, never ignored.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import yaml
+
+from cobl.errors import ConfigError
 
 
 @dataclass(frozen=True)
@@ -103,23 +110,63 @@ class GuidanceConfig:
     final_guidance: bool = False  # also guide the output of the last denoising step, so the returned plan is the guided one (authors' code)
 
 
+def _describe(hint) -> str:
+    """``int`` -> "int", ``tuple[float, float]`` -> "a list of 2 floats" (for error messages)."""
+    if typing.get_origin(hint) is tuple:
+        args = typing.get_args(hint)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return f"a list of {args[0].__name__}s"
+        if len(set(args)) == 1:
+            return f"a list of {len(args)} {args[0].__name__}s"
+        return "a list (" + ", ".join(a.__name__ for a in args) + ")"
+    return hint.__name__
+
+
+def _typed(value: Any, hint, where: str) -> Any:
+    """``value`` as the field type ``hint`` (bool, int, float, str, tuple[X, ...], tuple[X, Y]).
+
+    ``int`` and ``bool`` are exact (``True`` is not an int, ``1`` not a bool); a ``float`` field
+    also takes an int; a tuple field takes a list or tuple of the right length and element types.
+    """
+    if hint is bool or hint is str:
+        ok = isinstance(value, hint)
+    elif hint is int:
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    elif hint is float:
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        value = float(value) if ok else value
+    elif typing.get_origin(hint) is tuple and isinstance(value, (list, tuple)):
+        args = typing.get_args(hint)
+        types = [args[0]] * len(value) if len(args) == 2 and args[1] is Ellipsis else list(args)
+        if len(types) == len(value):
+            return tuple(_typed(v, t, f"{where}[{i}]") for i, (v, t) in enumerate(zip(value, types)))
+        ok = False
+    else:
+        ok = False
+    if not ok:
+        hint_yaml = ""
+        if hint is float and isinstance(value, str):
+            with contextlib.suppress(ValueError):
+                float(value)
+                hint_yaml = f" (YAML reads {value} as text: write it with a decimal point, e.g. 2.0e-5)"
+        raise ConfigError(f"{where}: expected {_describe(hint)}, got {value!r}{hint_yaml}")
+    return value
+
+
 def _from_dict(cls, data: dict[str, Any], where: str):
     if not isinstance(data, dict):
-        raise ValueError(f"{where}: expected a mapping, got {type(data).__name__}")
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = set(data) - set(fields)
+        raise ConfigError(f"{where}: expected a mapping, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    unknown = set(data) - set(names)
     if unknown:
-        raise ValueError(f"{where}: unknown keys {sorted(unknown)}; known: {sorted(fields)}")
+        raise ConfigError(f"{where}: unknown keys {sorted(map(str, unknown))}; known: {sorted(names)}")
     kwargs = {}
     for name, value in data.items():
-        f = fields[name]
-        default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
-        if dataclasses.is_dataclass(default):
-            kwargs[name] = _from_dict(type(default), value, f"{where}.{name}")
-        elif isinstance(default, tuple):
-            kwargs[name] = tuple(value)
+        if dataclasses.is_dataclass(hints[name]):
+            kwargs[name] = _from_dict(hints[name], value, f"{where}.{name}")
         else:
-            kwargs[name] = value
+            kwargs[name] = _typed(value, hints[name], f"{where}.{name}")
     return cls(**kwargs)
 
 
@@ -134,10 +181,23 @@ def config_to_dict(config) -> dict[str, Any]:
 
 
 def load_config(path: str | Path, cls=TrainRunConfig):
-    """Read a YAML or JSON file into ``cls``."""
-    text = Path(path).read_text()
-    data = yaml.safe_load(text) if str(path).endswith((".yaml", ".yml")) else json.loads(text)
-    return config_from_dict(cls, data or {})
+    """Read a YAML or JSON file into ``cls``.
+
+    Raises:
+        ConfigError: the file cannot be read or parsed, or a key or value is invalid (the
+            message starts with the file name).
+    """
+    try:
+        text = Path(path).read_text()
+        data = yaml.safe_load(text) if str(path).endswith((".yaml", ".yml")) else json.loads(text)
+    except OSError as error:
+        raise ConfigError(f"cannot read config {path}: {error.strerror or error}") from None
+    except (yaml.YAMLError, ValueError) as error:  # ValueError: JSON and text decoding errors
+        raise ConfigError(f"{path}: not a valid config file: {error}") from None
+    try:
+        return config_from_dict(cls, {} if data is None else data)
+    except ConfigError as error:
+        raise ConfigError(f"{path}: {error}") from None
 
 
 def save_config(config, path: str | Path) -> None:

@@ -92,10 +92,9 @@ def rotation_matrices(angles: np.ndarray) -> np.ndarray:
 
 
 def rotate(states: np.ndarray, angles: np.ndarray) -> np.ndarray:
-    """Rotate ``states [N, 2, T+1]`` about the origin by ``angles [N]`` rad."""
+    """Rotate ``states [N, 2, T+1]`` about the origin by ``angles [N]`` rad (counter-clockwise).
+
+    The package's one rotation; the training augmentation (``cobl.diffusion.train``) uses it with
+    angles drawn from the trainer's torch generator. Computed in float64.
+    """
     return np.einsum("nij,njt->nit", rotation_matrices(np.asarray(angles, dtype=np.float64)), states)
-
-
-def random_rotation(states: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Rotate each window by an angle drawn uniformly in [0, 2π)."""
-    return rotate(states, rng.uniform(0.0, 2.0 * np.pi, size=states.shape[0]))

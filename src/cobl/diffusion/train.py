@@ -3,32 +3,48 @@
 Windows come from ETH/UCY (held-out scenes excluded) or the synthetic generator; a fraction of
 *tracks* (not windows, which overlap) is held out for the validation loss. Every batch is
 randomly rotated about its start (augmentation). Adam with the config's lr/betas, gradient
-clipping, EMA weights (used for validation and sampling), atomic checkpoints every N steps and
-at the end, and ``resume=True`` continues from ``trainer_state.pt`` with no lost progress.
+clipping, EMA weights (used for validation and sampling), checkpoints every N steps and at the
+end, each committed atomically as a whole (:mod:`cobl.diffusion.checkpoint`), and
+``resume=True`` continues from the last commit with no lost progress, bit for bit.
+
+Every random draw comes from the trainer's own ``torch.Generator`` objects (the initial weights
+from a private one seeded with ``train.seed``); torch's global random state is never touched and
+``train.num_threads`` applies only while :meth:`Trainer.fit` runs.
 """
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import dataclasses
 import math
+import os
 import time
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 import torch
 from tqdm import tqdm
 
-from cobl.config import TrainRunConfig, config_from_dict
+from cobl.config import TrainRunConfig
 from cobl.data.cache import cached_windows
+from cobl.data.eth_ucy import INTERPOLATION
 from cobl.data.paths import KNOWN_FILES, resolve_data_dir
 from cobl.data.synthetic import synthetic_states
-from cobl.diffusion.checkpoint import STATE, CheckpointError, build_model, build_process, config_differences, read_meta, save_checkpoint
+from cobl.data.windows import rotate
+from cobl.diffusion.checkpoint import (
+    RUN, CheckpointError, build_model, build_process, config_differences, finish_save, is_run, load_trainer_state, read_run,
+    save_checkpoint,
+)
 from cobl.diffusion.forward import cobl_losses, diffuser_losses
 from cobl.dynamics import SingleIntegrator
+from cobl.errors import ConfigError, OutputError
 
 VAL_WINDOWS_MAX = 2048  # windows used per validation evaluation
 VAL_SEED = 12345  # fixed noise for comparable validation losses
+# Train fields a resume may change: the length of the run and where it runs, not how it learns.
+RESUME_MAY_CHANGE = ("train.steps", "train.device", "train.num_threads")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,6 +53,43 @@ class TrainingData:
     val: np.ndarray  # [M, 2, T+1] m
     checksums: dict[str, str]  # {file: sha256}; {"synthetic": "seed=..."} for synthetic data
     files: tuple[str, ...]
+
+
+def check_config(config: TrainRunConfig) -> None:
+    """Raise :class:`ConfigError` (naming the field) for values a run would fail on later; the
+    types were checked when the config was loaded, this checks ranges and choices and builds the
+    network and forward process once (cheap next to loading the data)."""
+    d, m, t = config.data, config.model, config.train
+    levels = len(m.channel_mults)
+    rules = [
+        ("data.source", d.source in ("eth_ucy", "synthetic"), "'eth_ucy' or 'synthetic'"),
+        ("data.interpolation", d.interpolation in INTERPOLATION, " or ".join(map(repr, INTERPOLATION))),
+        ("data.horizon", d.horizon >= 1 and d.horizon % 2 ** max(levels - 1, 0) == 0,
+         f"a positive multiple of {2 ** max(levels - 1, 0)} (model.channel_mults has {levels} levels)"),
+        ("data.stride", d.stride >= 1, ">= 1"),
+        ("data.dt", d.dt > 0, "> 0"),
+        ("data.synthetic_windows", d.synthetic_windows >= 2, ">= 2"),
+        ("model.channel_mults", levels >= 1 and min(m.channel_mults, default=0) >= 1, "a non-empty list of integers >= 1"),
+        ("train.steps", t.steps >= 1, ">= 1"),
+        ("train.batch_size", t.batch_size >= 1, ">= 1"),
+        ("train.lr", t.lr > 0 and math.isfinite(t.lr), "a finite number > 0"),
+        ("train.betas", all(0 <= b < 1 for b in t.betas), "two numbers in [0, 1)"),
+        ("train.ema_decay", 0 <= t.ema_decay <= 1, "in [0, 1]"),
+        ("train.ema_start", t.ema_start >= 0, ">= 0"),
+        ("train.grad_clip", t.grad_clip >= 0, ">= 0 (0 disables clipping)"),
+        ("train.val_fraction", 0 < t.val_fraction < 1, "in (0, 1)"),
+        ("train.val_every", t.val_every >= 1, ">= 1"),
+        ("train.checkpoint_every", t.checkpoint_every >= 1, ">= 1"),
+        ("train.log_every", t.log_every >= 1, ">= 1"),
+        ("train.num_threads", t.num_threads >= 0, ">= 0 (0 = torch's default)"),
+    ]
+    for name, ok, wanted in rules:
+        if not ok:
+            section, key = name.split(".")
+            raise ConfigError(f"{name}: must be {wanted}, got {getattr(getattr(config, section), key)!r}")
+    _device(t.device)
+    build_model(config)
+    build_process(config)
 
 
 def load_training_data(config: TrainRunConfig, data_dir: str | Path | None = None) -> TrainingData:
@@ -51,34 +104,46 @@ def load_training_data(config: TrainRunConfig, data_dir: str | Path | None = Non
         folder = resolve_data_dir(data_dir)
         unknown = set(d.holdout) - set(KNOWN_FILES)
         if unknown:
-            raise ValueError(f"data.holdout names unknown files {sorted(unknown)}; known: {', '.join(KNOWN_FILES)}")
+            raise ConfigError(f"data.holdout names unknown files {sorted(unknown)}; known: {', '.join(KNOWN_FILES)}")
         files = tuple(f for f in KNOWN_FILES if f not in d.holdout and (folder / f).is_file())
         if not files:
-            raise ValueError(f"no training files left in {folder} after holding out {list(d.holdout)}")
+            raise ConfigError(f"no training files left in {folder} after holding out {list(d.holdout)}")
         states, scene, row, checksums = cached_windows(folder, files, d.horizon, d.stride, d.dt, d.interpolation)
         groups = scene * 1_000_000 + row
     else:
-        raise ValueError(f"data.source must be 'eth_ucy' or 'synthetic', got {d.source!r}")
+        raise ConfigError(f"data.source must be 'eth_ucy' or 'synthetic', got {d.source!r}")
     unique = np.unique(groups)
     val_groups = rng.choice(unique, size=max(1, int(round(config.train.val_fraction * len(unique)))), replace=False)
     is_val = np.isin(groups, val_groups)
     if is_val.all() or not is_val.any():
-        raise ValueError(f"cannot split {len(unique)} tracks into train and validation")
+        raise ConfigError(f"cannot split {len(unique)} tracks into train and validation (train.val_fraction = {config.train.val_fraction})")
     return TrainingData(states[~is_val], states[is_val], checksums, files)
 
 
-def _rotate(states: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
-    """Rotate ``states [B, 2, T+1]`` about the origin by uniform random angles."""
-    angle = torch.rand(states.shape[0], generator=generator, dtype=states.dtype) * 2 * math.pi
-    c, s = angle.cos(), angle.sin()
-    rot = torch.stack([torch.stack([c, -s], -1), torch.stack([s, c], -1)], -2)  # [B, 2, 2]
-    return torch.einsum("bij,bjt->bit", rot, states)
-
-
 def _device(name: str) -> torch.device:
+    """``train.device`` as a torch device ("auto": CUDA when present, else the CPU)."""
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(name)
+    try:
+        device = torch.device(name)
+    except RuntimeError:
+        raise ConfigError(f"train.device: expected 'auto', 'cpu' or 'cuda[:N]', got {name!r}") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"train.device: {name!r}, but CUDA is not available here (use 'auto' or 'cpu')")
+    return device
+
+
+@contextlib.contextmanager
+def _torch_threads(n: int) -> Iterator[None]:
+    """Use ``n`` torch CPU threads inside the block (0: leave the setting alone), then restore it."""
+    previous = torch.get_num_threads()
+    if n:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        if n:
+            torch.set_num_threads(previous)
 
 
 class Trainer:
@@ -86,19 +151,17 @@ class Trainer:
 
     def __init__(self, config: TrainRunConfig, data: TrainingData, out_dir: str | Path) -> None:
         t = config.train
-        if t.num_threads:
-            torch.set_num_threads(t.num_threads)
-        torch.manual_seed(t.seed)
         self.config, self.data, self.out_dir = config, data, Path(out_dir)
         self.device = _device(t.device)
         self.dynamics = SingleIntegrator(dt=config.data.dt)
-        self.model = build_model(config).to(self.device)
+        self.model = build_model(config, seed=t.seed).to(self.device)
         self.ema = copy.deepcopy(self.model).eval()
         self.process = build_process(config)
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=t.lr, betas=tuple(t.betas))
-        self.generator = torch.Generator().manual_seed(t.seed)
+        self.generator = torch.Generator().manual_seed(t.seed)  # batches, rotations, noise
         self.step = 0
         self.history: list[dict] = []
+        self.last_losses: tuple[dict[str, float], dict[str, float]] = ({}, {})  # (train, val) of the last checkpoint
         self.train_states = torch.as_tensor(data.train, dtype=torch.float32)
         self.val_states = torch.as_tensor(data.val[:VAL_WINDOWS_MAX], dtype=torch.float32)
 
@@ -116,9 +179,10 @@ class Trainer:
     def train_step(self) -> dict[str, float]:
         t = self.config.train
         idx = torch.randint(0, len(self.train_states), (t.batch_size,), generator=self.generator)
-        batch = self.train_states[idx]
+        batch = self.train_states[idx]  # [B, 2, T+1] m, on the CPU
         if self.config.data.rotate:
-            batch = _rotate(batch, self.generator)
+            angles = torch.rand(t.batch_size, generator=self.generator) * 2 * math.pi  # [B] rad
+            batch = torch.as_tensor(rotate(batch.numpy(), angles.numpy()), dtype=torch.float32)
         self.model.train()
         losses = self._losses(self.model, batch, self.generator)
         self.optimizer.zero_grad(set_to_none=True)
@@ -168,65 +232,131 @@ class Trainer:
             {"train": train_losses, "val": val_losses, "history": self.history},
             trainer_state=state,
         )
+        self.last_losses = (train_losses, val_losses)
 
-    def resume(self) -> None:
-        """Continue from ``out_dir``; the data/model/diffusion config must match the saved one."""
-        meta = read_meta(self.out_dir)
-        saved = config_from_dict(TrainRunConfig, meta["config"])
-        diff = config_differences(self.config, saved)
-        if diff:
-            raise CheckpointError(f"cannot resume {self.out_dir}: config differs from the saved one: " + "; ".join(diff))
-        if meta["data_checksums"] != self.data.checksums:
-            raise CheckpointError(f"cannot resume {self.out_dir}: the training data changed since the checkpoint")
-        path = self.out_dir / STATE
-        if not path.is_file():
-            raise CheckpointError(f"cannot resume {self.out_dir}: {STATE} not found")
-        state = torch.load(path, map_location=self.device, weights_only=False)
-        if state["step"] != meta["step"]:
-            raise CheckpointError(f"{path} is at step {state['step']} but {meta} says {meta['step']}")
-        self.model.load_state_dict(state["model"])
-        self.ema.load_state_dict(state["ema"])
-        self.optimizer.load_state_dict(state["optimizer"])
-        self.generator.set_state(state["generator"])
-        self.history = list(state["history"])
-        self.step = int(state["step"])
+    def load_state(self, state: dict, meta: dict) -> None:
+        """Continue from a committed checkpoint: ``state`` from its ``trainer_state.pt``, ``meta``
+        its ``checkpoint.json`` (both from :func:`~cobl.diffusion.checkpoint.read_run`)."""
+        try:
+            self.model.load_state_dict(state["model"])
+            self.ema.load_state_dict(state["ema"])
+            self.optimizer.load_state_dict(state["optimizer"])
+            self.generator.set_state(state["generator"])
+            history, step = list(state["history"]), int(state["step"])
+        except (KeyError, RuntimeError, ValueError, TypeError) as error:
+            raise CheckpointError(f"{self.out_dir}: the trainer state does not fit the config: {error}") from None
+        if step != meta["step"]:
+            raise CheckpointError(f"{self.out_dir}: the trainer state is at step {step} but {meta['step']} was committed")
+        self.step, self.history = step, history
+        losses = meta["losses"]
+        self.last_losses = (dict(losses.get("train") or {}), dict(losses.get("val") or {}))
 
     # ---------------------------------------------------------------- loop
     def fit(self, progress: bool = True) -> dict:
+        """Train from :attr:`step` up to ``train.steps``.
+
+        The mean training losses since the previous report are computed at every log,
+        validation and checkpoint step; every checkpoint step also validates, so the cadences
+        (``log_every``, ``val_every``, ``checkpoint_every``) are independent. The progress bar
+        (loss and ETA) goes to stderr, only when ``progress`` and stderr is a terminal.
+
+        Returns:
+            ``{"step", "steps_run", "train", "val"}``: the losses of the last checkpoint, the
+            saved ones when the run was already at ``train.steps`` (``steps_run == 0``).
+        """
         t = self.config.train
-        train_losses, val_losses = {}, {}
+        train_losses, val_losses = self.last_losses
+        first = self.step
         running: dict[str, float] = {}
         count = 0
         start = time.perf_counter()
-        bar = tqdm(total=t.steps, initial=self.step, desc="train", disable=not progress, dynamic_ncols=True)
-        while self.step < t.steps:
-            losses = self.train_step()
-            bar.update(1)
-            for k, v in losses.items():
-                running[k] = running.get(k, 0.0) + v
-            count += 1
-            last = self.step == t.steps
-            if self.step % t.log_every == 0 or last:
-                train_losses = {k: v / count for k, v in running.items()}
-                running, count = {}, 0
-                bar.set_postfix({k: f"{v:.4f}" for k, v in train_losses.items()})
-            if self.step % t.val_every == 0 or last:
-                val_losses = self.validate()
-                self.history.append({"step": self.step, "train": train_losses, "val": val_losses, "elapsed_s": time.perf_counter() - start})
-                parts = ", ".join(f"{k} {v:.4f}" for k, v in val_losses.items() if k != "loss")
-                bar.write(f"step {self.step}: train {train_losses['loss']:.4f} val {val_losses['loss']:.4f} ({parts})")
-            if self.step % t.checkpoint_every == 0 or last:
-                self.save(train_losses, val_losses)
-        bar.close()
-        return {"step": self.step, "train": train_losses, "val": val_losses}
+        bar = tqdm(total=t.steps, initial=self.step, desc="train", disable=None if progress else True, dynamic_ncols=True)
+        with _torch_threads(t.num_threads), bar:
+            while self.step < t.steps:
+                for k, v in self.train_step().items():
+                    running[k] = running.get(k, 0.0) + v
+                count += 1
+                bar.update(1)
+                checkpoint = self.step % t.checkpoint_every == 0 or self.step == t.steps
+                validate = checkpoint or self.step % t.val_every == 0
+                if validate or self.step % t.log_every == 0:
+                    train_losses = {k: v / count for k, v in running.items()}
+                    running, count = {}, 0
+                    bar.set_postfix({k: f"{v:.4f}" for k, v in train_losses.items()})
+                if validate:
+                    val_losses = self.validate()
+                    self.history.append({"step": self.step, "train": train_losses, "val": val_losses, "elapsed_s": time.perf_counter() - start})
+                    parts = ", ".join(f"{k} {v:.4f}" for k, v in val_losses.items() if k != "loss")
+                    bar.write(f"step {self.step}: train {train_losses['loss']:.4f} val {val_losses['loss']:.4f} ({parts})")
+                if checkpoint:
+                    self.save(train_losses, val_losses)
+        return {"step": self.step, "steps_run": self.step - first, "train": train_losses, "val": val_losses}
+
+
+def check_out_dir(out: Path, resume: bool) -> None:
+    """Refuse, with :class:`OutputError`, an ``out`` that training must not write to: a file,
+    a path under a file, an unwritable folder, a folder holding a run (unless ``resume``), a
+    non-empty folder that holds no run, or (with ``resume``) a folder without a run. Creates
+    ``out`` when it does not exist yet."""
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"--out {out}: is a file, not a folder")
+    anchor = next(p for p in (out, *out.parents) if p.exists())
+    if not anchor.is_dir():
+        raise OutputError(f"--out {out}: {anchor} is a file, not a folder")
+    if resume and not is_run(out):
+        raise OutputError(f"cannot resume {out}: it holds no training run ({RUN} not found); train without --resume to start one")
+    if not resume and is_run(out):
+        raise OutputError(f"{out} already holds a training run; pass --resume to continue it or choose another --out")
+    if not resume and out.is_dir() and any(out.iterdir()):
+        names = sorted(p.name for p in out.iterdir())
+        listing = ", ".join(names[:5]) + (f" and {len(names) - 5} more" if len(names) > 5 else "")
+        raise OutputError(f"refusing to train into {out}: it is not empty and holds no training run (it holds {listing}); "
+                          "choose a new or empty --out")
+    if not os.access(anchor, os.W_OK | os.X_OK):
+        raise OutputError(f"--out {out}: cannot write in {anchor} (permission denied)")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise OutputError(f"--out {out}: cannot create it: {error.strerror or error}") from None
+
+
+def _check_resume(config: TrainRunConfig, out: Path) -> tuple[dict, Path]:
+    """``(meta, trainer_state.pt path)`` of the run in ``out`` when ``config`` may continue it."""
+    meta, saved, state_path = read_run(out)
+    diff = config_differences(config, saved)
+    if diff:
+        raise CheckpointError(f"cannot resume {out}: config differs from the saved one: " + "; ".join(diff))
+    diff = config_differences(config, saved, ("train",), ignore=RESUME_MAY_CHANGE)
+    if diff:
+        raise ConfigError(f"cannot resume {out}: train settings differ from the saved run (now != saved): " + "; ".join(diff)
+                          + "; only " + ", ".join(RESUME_MAY_CHANGE) + " may change on resume")
+    if config.train.steps < meta["step"]:
+        raise ConfigError(f"cannot resume {out} to train.steps = {config.train.steps}: it is already at step {meta['step']}; "
+                          f"pass --steps {meta['step']} or more")
+    return meta, state_path
 
 
 def train(config: TrainRunConfig, out_dir: str | Path, data_dir: str | Path | None = None, resume: bool = False, progress: bool = True) -> dict:
-    """Train a model for ``config`` into ``out_dir`` (created); returns the final losses."""
+    """Train a model for ``config`` into ``out_dir``; returns :meth:`Trainer.fit`'s summary.
+
+    ``out_dir`` must be new or empty, or with ``resume`` hold a run (:func:`check_out_dir`); a
+    resume may change only ``RESUME_MAY_CHANGE``, and resuming a run already at ``train.steps``
+    trains nothing and returns the saved losses. Everything that needs no data (config values,
+    the folder, the saved run) is checked before the data is loaded.
+
+    Raises:
+        ConfigError, OutputError, CheckpointError: (all :class:`~cobl.errors.CoblError`) see above.
+    """
+    out = Path(out_dir)
+    check_config(config)
+    check_out_dir(out, resume)
+    saved = _check_resume(config, out) if resume else None
     data = load_training_data(config, data_dir)
-    trainer = Trainer(config, data, out_dir)
-    if resume:
-        trainer.resume()
-    elif (Path(out_dir) / STATE).exists():
-        raise CheckpointError(f"{out_dir} already holds a training run; pass --resume to continue it or choose another --out")
+    trainer = Trainer(config, data, out)
+    if saved is not None:
+        meta, state_path = saved
+        if meta["data_checksums"] != data.checksums:
+            raise CheckpointError(f"cannot resume {out}: the training data changed since the checkpoint")
+        trainer.load_state(load_trainer_state(state_path, trainer.device), meta)
+        finish_save(out, state_path.parent)
     return trainer.fit(progress)
