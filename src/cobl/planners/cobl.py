@@ -19,10 +19,11 @@ import torch
 
 from cobl.checkpoints import shipped
 from cobl.config import GuidanceConfig
-from cobl.diffusion.checkpoint import load_checkpoint
+from cobl.diffusion.checkpoint import CheckpointError, load_checkpoint
 from cobl.diffusion.forward import ForwardProcess
 from cobl.diffusion.samplers import make_sampler
 from cobl.dynamics import SingleIntegrator
+from cobl.errors import ConfigError
 from cobl.guidance import Guidance, ObstacleSet
 from cobl.planners.base import BasePlanner, rollout_np
 from cobl.types import Plan, Scenario
@@ -156,7 +157,7 @@ class CoBLPlanner(BasePlanner):
         folder = checkpoint or shipped(shipped_checkpoint)
         self.model, self.process, self.train_config, self.meta = load_checkpoint(folder, device=device)
         if self.train_config.model.kind != self.model_kind:
-            raise ValueError(f"checkpoint {folder} holds a {self.train_config.model.kind!r} model; {name} needs {self.model_kind!r}")
+            raise CheckpointError(f"checkpoint {folder} holds a {self.train_config.model.kind!r} model; {name} needs {self.model_kind!r}")
         self.batch_size = batch_size
         self._configure(sampler, steps, eta, clip_controls, guidance)
 
@@ -193,7 +194,7 @@ class CoBLPlanner(BasePlanner):
     def _check(self, scenario: Scenario) -> None:
         d = self.train_config.data
         if scenario.horizon != d.horizon or abs(scenario.dt - d.dt) > 1e-9:
-            raise ValueError(
+            raise ConfigError(
                 f"scenario {scenario.name!r} has horizon {scenario.horizon} and dt {scenario.dt}, but the model was "
                 f"trained for horizon {d.horizon} and dt {d.dt}"
             )
