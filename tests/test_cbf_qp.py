@@ -26,7 +26,7 @@ def test_projection_hand_cases():
 
 def test_qp_matches_projection_on_random_single_constraints():
     rng = np.random.default_rng(0)
-    planner = CBFQPPlanner()
+    planner = CBFQPPlanner(max_speed=1e3)  # a box far away: the unbounded QP
     active = 0
     for _ in range(40):
         u_nom, a = rng.normal(size=2) * 3, rng.normal(size=2)
@@ -54,7 +54,7 @@ def brute_force_qp(u_nom, A, b):
 
 def test_qp_matches_brute_force_on_random_multi_constraints():
     rng = np.random.default_rng(1)
-    planner = CBFQPPlanner(obstacles="all")
+    planner = CBFQPPlanner(obstacles="all", max_speed=1e3)
     checked = infeasible = 0
     for _ in range(60):
         m = int(rng.integers(2, 5))
@@ -137,14 +137,22 @@ def test_single_agent_exact_qp_is_safe_and_deadlocks_head_on():
     assert m["goal_error"][0] > 5.0
 
 
-def test_single_agent_default_breaks_symmetry_and_reaches_goal():
+def test_single_agent_unlimited_breaks_symmetry_and_reaches_goal():
     sc = single_agent_scenario()
-    plan = CBFQPPlanner().plan(sc, n_samples=2)
+    plan = CBFQPPlanner(max_speed=1e3).plan(sc, n_samples=2)
     m = episode_metrics(plan, sc)
     assert not m["collision"].any()
     assert np.all(m["goal_error"] < 0.05)
     assert np.all(np.abs(plan.states[:, 1]).max(axis=-1) > 1.0)  # it went around
     np.testing.assert_array_equal(plan.controls[0], plan.controls[1])  # deterministic samples
+    # ... by a sidestep at 10 m/s at the last moment, which the default 2 m/s limit forbids:
+    # the robot still passes safely but has no time left to reach the goal
+    assert np.linalg.norm(plan.controls[0], axis=0).max() > 10.0
+    limited = CBFQPPlanner().plan(sc)
+    m = episode_metrics(limited, sc)
+    assert not m["collision"][0] and m["goal_error"][0] > 5.0
+    assert np.linalg.norm(limited.controls[0], axis=0).max() <= 2.0 + 1e-12
+    assert limited.info["qp_infeasible_steps"] == 0 and limited.info["speed_limited_steps"] > 0
 
 
 def pinch_scenario(gap=0.9, horizon=40):
@@ -190,8 +198,8 @@ def test_filter_sequence_tracks_a_safe_nominal_and_corrects_an_unsafe_one():
     planner = CBFQPPlanner()
     # a nominal that stays 3 m to the side is already safe: tracked exactly
     nominal = np.zeros((2, sc.horizon))
-    nominal[1, :10] = 3.0
-    nominal[0, 10:] = 10.0 / 7.0
+    nominal[1, :15] = 2.0
+    nominal[0, 15:] = 10.0 / 6.5
     np.testing.assert_allclose(planner.filter_sequence(sc, nominal), nominal, atol=1e-7)
     # the straight line through the obstacle is modified and no longer collides
     straight = np.tile([[10.0 / 8.0], [0.0]], (1, sc.horizon))
@@ -200,3 +208,43 @@ def test_filter_sequence_tracks_a_safe_nominal_and_corrects_an_unsafe_one():
     assert np.linalg.norm(states - sc.obstacles[0], axis=0).min() >= sc.collision_radius - 1e-6
     with pytest.raises(ValueError, match="nominal controls"):
         planner.filter_sequence(sc, straight[:, :5])
+
+
+# ---------------------------------------------------------------- speed limit (issue 10, item 7)
+def test_start_inside_a_huge_barrier_keeps_the_speed_limit_and_counts_infeasible_steps():
+    import dataclasses
+    import warnings
+
+    sc = dataclasses.replace(single_agent_scenario(), barrier_radius=1e6)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)  # OSQP's "primal infeasible": counted instead
+        plan = make_planner("cbf-qp").plan(sc, n_samples=2)
+    assert np.linalg.norm(plan.controls, axis=1).max() <= 2.0 + 1e-12
+    assert plan.info == {"qp_infeasible_steps": 2 * 80, "speed_limited_steps": 2 * 80}
+    slow = CBFQPPlanner(max_speed=0.5).plan(sc)
+    assert np.linalg.norm(slow.controls, axis=1).max() <= 0.5 + 1e-12
+
+
+@pytest.mark.parametrize("max_speed", [0.0, -1.0, np.nan, np.inf, None, "2"])
+def test_speed_limit_must_be_a_positive_number(max_speed):
+    from cobl.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="max_speed"):
+        CBFQPPlanner(max_speed=max_speed)
+
+
+def test_infeasible_steps_reach_results_json(tmp_path, capsys):
+    import json
+
+    from cobl.cli import main
+
+    scene = {"start": [0, 0], "goal": [6, 0], "barrier_radius": 100, "collision_radius": 0.7,
+             "obstacles": [{"position": [3, 0.5], "velocity": [0, 0]}]}
+    path = tmp_path / "inside.json"
+    path.write_text(json.dumps(scene))
+    assert main(["plan", "--scenario", str(path), "--planner", "cbf-qp", "--out", str(tmp_path / "plan")]) == 0
+    overall = json.loads((tmp_path / "plan" / "metrics.json").read_text())["overall"]
+    assert overall["qp_infeasible_steps"] > 0 and overall["speed_limited_steps"] > 0
+    with np.load(tmp_path / "plan" / "plans.npz") as plans:
+        assert np.linalg.norm(plans["cbf-qp/controls"], axis=1).max() <= 2.0 + 1e-12
+    assert "Warning" not in capsys.readouterr().err

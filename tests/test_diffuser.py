@@ -12,7 +12,9 @@ from cobl.diffusion.forward import diffuser_inpaint, diffuser_losses, diffuser_s
 from cobl.diffusion.samplers import make_sampler
 from cobl.diffusion.train import train
 from cobl.planners.cobl import CoBLPlanner
-from cobl.planners.diffuser import inpainted_sample
+from cobl.checkpoints import shipped
+from cobl.diffusion.checkpoint import CheckpointError
+from cobl.planners.diffuser import DiffuserPlanner, inpainted_sample
 from cobl.planners.registry import make_planner
 from test_cobl_planner import scenario
 from test_training import TINY
@@ -61,7 +63,27 @@ def test_diffuser_plans_are_filtered_and_consistent(diffuser_checkpoint):
     # with the obstacle far away the filter keeps the learned plan's velocities exactly
     far = scenario(obstacle_y=1000.0)
     raw = make_planner("diffuser", checkpoint=diffuser_checkpoint, steps=4, clip_controls=2.0, safety_filter=False).plan(far, 3, seed=1)
-    kept = make_planner("diffuser", checkpoint=diffuser_checkpoint, steps=4, clip_controls=2.0).plan(far, 3, seed=1)
+    kept = make_planner("diffuser", checkpoint=diffuser_checkpoint, steps=4, clip_controls=2.0,
+                        filter_options={"max_speed": 1e3}).plan(far, 3, seed=1)
     np.testing.assert_allclose(kept.controls, raw.controls, atol=1e-9)
+    # the default filter also holds the robot's 2 m/s speed limit, and counts where it did
+    limited = make_planner("diffuser", checkpoint=diffuser_checkpoint, steps=4, clip_controls=2.0).plan(far, 3, seed=1)
+    assert np.linalg.norm(limited.controls, axis=1).max() <= 2.0 + 1e-12
+    speeding = int((np.linalg.norm(raw.controls, axis=1) > 2.0).sum())
+    assert limited.info == {"qp_infeasible_steps": 0, "speed_limited_steps": speeding}
     with pytest.raises(ValueError, match="holds a 'diffuser' model"):
         CoBLPlanner(diffuser_checkpoint)
+    with pytest.raises(CheckpointError, match="holds a 'cobl' model; diffuser needs 'diffuser'"):
+        DiffuserPlanner(shipped("cobl"))
+
+
+def test_diffuser_is_its_own_planner_without_guidance(diffuser_checkpoint):
+    planner = make_planner("diffuser", checkpoint=diffuser_checkpoint, steps=2)
+    assert not isinstance(planner, CoBLPlanner) and not hasattr(planner, "guidance_config")
+    faster = planner.variant(steps=1)
+    assert faster.model is planner.model and len(faster.sampler.timesteps) == 1
+    with pytest.raises(ValueError, match="unknown Diffuser planner options"):
+        planner.variant(guidance={})
+    done = []
+    plans = planner.plan_many([scenario(), scenario(goal=(1.0, 1.0))], 3, seed=0, progress=done.append)
+    assert [p.n_samples for p in plans] == [3, 3] and sum(done) == 6

@@ -100,8 +100,9 @@ def test_aggregate_numbers_and_json():
     assert agg["min_clearance"] == pytest.approx({"mean": 0.75, "std": 0.25})
     assert agg["path_length"]["mean"] == pytest.approx((3.0 + 2.0 * math.sqrt(1.25)) / 2)
     assert agg["plan_time_s"] == pytest.approx({"mean": 1.0, "std": 0.5})
-    assert set(agg) == {"episodes", "collision_rate", "goal_error", "smoothness", "min_clearance",
-                        "path_length", "plan_time_s"}
+    assert set(agg) == {"episodes", "invalid", "invalid_rate", "collision_rate", "goal_error", "smoothness",
+                        "min_clearance", "path_length", "path_length_ratio", "turning", "loops", "plan_time_s"}
+    assert agg["invalid"] == 0 and agg["invalid_rate"] == 0.0
     assert json.loads(json.dumps(agg, allow_nan=False)) == agg
 
 
@@ -137,3 +138,118 @@ def test_aggregate_rejects_bad_input():
         aggregate({**m, "goal_error": np.zeros(3)})
     with pytest.raises(ValueError, match="zero"):
         aggregate({k: v[:0] for k, v in m.items()})
+
+
+# ---------------------------------------------------------------- invalid plans (issue 10, item 6)
+@pytest.mark.parametrize("where", ["controls", "states"])
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_a_non_finite_plan_is_invalid_and_a_collision(where, bad):
+    states = np.array(STATES)
+    plan = make_plan(states)
+    controls = plan.controls.copy()
+    if where == "controls":
+        controls[1, 0, 1] = bad
+    else:
+        states[1, 1, 2] = bad
+    plan = Plan("hand", controls, states, plan.plan_time_s)
+    far = np.full((1, 2, 4), 50.0)  # nothing near: only invalidity can make a collision
+    m = episode_metrics(plan, scenario(obstacles=far))
+    assert m["invalid"].tolist() == [False, True]
+    assert m["collision"].tolist() == [False, True]
+    for key in ("goal_error", "smoothness", "min_clearance", "path_length", "path_length_ratio", "turning", "loops"):
+        assert np.isfinite(m[key][0]) and np.isnan(m[key][1]), key
+    agg = aggregate(m)
+    assert agg["invalid"] == 1 and agg["invalid_rate"] == 50.0 and agg["collision_rate"] == 50.0
+    assert agg["goal_error"] == {"mean": 0.0, "std": 0.0}  # the valid sample only
+    assert agg["path_length"]["mean"] == pytest.approx(3.0)
+
+
+def test_all_invalid_aggregates_to_none():
+    states = np.full((2, 2, 4), np.nan)
+    agg = aggregate(episode_metrics(make_plan(states), scenario()))
+    assert agg["invalid"] == 2 and agg["collision_rate"] == 100.0
+    assert agg["goal_error"] == {"mean": None, "std": None}
+    assert agg["path_length_ratio"] == {"mean": None, "std": None, "median": None}
+
+
+# ---------------------------------------------------------------- plan quality (issue 7)
+def _path(points, dt=1.0):
+    """A plan through ``points [T+1, 2]`` (one sample), its scenario from the first to the last point."""
+    states = np.asarray(points, dtype=np.float64).T[None]  # [1, 2, T+1]
+    plan = Plan("hand", np.diff(states, axis=-1) / dt, states, [0.0])
+    sc = Scenario("path", start=states[0, :, 0], goal=states[0, :, -1], obstacles=np.zeros((0, 2, states.shape[-1])),
+                  dt=dt, horizon=states.shape[-1] - 1)
+    return episode_metrics(plan, sc)
+
+
+def test_straight_line_has_ratio_one_and_no_turning():
+    m = _path([[0, 0], [1, 0], [2, 0], [3, 0]])
+    assert m["path_length_ratio"][0] == pytest.approx(1.0)
+    assert m["turning"][0] == 0.0 and m["loops"][0] == 0.0
+
+
+def test_full_circle_turns_two_pi():
+    n = 80
+    angle = np.linspace(0.0, 2 * np.pi, n + 1)
+    points = np.stack([np.cos(angle), np.sin(angle)], axis=1)  # 0.785 m/s around a 1 m circle
+    m = _path(points, dt=0.1)
+    # n segments, n − 1 turns of 2π/n each
+    assert m["turning"][0] == pytest.approx(2 * np.pi * (n - 1) / n, rel=1e-9)
+    assert m["loops"][0] == 0.0  # 79/80 of a turn
+    twice = _path(np.concatenate([points[:-1], points[:-1], points[-1:]]), dt=0.1)
+    assert twice["turning"][0] == pytest.approx(2 * np.pi * (2 * n - 1) / n, rel=1e-9)
+    assert twice["loops"][0] == 1.0
+
+
+def test_square_path_turns_three_right_angles():
+    # 1 m sides at 1 m/s: (0,0) -> (1,0) -> (1,1) -> (0,1) -> (0,0.5); goal 0.5 m from start
+    m = _path([[0, 0], [1, 0], [1, 1], [0, 1], [0, 0.5]])
+    assert m["turning"][0] == pytest.approx(3 * np.pi / 2)
+    assert m["path_length"][0] == pytest.approx(3.5)
+    assert m["path_length_ratio"][0] == pytest.approx(3.5 / 0.5)
+
+
+def test_turning_ignores_stops_and_wraps_angles():
+    # a stop (two equal points) between two legs: the heading change is counted once, not via a
+    # zero-length segment; a left turn of 3π/2 is a right turn of π/2
+    m = _path([[0, 0], [1, 0], [1, 0], [1, 0.01], [1, -1]], dt=1.0)
+    # segment 3 (0.01 m/s) is below MOVING_SPEED: the turn is (1,0) -> (0,-1) = π/2
+    assert m["turning"][0] == pytest.approx(np.pi / 2)
+
+
+def test_back_and_forth_turns_pi_each_time():
+    m = _path([[0, 0], [1, 0], [0, 0], [1, 0]])
+    assert m["turning"][0] == pytest.approx(2 * np.pi)
+    assert m["loops"][0] == 1.0
+
+
+def test_ratio_is_undefined_when_the_goal_is_the_start():
+    m = _path([[0, 0], [1, 0], [0, 0]])
+    assert np.isnan(m["path_length_ratio"][0]) and not m["invalid"][0]
+    agg = aggregate(m)
+    assert agg["path_length_ratio"] == {"mean": None, "std": None, "median": None}
+    json.dumps(agg, allow_nan=False)
+
+
+def test_aggregate_reports_the_path_ratio_median():
+    parts = [_path([[0, 0], [1, 0], [2, 0]]), _path([[0, 0], [1, 1], [2, 0]]), _path([[0, 0], [1, 3], [2, 0]])]
+    agg = aggregate(concat_metrics(parts))
+    ratios = [1.0, np.sqrt(2.0), np.sqrt(10.0)]
+    assert agg["path_length_ratio"]["median"] == pytest.approx(np.sqrt(2.0))
+    assert agg["path_length_ratio"]["mean"] == pytest.approx(np.mean(ratios))
+
+
+def test_across_seeds_summarises_rates_and_means():
+    from cobl.eval.metrics import across_seeds
+
+    runs = [aggregate(episode_metrics(make_plan(STATES), scenario())) for _ in range(3)]
+    runs[1] = {**runs[1], "collision_rate": 20.0}
+    summary = across_seeds(runs)
+    assert summary["episodes"] == 6 and summary["invalid"] == 0
+    assert summary["collision_rate"]["per_seed"] == [50.0, 20.0, 50.0]
+    assert summary["collision_rate"]["mean"] == pytest.approx(40.0)
+    assert summary["collision_rate"]["std"] == pytest.approx(np.std([50, 20, 50], ddof=1))
+    assert summary["goal_error"]["per_seed"] == [runs[0]["goal_error"]["mean"]] * 3
+    assert summary["goal_error"]["std"] == pytest.approx(0.0)
+    single = across_seeds(runs[:1])
+    assert single["collision_rate"] == {"mean": 50.0, "std": None, "per_seed": [50.0]}

@@ -9,11 +9,14 @@ from cobl.eval.reproduce import MULTI_AGENT_PLANNERS, SINGLE_AGENT_PLANNERS, tab
 
 
 def test_table1_layout_puts_ours_beside_the_paper():
-    agg = {"collision_rate": 12.5, "goal_error": {"mean": 0.25, "std": 0.1}, "smoothness": {"mean": 0.5, "std": 0.2}}
+    agg = {"collision_rate": 12.5, "invalid_rate": 2.5, "goal_error": {"mean": 0.25, "std": 0.1},
+           "smoothness": {"mean": 0.5, "std": 0.2}}
     text = table1_markdown({"cobl": agg}, {"cobl": agg, "human": agg})
     rows = text.strip().splitlines()
-    assert rows[2] == "| CoBL | 12.5 (0) | 0.25 ± 0.10 (0.20 ± 0.10) | 0.50 ± 0.20 (0.45 ± 0.16) | 12.5 (0.5) | 0.25 ± 0.10 (0.41 ± 0.20) | 0.50 ± 0.20 (0.65 ± 0.31) |"
-    assert rows[3].startswith("| Human | – (–) | – (–) | – (–) | 12.5 (74.5)")
+    assert rows[0].startswith("| Method | Single: Collision (%) | Single: Invalid (%) | Single: Goal error (m) |")
+    assert rows[2] == ("| CoBL | 12.5 (0) | 2.5 | 0.25 ± 0.10 (0.20 ± 0.10) | 0.50 ± 0.20 (0.45 ± 0.16) "
+                       "| 12.5 (0.5) | 2.5 | 0.25 ± 0.10 (0.41 ± 0.20) | 0.50 ± 0.20 (0.65 ± 0.31) |")
+    assert rows[3].startswith("| Human | – (–) | – | – (–) | – (–) | 12.5 (74.5) | 2.5 |")
 
 
 @pytest.mark.data

@@ -59,9 +59,6 @@ def test_human_replays_reference_bit_for_bit():
     np.testing.assert_allclose(m["goal_error"], 0.0)
     expected_length = np.sum(np.hypot(*np.diff(REFERENCE, axis=-1)))
     np.testing.assert_allclose(m["path_length"], expected_length, atol=1e-12)
-    # base-class path (plan via _plan + rollout) agrees with the replay up to rounding
-    via_base = HumanReplayPlanner._plan(HumanReplayPlanner(), sc, 1, np.random.default_rng(0))
-    np.testing.assert_allclose(via_base[0], plan.controls[0])
 
 
 def test_human_needs_a_finite_reference():
@@ -82,3 +79,23 @@ def test_registry_names_and_unknown():
         assert planner.name == name and planner.deterministic
     with pytest.raises(ValueError, match="unknown planner"):
         make_planner("teleport")
+
+
+@pytest.mark.parametrize("name", ["straight", "cbf-qp", "vo", "human", "diffuser"])
+def test_planners_leave_global_random_and_thread_state_alone(name):
+    import torch
+
+    sc = single_agent_scenario() if name != "human" else reference_scenario(REFERENCE)
+    planner = make_planner(name)
+    threads, torch_state, np_state = torch.get_num_threads(), torch.random.get_rng_state(), np.random.get_state()
+    planner.plan_many([sc], 2, seed=3)
+    assert torch.get_num_threads() == threads
+    assert torch.equal(torch.random.get_rng_state(), torch_state)
+    assert all(np.array_equal(a, b) for a, b in zip(np.random.get_state(), np_state))
+
+
+def test_straight_line_keeps_the_speed_limit():
+    far = Scenario("far", start=(0.0, 0.0), goal=(100.0, 0.0), obstacles=np.zeros((0, 2, 81)))
+    plan = make_planner("straight").plan(far)
+    np.testing.assert_allclose(plan.controls[0, 0], 2.0)
+    assert StraightLinePlanner(max_speed=20.0).plan(far).states[0, 0, -1] == pytest.approx(100.0)

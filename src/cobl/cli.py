@@ -7,19 +7,27 @@ Subcommands (each an ``_add_X_parser(sub)`` / ``_run_X(args)`` pair, listed in
   results, plans and a figure (``out/demo`` by default).
 * ``plan --scenario NAME|FILE --planner NAME`` — plan one scenario (a suite name, a scenario
   name such as ``ucy/goal3``, or a scenario JSON file) and write plans, metrics and a figure.
-* ``benchmark --suite single-agent|ucy|knowledge|human --planners a,b,c`` — Table I / II rows.
+* ``benchmark --suite SUITE --planners a,b,c`` — Table I / II rows (suites:
+  :data:`cobl.scenarios.SUITE_REGISTRY`); ``--suite timing|realism`` for sampling.
 * ``train --config FILE`` — train a diffusion model (checkpoints every N steps, ``--resume``).
 * ``reproduce`` — the paper's Table I / Table II and Figs. 3–4 in one run.
 * ``data check`` — validate the ETH/UCY files of the data folder.
 
-User errors (bad arguments, invalid scenario files, missing or malformed data) print one
-``cobl: error: ...`` line on stderr and return 2, without a traceback.
+Exit status: 0 done; 2 a user error (a :class:`~cobl.errors.CoblError`: bad arguments,
+invalid scenario or data files, a checkpoint that does not fit, an output folder that cannot
+be written), printed as one ``cobl: error: ...`` line without a traceback; 130 interrupted
+(Ctrl-C), printed as ``cobl: interrupted``; 1 anything else, which is a bug in cobl and keeps
+its traceback (``data check`` also returns 1 for a malformed data file). Output folders are
+checked before any work starts and written atomically (:mod:`cobl.eval.output`), so an error
+or an interruption leaves no partial output. Global options, before or after the subcommand:
+``-q/--quiet`` hides the progress bars; ``-v/--verbose`` shows diagnostics (``-vv`` debug).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+import logging
+import math
 import sys
 from pathlib import Path
 from typing import Callable
@@ -27,8 +35,8 @@ from typing import Callable
 import numpy as np
 
 from cobl import __version__
-from cobl.data.paths import DataNotFoundError
-from cobl.planners.registry import DIFFUSION_PLANNERS
+from cobl.errors import CoblError, ConfigError
+from cobl.planners.registry import DIFFUSION_PLANNERS, GUIDED_PLANNERS, MAIN_MODEL_PLANNERS
 from cobl.sim import command as simulate_command
 
 # Planners the demo runs when --planners is not given.
@@ -36,6 +44,14 @@ DEMO_PLANNERS: tuple[str, ...] = ("straight", "cbf-qp", "vo", "cobl")
 # Benchmarks of a diffusion planner's sampling rather than of a scenario suite.
 SAMPLING_SUITES: tuple[str, ...] = ("timing", "realism")
 DEFAULT_OUT = Path("out")
+SEED_LIMIT = 2**32  # seeds are NumPy / torch generator seeds: 0 <= seed < 2**32
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with usage errors in the one-line format of every other user error."""
+
+    def error(self, message: str):
+        self.exit(2, f"cobl: error: {message} (see {self.prog} --help)\n")
 
 
 def _planner_list(text: str) -> list[str]:
@@ -47,7 +63,16 @@ def _planner_list(text: str) -> list[str]:
     unknown = [n for n in names if n not in PLANNERS]
     if unknown:
         raise argparse.ArgumentTypeError(f"unknown planner(s) {', '.join(unknown)}; known: {', '.join(sorted(PLANNERS))}")
+    if len(set(names)) != len(names):
+        raise argparse.ArgumentTypeError(f"planner names must be unique, got {text!r}")
     return names
+
+
+def _planner_name(text: str) -> str:
+    names = _planner_list(text)
+    if len(names) != 1:
+        raise argparse.ArgumentTypeError(f"expected one planner name, got {text!r}")
+    return names[0]
 
 
 def _positive_int(text: str) -> int:
@@ -60,18 +85,73 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _finite_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 0 <= value < SEED_LIMIT:
+        raise argparse.ArgumentTypeError(f"expected an integer in [0, 2**32), got {text!r}")
+    return value
+
+
+def _seed_list(text: str) -> list[int]:
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    try:
+        seeds = [_seed(t) for t in items]
+    except argparse.ArgumentTypeError:
+        seeds = []
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise argparse.ArgumentTypeError(f"expected distinct integers in [0, 2**32) separated by commas, got {text!r}")
+    return seeds
+
+
+def _add_seed_options(parser: argparse.ArgumentParser, several: bool = False) -> None:
+    """``--seed S`` (and, with ``several``, ``--seeds A,B,C``, mutually exclusive)."""
+    group = parser.add_mutually_exclusive_group() if several else parser
+    group.add_argument("--seed", type=_seed, default=0, help="random seed, 0 <= S < 2**32 (default 0)")
+    if several:
+        group.add_argument("--seeds", type=_seed_list, default=None, metavar="A,B,C",
+                           help="run the stochastic planners once per seed and report mean ± std across seeds")
+
+
+def _seeds(args) -> list[int]:
+    return getattr(args, "seeds", None) or [args.seed]
+
+
+def _progress(args) -> bool | None:
+    """Progress bars: off under -q/--quiet or --no-progress, else only on a terminal."""
+    return False if getattr(args, "quiet", False) or getattr(args, "no_progress", False) else None
+
+
 def _add_planner_options(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("diffusion planners (" + ", ".join(DIFFUSION_PLANNERS) + ")")
     g.add_argument("--checkpoint", type=Path, default=None, help="checkpoint folder (default: the shipped model)")
     g.add_argument("--sampler", choices=("ddim", "ddpm"), default=None, help="reverse process (default: ddim)")
     g.add_argument("--steps", type=_positive_int, default=None, help="DDIM steps (default: the planner's)")
-    g.add_argument("--eta", type=float, default=None, help="DDIM stochasticity (default 1: fresh noise each step)")
+    g.add_argument("--eta", type=_finite_float, default=None, help="DDIM stochasticity (default 1: fresh noise each step)")
     g.add_argument("--guidance", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a guidance setting (cobl.config.GuidanceConfig), e.g. --guidance gradient=direct; repeatable")
+                   help="override a guidance setting (cobl.config.GuidanceConfig) of the guided planners ("
+                   + ", ".join(GUIDED_PLANNERS) + "), e.g. --guidance gradient=direct; repeatable")
 
 
 def _guidance_overrides(items: list[str]) -> dict:
-    """``["alpha=3", "gradient=direct"]`` -> typed GuidanceConfig fields."""
+    """``["alpha=3", "gradient=direct"]`` -> typed GuidanceConfig fields.
+
+    Raises:
+        ConfigError: an unknown key, or a value that is not of the field's type (floats must
+            be finite).
+    """
     import dataclasses
 
     from cobl.config import GuidanceConfig
@@ -81,37 +161,61 @@ def _guidance_overrides(items: list[str]) -> dict:
     for item in items:
         key, sep, value = item.partition("=")
         if not sep or key not in fields:
-            raise ValueError(f"--guidance {item!r}: expected KEY=VALUE with KEY one of {', '.join(fields)}")
+            raise ConfigError(f"--guidance {item!r}: expected KEY=VALUE with KEY one of {', '.join(fields)}")
         kind = fields[key]
         if kind is bool:
             if value.lower() not in ("true", "false", "1", "0"):
-                raise ValueError(f"--guidance {key}: expected true or false, got {value!r}")
+                raise ConfigError(f"--guidance {key}: expected true or false, got {value!r}")
             out[key] = value.lower() in ("true", "1")
-        else:
-            try:
-                out[key] = kind(value)
-            except ValueError:
-                raise ValueError(f"--guidance {key}: expected a {kind.__name__}, got {value!r}") from None
+            continue
+        try:
+            out[key] = kind(value)
+        except ValueError:
+            raise ConfigError(f"--guidance {key}: expected a {kind.__name__}, got {value!r}") from None
+        if kind is float and not math.isfinite(out[key]):
+            raise ConfigError(f"--guidance {key}: expected a finite number, got {value!r}")
+    if out:
+        from cobl.guidance import Guidance
+
+        try:  # the values' own checks (names of rewards, ranges), as a user error
+            Guidance(dataclasses.replace(GuidanceConfig(), **out), 0.1)
+        except ValueError as error:
+            raise ConfigError(f"--guidance: {error}") from None
     return out
 
 
-def _make_planners(names: list[str], args) -> list:
-    """Planner objects for ``names``; the diffusion ones get --checkpoint/--sampler/--steps/--guidance."""
-    from cobl.planners.registry import PLANNERS, make_planner
+def _planner_options(names: list[str], args) -> dict[str, dict]:
+    """``{name: make_planner options}``: --checkpoint/--sampler/--steps/--eta for the diffusion
+    planners, --guidance for the guided ones.
 
-    options = {k: getattr(args, k, None) for k in ("checkpoint", "sampler", "steps", "eta")}
-    options = {k: v for k, v in options.items() if v is not None}
-    overrides = _guidance_overrides(getattr(args, "guidance", []) or [])
-    planners = []
+    Raises:
+        ConfigError: an option given while no planner of ``names`` takes it, or a bad --guidance.
+    """
+    from cobl.planners.registry import PLANNERS
+
+    given = {k: getattr(args, k, None) for k in ("checkpoint", "sampler", "steps", "eta")}
+    given = {k: v for k, v in given.items() if v is not None}
+    overrides = _guidance_overrides(getattr(args, "guidance", None) or [])
+    if given and not any(n in DIFFUSION_PLANNERS for n in names):
+        raise ConfigError(f"--{next(iter(given))} applies to diffusion planners ({', '.join(DIFFUSION_PLANNERS)}); "
+                          f"got {', '.join(names)}")
+    if overrides and not any(n in GUIDED_PLANNERS for n in names):
+        raise ConfigError(f"--guidance applies to guided diffusion planners ({', '.join(GUIDED_PLANNERS)}); "
+                          f"got {', '.join(names)}")
+    options: dict[str, dict] = {}
     for n in names:
-        if n not in DIFFUSION_PLANNERS:
-            planners.append(make_planner(n))
-            continue
-        extra = dict(options)
-        if overrides:
-            extra["guidance"] = {**PLANNERS[n][2].get("guidance", {}), **overrides}
-        planners.append(make_planner(n, **extra))
-    return planners
+        options[n] = dict(given) if n in DIFFUSION_PLANNERS else {}
+        if n in GUIDED_PLANNERS and overrides:
+            options[n]["guidance"] = {**PLANNERS[n][2].get("guidance", {}), **overrides}
+    return options
+
+
+def _make_planners(names: list[str], args) -> list:
+    """Planner objects for ``names`` with the options of :func:`_planner_options`."""
+    from cobl.planners.registry import make_planner
+
+    options = _planner_options(names, args)
+    return [make_planner(n, **options[n]) for n in names]
 
 
 def _add_data_dir(parser: argparse.ArgumentParser) -> None:
@@ -121,98 +225,121 @@ def _add_data_dir(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _wrote(out: Path) -> str:
+    from cobl.eval.output import MARKER
+
+    names = sorted(p.name + ("/" if p.is_dir() else "") for p in out.iterdir() if p.name != MARKER)
+    return f"wrote {out} ({', '.join(names)})"
+
+
 # ---------------------------------------------------------------------------- demo
 def _add_demo_parser(sub) -> None:
     p = sub.add_parser("demo", help="single-agent scene with the baseline planners (no data needed)")
     p.add_argument("--planners", type=_planner_list, default=list(DEMO_PLANNERS),
                    help=f"comma-separated planner names (default: {','.join(DEMO_PLANNERS)})")
     p.add_argument("--episodes", type=_positive_int, default=None, help="samples per stochastic planner")
-    p.add_argument("--seed", type=int, default=0)
+    _add_seed_options(p)
     p.add_argument("--out", type=Path, default=DEFAULT_OUT / "demo", help="output folder (default: out/demo)")
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
     _add_planner_options(p)
 
 
 def _run_demo(args) -> int:
-    from cobl.eval.benchmark import run_benchmark, save_benchmark, table_markdown
+    from cobl.eval.benchmark import run_benchmark, save_benchmark
+    from cobl.eval.output import staged_output
+    from cobl.planners.registry import make_planner
     from cobl.scenarios import get_suite
 
     suite = "single-agent"
-    result = run_benchmark(suite, get_suite(suite), _make_planners(args.planners, args), episodes=args.episodes, seed=args.seed,
-                           progress=not args.no_progress)
-    paths = save_benchmark(result, args.out)
-    print(table_markdown(result))
-    print(f"wrote {', '.join(str(p) for p in paths.values())}")
+    options = _planner_options(args.planners, args)
+    with staged_output(args.out, "demo") as tmp:
+        planners = [make_planner(n, **options[n]) for n in args.planners]
+        result = run_benchmark(suite, get_suite(suite), planners, episodes=args.episodes, seed=args.seed,
+                               progress=_progress(args))
+        save_benchmark(result, tmp)
+    print((args.out / "table.md").read_text())
+    print(_wrote(args.out))
     return 0
 
 
 # ---------------------------------------------------------------------------- plan
 def _add_plan_parser(sub) -> None:
+    from cobl.scenarios.knowledge import LEVELS
+
     p = sub.add_parser("plan", help="plan one scenario (a name or a JSON file)")
     p.add_argument("--scenario", required=True, help="single-agent | ucy | ucy/goalK | human/pedN | FILE.json")
-    p.add_argument("--planner", required=True, help="registry name (straight, cbf-qp, vo, ...)")
+    p.add_argument("--planner", required=True, type=_planner_name, metavar="NAME",
+                   help="registry name (straight, cbf-qp, vo, ...)")
     p.add_argument("--samples", type=_positive_int, default=1, help="samples per scenario (default 1)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--knowledge", default="full", help="knowledge level of the obstacles (full, 4s, 2s, init)")
+    _add_seed_options(p)
+    p.add_argument("--knowledge", choices=LEVELS, default="full", help="knowledge level of the obstacles (default full)")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT / "plan", help="output folder (default: out/plan)")
     _add_data_dir(p)
     _add_planner_options(p)
 
 
 def _run_plan(args) -> int:
-    from cobl.eval.metrics import aggregate, concat_metrics, episode_metrics
+    """Writes ``metrics.json`` (per scenario and overall), ``plans.npz``
+    (:func:`cobl.eval.benchmark.write_plans`) and ``trajectories.png``."""
+    from cobl.eval.benchmark import BenchmarkResult, run_planner, write_plans
+    from cobl.eval.metrics import aggregate
+    from cobl.eval.output import staged_output, write_json
+    from cobl.planners.registry import make_planner
     from cobl.scenarios import resolve_scenarios
     from cobl.scenarios.knowledge import with_knowledge
     from cobl.viz import plot_trajectories, save_figure
 
-    (planner,) = _make_planners([args.planner], args)
-    scenarios = resolve_scenarios(args.scenario, args.data_dir)
-    if args.knowledge != "full":
-        scenarios = [with_knowledge(s, args.knowledge) for s in scenarios]
-    plans = planner.plan_many(scenarios, args.samples, args.seed)
-    args.out.mkdir(parents=True, exist_ok=True)
-    per_scenario = {}
-    metrics = []
-    arrays = {}
-    for i, (scenario, plan) in enumerate(zip(scenarios, plans)):
-        m = episode_metrics(plan, scenario)
-        metrics.append(m)
-        per_scenario[scenario.name] = aggregate(m)
-        arrays[f"{i}/controls"], arrays[f"{i}/states"] = plan.controls, plan.states
-        arrays[f"{i}/obstacles"], arrays[f"{i}/goal"] = scenario.obstacles, scenario.goal
-        arrays[f"{i}/start"] = scenario.start
-        c = per_scenario[scenario.name]
-        print(f"{scenario.name}: {plan.n_samples} sample(s), collision {c['collision_rate']:.1f}%, "
-              f"goal error {c['goal_error']['mean']:.3f} m, smoothness {c['smoothness']['mean']:.3f} m/s")
-    summary = {
-        "planner": planner.name,
-        "scenario": args.scenario,
-        "seed": args.seed,
-        "samples": args.samples,
-        "scenarios": per_scenario,
-        "overall": aggregate(concat_metrics(metrics)),
-    }
-    (args.out / "metrics.json").write_text(json.dumps(summary, indent=2) + "\n")
-    np.savez_compressed(args.out / "plan.npz", **arrays)
-    save_figure(plot_trajectories({planner.name: plans[0]}, scenarios[0], title=scenarios[0].name),
-                args.out / "trajectories.png")
-    print(f"wrote {args.out / 'metrics.json'}, {args.out / 'plan.npz'}, {args.out / 'trajectories.png'}")
+    name = args.planner
+    options = _planner_options([name], args)
+    with staged_output(args.out, "plan") as tmp:
+        scenarios = resolve_scenarios(args.scenario, args.data_dir)
+        if args.knowledge != "full":
+            scenarios = [with_knowledge(s, args.knowledge) for s in scenarios]
+        planner = make_planner(name, **options[name])
+        run = run_planner(planner, scenarios, args.samples, args.seed, _progress(args))
+        per_scenario = {}
+        for scenario, plan, metrics in zip(scenarios, run.plans, run.split_metrics()):
+            c = per_scenario[scenario.name] = aggregate(metrics)
+            goal, smooth = c["goal_error"]["mean"], c["smoothness"]["mean"]
+            print(f"{scenario.name}: {plan.n_samples} sample(s), collision {c['collision_rate']:.1f}%"
+                  + (f", {c['invalid']} invalid" if c["invalid"] else "")
+                  + ("" if goal is None else f", goal error {goal:.3f} m, smoothness {smooth:.3f} m/s"))
+        write_json(tmp / "metrics.json", {
+            "planner": planner.name,
+            "scenario": args.scenario,
+            "knowledge": args.knowledge,
+            "seed": args.seed,
+            "samples": args.samples,
+            "scenarios": per_scenario,
+            "overall": {**run.aggregate, **run.counts},
+        })
+        write_plans(tmp / "plans.npz", BenchmarkResult(args.scenario, args.seed, scenarios, {planner.name: run}))
+        save_figure(plot_trajectories({planner.name: run.plans[0]}, scenarios[0], collided=run.collided()[:1],
+                                      title=scenarios[0].name), tmp / "trajectories.png")
+    print(_wrote(args.out))
     return 0
 
 
 # ---------------------------------------------------------------------------- benchmark
+def _suite_help() -> str:
+    from cobl.scenarios import SUITE_REGISTRY
+
+    suites = "; ".join(f"{name}: {spec.description}{' (ETH/UCY data)' if spec.needs_data else ''}"
+                       for name, spec in SUITE_REGISTRY.items())
+    return f"a scenario suite ({suites}), or 'timing' / 'realism' for a diffusion planner's sampling"
+
+
 def _add_benchmark_parser(sub) -> None:
-    from cobl.scenarios import SUITES
+    from cobl.scenarios import SUITE_REGISTRY
 
     p = sub.add_parser("benchmark", help="planners x a suite -> Table I / II rows; sampling speed and realism")
-    p.add_argument("--suite", required=True, choices=SUITES + SAMPLING_SUITES,
-                   help="a scenario suite, or 'timing' / 'realism' for a diffusion planner's sampling")
+    p.add_argument("--suite", required=True, choices=tuple(SUITE_REGISTRY) + SAMPLING_SUITES, help=_suite_help())
     p.add_argument("--planners", type=_planner_list, default=None,
                    help="comma-separated planner names (default: cobl for timing/realism)")
     p.add_argument("--samples", type=_positive_int, default=500, help="realism: start/goal pairs sampled (default 500)")
     p.add_argument("--episodes", type=_positive_int, default=None,
-                   help="samples per scenario for stochastic planners (default: 50 single-agent, 25 ucy/knowledge, 1 human)")
-    p.add_argument("--seed", type=int, default=0)
+                   help="samples per scenario for stochastic planners (default: the suite's, e.g. 50 single-agent, 25 ucy/knowledge, 1 human)")
+    _add_seed_options(p, several=True)
     p.add_argument("--out", type=Path, default=None, help="output folder (default: out/benchmark/SUITE)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
@@ -222,74 +349,90 @@ def _add_benchmark_parser(sub) -> None:
 
 def _run_benchmark(args) -> int:
     from cobl.eval.benchmark import (
-        knowledge_table_markdown, run_benchmark, save_benchmark, save_knowledge_benchmark, table_markdown,
+        run_benchmark, run_benchmark_seeds, save_benchmark, save_knowledge_benchmark, save_seed_runs,
     )
-    from cobl.scenarios import get_suite, knowledge_suite
+    from cobl.eval.output import staged_output
+    from cobl.planners.registry import make_planner
+    from cobl.scenarios import SUITE_REGISTRY, get_suite, knowledge_suite
 
     out = args.out if args.out is not None else DEFAULT_OUT / "benchmark" / args.suite
-    progress = not args.no_progress
     if args.suite in SAMPLING_SUITES:
         return _sampling_benchmark(args, out)
     if args.planners is None:
-        raise ValueError("--planners is required for scenario suites")
-    planners = _make_planners(args.planners, args)
-    if args.suite == "knowledge":
-        results = {
-            level: run_benchmark("knowledge", scenarios, planners, args.episodes, args.seed, progress)
-            for level, scenarios in knowledge_suite(args.data_dir).items()
-        }
-        paths = save_knowledge_benchmark(results, out, figures=not args.no_figures)
-        print(knowledge_table_markdown(results))
-    else:
-        result = run_benchmark(args.suite, get_suite(args.suite, args.data_dir), planners,
-                               args.episodes, args.seed, progress)
-        paths = save_benchmark(result, out, figures=not args.no_figures)
-        print(table_markdown(result))
-    print(f"wrote {out} ({', '.join(p.name for p in paths.values())})")
+        raise ConfigError("--planners is required for scenario suites")
+    options = _planner_options(args.planners, args)
+    seeds, progress, figures = _seeds(args), _progress(args), not args.no_figures
+    with staged_output(out, "benchmark") as tmp:
+        if SUITE_REGISTRY[args.suite].by_knowledge_level:
+            levels = knowledge_suite(args.data_dir, args.suite)
+        else:
+            scenarios = get_suite(args.suite, args.data_dir)
+        planners = [make_planner(n, **options[n]) for n in args.planners]
+        if SUITE_REGISTRY[args.suite].by_knowledge_level:
+            runs = {level: run_benchmark_seeds(args.suite, s, planners, args.episodes, seeds, progress) for level, s in levels.items()}
+            if len(seeds) == 1:
+                save_knowledge_benchmark({level: r[seeds[0]] for level, r in runs.items()}, tmp, figures=figures)
+            else:
+                save_seed_runs({seed: {level: r[seed] for level, r in runs.items()} for seed in seeds}, tmp, figures=figures)
+        elif len(seeds) == 1:
+            save_benchmark(run_benchmark(args.suite, scenarios, planners, args.episodes, seeds[0], progress), tmp, figures=figures)
+        else:
+            save_seed_runs(run_benchmark_seeds(args.suite, scenarios, planners, args.episodes, seeds, progress), tmp, figures=figures)
+    print((out / "table.md").read_text())
+    print(_wrote(out))
     return 0
 
 
 def _sampling_benchmark(args, out: Path) -> int:
     """``--suite timing|realism`` for each diffusion planner; writes results.json and table.md."""
     from cobl.eval.benchmark import hardware_string
+    from cobl.eval.output import staged_output, write_json, write_text
+    from cobl.eval.report import ours_cell
     from cobl.eval.sampling import realism, timing
+    from cobl.planners.registry import make_planner
 
     names = args.planners or ["cobl"]
-    wrong = [n for n in names if n not in DIFFUSION_PLANNERS]
+    allowed = DIFFUSION_PLANNERS if args.suite == "timing" else GUIDED_PLANNERS
+    wrong = [n for n in names if n not in allowed]
     if wrong:
-        raise ValueError(f"--suite {args.suite} needs diffusion planners ({', '.join(DIFFUSION_PLANNERS)}), got {', '.join(wrong)}")
+        kind = "diffusion" if args.suite == "timing" else "guided diffusion"
+        raise ConfigError(f"--suite {args.suite} needs {kind} planners ({', '.join(allowed)}); got {', '.join(wrong)}")
+    if args.seeds:
+        raise ConfigError(f"--seeds applies to scenario suites; --suite {args.suite} takes one --seed")
+    options = _planner_options(names, args)
+    progress = _progress(args)
     import torch
 
-    results, lines = {}, []
-    for planner in _make_planners(names, args):
-        if args.suite == "timing":
-            rows = timing(planner, seed=args.seed)
-            results[planner.name] = rows
-            lines += [f"### {planner.name}", "", "| Sampler | Steps | s/plan, batch 1 | s/plan, batch 200 | Collision (%) | Goal error (m) | Smoothness |",
-                      "|---|---|---|---|---|---|---|"]
-            for r in rows:
-                q = r["quality"]
-                lines.append(f"| {r['sampler']} | {r['steps']} | {r['per_plan_s']['1']:.4f} | {r['per_plan_s']['200']:.4f} | "
-                             f"{q['collision_rate']:.1f} | {q['goal_error']['mean']:.2f} ± {q['goal_error']['std']:.2f} | "
-                             f"{q['smoothness']['mean']:.2f} ± {q['smoothness']['std']:.2f} |")
-        else:
-            r = realism(planner, args.data_dir, n=args.samples, seed=args.seed)
-            results[planner.name] = r
-            lines += [f"### {planner.name} ({r['samples']} unguided samples)", "", "| Speed (m/s) | Training data | Held-out data | Unguided samples | Ratio |",
-                      "|---|---|---|---|---|"]
-            for k in ("mean", "p95"):
-                lines.append(f"| {k} | {r['training_data'][k]:.3f} | {r['held_out_data'][k]:.3f} | "
-                             f"{r['unguided_samples'][k]:.3f} | {r['ratio_to_training'][k]:.3f} |")
-            g = r["unguided_goal_error"]
-            lines.append(f"\nUnguided goal error: {g['mean']:.2f} ± {g['std']:.2f} m.")
-        lines.append("")
-    out.mkdir(parents=True, exist_ok=True)
-    payload = {"suite": args.suite, "seed": args.seed, "hardware": hardware_string(), "torch_threads": torch.get_num_threads(), "planners": results}
-    (out / "results.json").write_text(json.dumps(payload, indent=2) + "\n")
-    table = "\n".join(lines)
-    (out / "table.md").write_text(table + "\n")
-    print(table)
-    print(f"wrote {out} (results.json, table.md)")
+    with staged_output(out, "benchmark") as tmp:
+        results, lines = {}, []
+        for name in names:
+            planner = make_planner(name, **options[name])
+            if args.suite == "timing":
+                rows = timing(planner, seed=args.seed, progress=progress)
+                results[planner.name] = rows
+                lines += [f"### {planner.name}", "", "| Sampler | Steps | s/plan, batch 1 | s/plan, batch 200 | Collision (%) | Invalid (%) | Goal error (m) | Smoothness |",
+                          "|---|---|---|---|---|---|---|---|"]
+                for r in rows:
+                    q = r["quality"]
+                    cells = [ours_cell(q, k) for k in ("collision_rate", "invalid_rate", "goal_error", "smoothness")]
+                    lines.append(f"| {r['sampler']} | {r['steps']} | {r['per_plan_s']['1']:.4f} | {r['per_plan_s']['200']:.4f} | "
+                                 + " | ".join(cells) + " |")
+            else:
+                r = realism(planner, args.data_dir, n=args.samples, seed=args.seed, progress=progress)
+                results[planner.name] = r
+                lines += [f"### {planner.name} ({r['samples']} unguided samples, {r['invalid']} invalid)", "",
+                          "| Speed (m/s) | Training data | Held-out data | Unguided samples | Ratio |", "|---|---|---|---|---|"]
+                for k in ("mean", "p95"):
+                    lines.append(f"| {k} | {r['training_data'][k]:.3f} | {r['held_out_data'][k]:.3f} | "
+                                 f"{r['unguided_samples'][k]:.3f} | {r['ratio_to_training'][k]:.3f} |")
+                lines.append(f"\nUnguided goal error: {ours_cell(r, 'unguided_goal_error')} m.")
+            lines.append("")
+        payload = {"suite": args.suite, "seed": args.seed, "hardware": hardware_string(),
+                   "torch_threads": torch.get_num_threads(), "planners": results}
+        write_json(tmp / "results.json", payload)
+        write_text(tmp / "table.md", "\n".join(lines) + "\n")
+    print((out / "table.md").read_text())
+    print(_wrote(out))
     return 0
 
 
@@ -333,7 +476,12 @@ def _add_reproduce_parser(sub) -> None:
     p = sub.add_parser("reproduce", help="the paper's Table I and Table II and Figs. 3-4, beside the paper")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT / "reproduce", help="output folder (default: out/reproduce)")
     p.add_argument("--quick", action="store_true", help="reduced episode counts (for tests)")
-    p.add_argument("--seed", type=int, default=0)
+    _add_seed_options(p, several=True)
+    p.add_argument("--planners", type=_planner_list, default=None,
+                   help="only these rows (default: every planner of the paper's tables)")
+    p.add_argument("--checkpoint", type=Path, default=None,
+                   help=f"checkpoint folder replacing the shipped CoBL model for {', '.join(MAIN_MODEL_PLANNERS)} "
+                   "(CoBL- and Diffuser keep their own)")
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
     _add_data_dir(p)
 
@@ -341,10 +489,14 @@ def _add_reproduce_parser(sub) -> None:
 def _run_reproduce(args) -> int:
     from cobl.eval.reproduce import reproduce
 
-    result = reproduce(args.out, args.data_dir, quick=args.quick, seed=args.seed, progress=not args.no_progress)
+    if args.checkpoint is not None and args.planners is not None and not set(args.planners) & set(MAIN_MODEL_PLANNERS):
+        raise ConfigError(f"--checkpoint applies to {', '.join(MAIN_MODEL_PLANNERS)} in reproduce; got {', '.join(args.planners)}")
+    result = reproduce(args.out, args.data_dir, quick=args.quick, seeds=_seeds(args), progress=_progress(args),
+                       planners=args.planners, checkpoint=args.checkpoint)
     for name in ("table1.md", "table2.md"):
         print((args.out / name).read_text())
-    print(f"wrote {args.out} in {result['wall_time_s']:.0f} s (table1.md, table2.md, results.json, fig3.png, fig4.png)")
+    resumed = f"; reused {', '.join(result['resumed'])} from an earlier run" if result["resumed"] else ""
+    print(f"{_wrote(args.out)} in {result['wall_time_s']:.0f} s{resumed}")
     return 0
 
 
@@ -359,7 +511,7 @@ def _add_data_parser(sub) -> None:
 def _run_data(args) -> int:
     if args.data_command == "check":
         return _data_check(args.data_dir)
-    raise ValueError(f"unknown data command {args.data_command!r}")
+    raise ConfigError(f"unknown data command {args.data_command!r}")
 
 
 def _data_check(data_dir) -> int:
@@ -409,33 +561,74 @@ SUBCOMMANDS: dict[str, tuple[Callable, Callable]] = {
     "simulate": (simulate_command.add_parser, simulate_command.run),
 }
 
-# ScenarioFormatError, DataFormatError and CheckpointError are ValueErrors.
-USER_ERRORS = (ValueError, DataNotFoundError, FileNotFoundError)
+
+def _add_global_options(parser: argparse.ArgumentParser, default) -> None:
+    parser.add_argument("-q", "--quiet", action="store_true", default=default, help="no progress bars")
+    parser.add_argument("-v", "--verbose", action="count", default=default,
+                        help="diagnostics on stderr (-vv: debug)")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="cobl", description="CoBL-Diffusion: safe robot navigation among moving people.",
-    )
+    parser = _Parser(prog="cobl", description="CoBL-Diffusion: safe robot navigation among moving people.")
     parser.add_argument("--version", action="version", version=f"cobl {__version__}")
+    _add_global_options(parser, default=None)
     sub = parser.add_subparsers(dest="command", metavar="{" + ",".join(SUBCOMMANDS) + "}", required=True)
     for add_parser, _ in SUBCOMMANDS.values():
         add_parser(sub)
+    for subparser in sub.choices.values():  # also accepted after the subcommand
+        _add_global_options(subparser, default=argparse.SUPPRESS)
     return parser
+
+
+class _StderrHandler(logging.StreamHandler):
+    """Writes to whatever ``sys.stderr`` is at the time of the record (tests swap it)."""
+
+    def __init__(self) -> None:
+        super().__init__(sys.stderr)
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value) -> None:
+        pass
+
+
+class _Formatter(logging.Formatter):
+    def format(self, record: logging.LogRecord) -> str:
+        return f"cobl: {record.levelname.lower()}: {record.getMessage()}"
+
+
+def _configure_logging(verbose: int) -> None:
+    """The ``cobl`` loggers print ``cobl: warning: ...`` lines on stderr; ``-v`` adds info and
+    ``-vv`` debug records."""
+    logger = logging.getLogger("cobl")
+    for handler in [h for h in logger.handlers if isinstance(h, _StderrHandler)]:
+        logger.removeHandler(handler)
+    handler = _StderrHandler()
+    handler.setFormatter(_Formatter())
+    logger.addHandler(handler)
+    logger.setLevel({0: logging.WARNING, 1: logging.INFO}.get(verbose, logging.DEBUG))
+    logger.propagate = False
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
-    except SystemExit as exit_:  # --help, --version, usage errors (argparse prints them)
+    except SystemExit as exit_:  # --help, --version, usage errors (printed by the parser)
         return int(exit_.code or 0) if not isinstance(exit_.code, str) else 2
+    _configure_logging(args.verbose or 0)
     _, run = SUBCOMMANDS[args.command]
     try:
         return int(run(args) or 0)
-    except USER_ERRORS as err:
-        print(f"cobl: error: {err}", file=sys.stderr)
+    except CoblError as err:
+        print("cobl: error: " + " ".join(str(err).splitlines()), file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("cobl: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

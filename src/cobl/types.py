@@ -113,12 +113,16 @@ class Plan:
         states: ``[n, 2, T+1]`` m, the integration of ``controls`` from the scenario's start.
         plan_time_s: ``[n]`` s wall time attributed to each sample (batch time / n for
             batched planners).
+        info: planner diagnostics as counts over the plan's samples, e.g.
+            ``{"qp_infeasible_steps": 3, "speed_limited_steps": 0}`` for the CBF-QP; the
+            benchmark sums them per planner into ``results.json``.
     """
 
     planner: str
     controls: np.ndarray
     states: np.ndarray
     plan_time_s: np.ndarray
+    info: dict[str, int] = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
         controls = np.asarray(self.controls, dtype=np.float64)

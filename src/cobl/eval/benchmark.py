@@ -1,54 +1,66 @@
 """Planners × scenarios -> metrics, tables, arrays and figures.
 
 :func:`run_benchmark` calls each planner's ``plan_many`` ONCE on the whole suite (batched
-planners rely on that), scores every plan with :func:`cobl.eval.metrics.episode_metrics`
-against the TRUE obstacles, concatenates and aggregates. Deterministic planners plan one
-sample per scenario; stochastic ones ``episodes`` samples per scenario (default
-:data:`DEFAULT_EPISODES` of the suite: 50 single-agent, 25 per goal for ucy/knowledge,
-1 for human).
+planners rely on that; :func:`run_planner` is one such call), scores every plan with
+:func:`cobl.eval.metrics.episode_metrics` against the TRUE obstacles, concatenates and
+aggregates. Deterministic planners plan one sample per scenario; stochastic ones ``episodes``
+samples per scenario (default: the suite's ``default_episodes`` in
+:data:`cobl.scenarios.SUITE_REGISTRY`). A planner that returns invalid plans (NaN / inf) gets a
+warning on the ``cobl`` logger; those episodes count as collisions (see
+:mod:`cobl.eval.metrics`). :func:`run_benchmark_seeds` repeats the stochastic planners for
+several seeds (deterministic ones run once and are reused).
 
 :func:`save_benchmark` writes into ``out_dir``:
 
-* ``results.json`` — ``{"suite", "seed", "hardware", "planners": {NAME: aggregate},
+* ``results.json`` — ``{"suite", "seed", "hardware", "planners": {NAME: aggregate + counts},
   "settings": {"episodes_per_scenario": {NAME: n}, "scenarios": [names], "wall_time_s": {NAME: s}}}``
-  (plus ``"knowledge": LEVEL`` when the scenarios carry a knowledge level);
-* ``table.md`` — the Table I layout (ours, with the paper's value in brackets when known);
-* ``plans.npz`` — per planner ``NAME/controls [n, 2, T]``, ``NAME/states [n, 2, T+1]``,
-  ``NAME/obstacles [n, Q, 2, T+1]`` (the true obstacles of each episode, NaN-padded to the
-  largest Q of the suite), ``NAME/goals [n, 2]``, ``NAME/starts [n, 2]`` and
-  ``NAME/scenario_index [n]``, episodes ordered scenario by scenario;
+  (plus ``"knowledge": LEVEL`` when the scenarios carry a knowledge level), where counts are
+  the planner's ``Plan.info`` totals (e.g. ``qp_infeasible_steps`` for the CBF-QP);
+* ``table.md`` — the Table I layout plus the Invalid, path-ratio and turning columns (ours,
+  with the paper's value in brackets when known);
+* ``plans.npz`` — :func:`write_plans`;
 * figures: ``trajectories.png`` (Fig. 3 style, every planner on the first scenario) and, for
   suites whose scenarios share their obstacles (ucy, knowledge), ``scene_NAME.png``
   (Fig. 4 style, every goal) and ``scene.png`` (the scene alone).
+
+:func:`save_seed_runs` writes a run over several seeds: one such folder per seed
+(``seed-S/``) and a combined ``results.json`` / ``table.md`` whose cells are mean ± std across
+seeds (:func:`cobl.eval.metrics.across_seeds`).
 """
 
 from __future__ import annotations
 
-import json
+import logging
 import os
 import platform
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 from tqdm.auto import tqdm
 
-from cobl.eval.metrics import aggregate, concat_metrics, episode_metrics
-from cobl.eval.report import format_knowledge_table, format_table, paper_rows, PAPER_TABLE2
+from cobl.errors import ConfigError
+from cobl.eval.metrics import across_seeds, aggregate, concat_metrics, episode_metrics
+from cobl.eval.output import write_json, write_text
+from cobl.eval.report import PAPER_TABLE2, format_knowledge_table, format_table, paper_rows
+from cobl.planners.base import plan_many_with_progress
 from cobl.planners.registry import make_planner
+from cobl.scenarios import SUITE_REGISTRY
 from cobl.types import Plan, Scenario
 
-DEFAULT_EPISODES: dict[str, int] = {"single-agent": 50, "ucy": 25, "knowledge": 25, "human": 1, "crossing": 10, "crossing-dev": 10}
-FALLBACK_EPISODES = 25  # suites not in DEFAULT_EPISODES (e.g. a user file)
+FALLBACK_EPISODES = 25  # suites that are not registered (e.g. a user's list of scenarios)
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
 class PlannerResult:
     """One planner's run: ``plans[i]`` is for ``scenarios[i]``; ``metrics`` are ``{key: [n]}``
-    over every episode in scenario order; ``aggregate`` is their summary."""
+    over every episode in scenario order; ``aggregate`` is their summary; ``counts`` the sums
+    of the plans' ``info``."""
 
     name: str
     n_samples: int
@@ -56,6 +68,16 @@ class PlannerResult:
     metrics: dict[str, np.ndarray]
     aggregate: dict
     wall_time_s: float
+    counts: dict[str, int] = field(default_factory=dict)
+
+    def split_metrics(self) -> list[dict[str, np.ndarray]]:
+        """Per scenario, the ``{key: [n]}`` metrics of its plan."""
+        edges = np.cumsum([0] + [p.n_samples for p in self.plans])
+        return [{k: v[a:b] for k, v in self.metrics.items()} for a, b in zip(edges[:-1], edges[1:])]
+
+    def collided(self) -> list[np.ndarray]:
+        """Per scenario, the ``[n]`` collision flags of its plan (for the figures)."""
+        return [m["collision"] for m in self.split_metrics()]
 
 
 @dataclass
@@ -70,6 +92,12 @@ class BenchmarkResult:
     @property
     def aggregates(self) -> dict[str, dict]:
         return {name: r.aggregate for name, r in self.planners.items()}
+
+
+def progress_bar(iterable=None, *, progress: bool | None, **options):
+    """A tqdm bar on stderr: ``progress`` True shows it, False hides it, None shows it only
+    when stderr is a terminal."""
+    return tqdm(iterable, disable=None if progress is None else not progress, file=sys.stderr, **options)
 
 
 def hardware_string() -> str:
@@ -93,11 +121,38 @@ def hardware_string() -> str:
 
 
 def default_episodes(suite_name: str) -> int:
-    return DEFAULT_EPISODES.get(suite_name, FALLBACK_EPISODES)
+    spec = SUITE_REGISTRY.get(suite_name)
+    return FALLBACK_EPISODES if spec is None else spec.default_episodes
 
 
 def _as_planner(planner):
     return make_planner(planner) if isinstance(planner, str) else planner
+
+
+def run_planner(planner, scenarios: Sequence[Scenario], n_samples: int, seed: int = 0,
+                progress: bool | None = None) -> PlannerResult:
+    """One ``plan_many(scenarios, n_samples, seed)`` call, scored (see the module docstring),
+    with a progress bar over its samples."""
+    scenarios = list(scenarios)
+    log.info("%s: %d scenario(s) x %d sample(s), seed %d", planner.name, len(scenarios), n_samples, seed)
+    with progress_bar(total=n_samples * len(scenarios), desc=planner.name, unit="plan", leave=False,
+                      progress=progress) as bar:
+        t0 = time.perf_counter()
+        plans = plan_many_with_progress(planner, scenarios, n_samples, seed, bar.update)
+        wall = time.perf_counter() - t0
+    if len(plans) != len(scenarios):
+        raise RuntimeError(f"{planner.name}.plan_many returned {len(plans)} plans for {len(scenarios)} scenarios")
+    metrics = concat_metrics([episode_metrics(plan, scenario) for plan, scenario in zip(plans, scenarios)])
+    counts: dict[str, int] = {}
+    for plan in plans:
+        for key, value in plan.info.items():
+            counts[key] = counts.get(key, 0) + int(value)
+    summary = aggregate(metrics)
+    if summary["invalid"]:
+        log.warning("%s: %d of %d plans are invalid (NaN or inf controls or states); they count as collisions",
+                    planner.name, summary["invalid"], summary["episodes"])
+    return PlannerResult(name=planner.name, n_samples=n_samples, plans=list(plans), metrics=metrics,
+                         aggregate=summary, wall_time_s=wall, counts=counts)
 
 
 def run_benchmark(
@@ -106,7 +161,8 @@ def run_benchmark(
     planners: Sequence,
     episodes: int | None = None,
     seed: int = 0,
-    progress: bool = True,
+    progress: bool | None = None,
+    reuse: Mapping[str, PlannerResult] | None = None,
 ) -> BenchmarkResult:
     """Run every planner on every scenario (see the module docstring).
 
@@ -116,44 +172,53 @@ def run_benchmark(
         planners: registry names or planner objects.
         episodes: samples per scenario for stochastic planners (None: the suite default).
         seed: passed to ``plan_many``.
-        progress: tqdm bars on stderr.
+        progress: tqdm bars on stderr (True / False; None: only on a terminal).
+        reuse: ``{name: PlannerResult}`` of planners not to run again (taken as they are).
+
+    Raises:
+        ConfigError: no scenarios, ``episodes`` < 1, or two planners with one name.
     """
     scenarios = list(scenarios)
     if not scenarios:
-        raise ValueError(f"suite {suite_name!r} has no scenarios")
+        raise ConfigError(f"suite {suite_name!r} has no scenarios")
     if episodes is not None and episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
+        raise ConfigError(f"episodes must be >= 1, got {episodes}")
     stochastic_n = default_episodes(suite_name) if episodes is None else int(episodes)
     objects = [_as_planner(p) for p in planners]
     names = [p.name for p in objects]
     if len(set(names)) != len(names):
-        raise ValueError(f"planner names must be unique, got {names}")
+        raise ConfigError(f"planner names must be unique, got {names}")
     result = BenchmarkResult(
         suite=suite_name, seed=int(seed), scenarios=scenarios, knowledge=scenarios[0].metadata.get("knowledge"),
     )
-    bar = tqdm(objects, desc=f"{suite_name}", unit="planner", disable=not progress, file=sys.stderr)
-    for planner in bar:
-        bar.set_postfix_str(planner.name)
+    reuse = reuse or {}
+    for planner in progress_bar(objects, desc=suite_name, unit="planner", leave=False, progress=progress):
+        if planner.name in reuse:
+            result.planners[planner.name] = reuse[planner.name]
+            continue
         n = 1 if planner.deterministic else stochastic_n
-        t0 = time.perf_counter()
-        plans = planner.plan_many(scenarios, n, seed)
-        wall = time.perf_counter() - t0
-        if len(plans) != len(scenarios):
-            raise RuntimeError(f"{planner.name}.plan_many returned {len(plans)} plans for {len(scenarios)} scenarios")
-        per_scenario = [
-            episode_metrics(plan, scenario)
-            for plan, scenario in tqdm(
-                list(zip(plans, scenarios)), desc=f"  metrics {planner.name}", unit="scenario",
-                disable=not progress, leave=False, file=sys.stderr,
-            )
-        ]
-        metrics = concat_metrics(per_scenario)
-        result.planners[planner.name] = PlannerResult(
-            name=planner.name, n_samples=n, plans=list(plans), metrics=metrics,
-            aggregate=aggregate(metrics), wall_time_s=wall,
-        )
+        result.planners[planner.name] = run_planner(planner, scenarios, n, seed, progress)
     result.hardware = hardware_string()
     return result
+
+
+def run_benchmark_seeds(suite_name: str, scenarios: Sequence[Scenario], planners: Sequence, episodes: int | None,
+                        seeds: Sequence[int], progress: bool | None = None) -> dict[int, BenchmarkResult]:
+    """:func:`run_benchmark` once per seed; deterministic planners run for the first seed only
+    and their result is reused for the others."""
+    objects = [_as_planner(p) for p in planners]
+    deterministic = {p.name for p in objects if p.deterministic}
+    results: dict[int, BenchmarkResult] = {}
+    for seed in seeds:
+        first = next(iter(results.values()), None)
+        reuse = {} if first is None else {n: r for n, r in first.planners.items() if n in deterministic}
+        results[int(seed)] = run_benchmark(suite_name, scenarios, objects, episodes, seed, progress, reuse)
+    return results
+
+
+def planner_entries(result: BenchmarkResult) -> dict[str, dict]:
+    """``{NAME: aggregate + counts}`` as written into ``results.json``."""
+    return {name: {**r.aggregate, **r.counts} for name, r in result.planners.items()}
 
 
 def results_dict(result: BenchmarkResult) -> dict:
@@ -162,7 +227,7 @@ def results_dict(result: BenchmarkResult) -> dict:
         "suite": result.suite,
         "seed": result.seed,
         "hardware": result.hardware or hardware_string(),
-        "planners": result.aggregates,
+        "planners": planner_entries(result),
         "settings": {
             "episodes_per_scenario": {n: r.n_samples for n, r in result.planners.items()},
             "scenarios": [s.name for s in result.scenarios],
@@ -174,29 +239,73 @@ def results_dict(result: BenchmarkResult) -> dict:
     return out
 
 
+def summarise_seeds(by_seed: Mapping[int, BenchmarkResult]) -> dict[str, dict]:
+    """``{NAME: {"seeds": [...], **across_seeds(...), **summed counts}}`` for the planners of a
+    run over several seeds; a planner reused across seeds (deterministic) counts once."""
+    out: dict[str, dict] = {}
+    names = list(dict.fromkeys(n for r in by_seed.values() for n in r.planners))
+    for name in names:
+        runs: dict[int, PlannerResult] = {}
+        for seed, result in by_seed.items():
+            run = result.planners.get(name)
+            if run is not None and all(run is not other for other in runs.values()):
+                runs[seed] = run
+        counts: dict[str, int] = {}
+        for run in runs.values():
+            for key, value in run.counts.items():
+                counts[key] = counts.get(key, 0) + value
+        out[name] = {"seeds": list(runs), **across_seeds([r.aggregate for r in runs.values()]), **counts}
+    return out
+
+
+def write_plans(path: str | Path, result: BenchmarkResult) -> Path:
+    """``plans.npz``, per planner: ``NAME/controls [n, 2, T]`` m/s, ``NAME/states [n, 2, T+1]`` m,
+    ``NAME/obstacles [n, Q, 2, T+1]`` m (the true obstacles of each episode, NaN-padded to the
+    largest Q of the suite), ``NAME/goals [n, 2]``, ``NAME/starts [n, 2]`` m,
+    ``NAME/scenario_index [n]`` (into the suite's scenarios) and ``NAME/plan_time_s [n]`` s;
+    episodes ordered scenario by scenario."""
+    path = Path(path)
+    np.savez_compressed(path, **plan_arrays(result))
+    return path
+
+
 def plan_arrays(result: BenchmarkResult) -> dict[str, np.ndarray]:
-    """The ``plans.npz`` arrays (see the module docstring)."""
+    """The arrays of :func:`write_plans`."""
     q_max = max(s.num_obstacles for s in result.scenarios)
     arrays: dict[str, np.ndarray] = {}
     for name, run in result.planners.items():
-        controls, states, obstacles, goals, starts, index = [], [], [], [], [], []
+        parts: dict[str, list[np.ndarray]] = {k: [] for k in ("controls", "states", "obstacles", "goals", "starts", "scenario_index", "plan_time_s")}
         for i, (plan, scenario) in enumerate(zip(run.plans, result.scenarios)):
             n = plan.n_samples
             padded = np.full((q_max, 2, scenario.horizon + 1), np.nan)
             padded[: scenario.num_obstacles] = scenario.obstacles
-            controls.append(plan.controls)
-            states.append(plan.states)
-            obstacles.append(np.broadcast_to(padded, (n,) + padded.shape))
-            goals.append(np.broadcast_to(scenario.goal, (n, 2)))
-            starts.append(np.broadcast_to(scenario.start, (n, 2)))
-            index.append(np.full(n, i))
-        arrays[f"{name}/controls"] = np.concatenate(controls)
-        arrays[f"{name}/states"] = np.concatenate(states)
-        arrays[f"{name}/obstacles"] = np.concatenate(obstacles)
-        arrays[f"{name}/goals"] = np.concatenate(goals)
-        arrays[f"{name}/starts"] = np.concatenate(starts)
-        arrays[f"{name}/scenario_index"] = np.concatenate(index)
+            parts["controls"].append(plan.controls)
+            parts["states"].append(plan.states)
+            parts["obstacles"].append(np.broadcast_to(padded, (n,) + padded.shape))
+            parts["goals"].append(np.broadcast_to(scenario.goal, (n, 2)))
+            parts["starts"].append(np.broadcast_to(scenario.start, (n, 2)))
+            parts["scenario_index"].append(np.full(n, i))
+            parts["plan_time_s"].append(plan.plan_time_s)
+        for key, values in parts.items():
+            arrays[f"{name}/{key}"] = np.concatenate(values)
     return arrays
+
+
+def read_plans(path: str | Path, n_scenarios: int) -> dict[str, list[Plan]]:
+    """The plans written by :func:`write_plans`: ``{NAME: [Plan of scenario i]}`` (``info`` is
+    not stored)."""
+    with np.load(path) as data:
+        arrays = {key: data[key] for key in data.files}
+    names = list(dict.fromkeys(key.rsplit("/", 1)[0] for key in arrays))
+    plans = {}
+    for name in names:
+        index = arrays[f"{name}/scenario_index"]
+        plans[name] = [
+            Plan(name, arrays[f"{name}/controls"][index == i], arrays[f"{name}/states"][index == i],
+                 arrays[f"{name}/plan_time_s"][index == i])
+            for i in range(n_scenarios)
+        ]
+    return plans
 
 
 def _shared_obstacles(scenarios: Sequence[Scenario]) -> bool:
@@ -213,16 +322,21 @@ def save_figures(result: BenchmarkResult, out_dir: str | Path) -> list[Path]:
     out_dir = Path(out_dir)
     first = result.scenarios[0]
     paths = []
-    plans = {name: run.plans[0] for name, run in result.planners.items()}
-    if plans:
-        fig = plot_trajectories(plans, first, title=first.name)
+    if result.planners:
+        plans = {name: run.plans[0] for name, run in result.planners.items()}
+        collided = [run.collided()[0] for run in result.planners.values()]
+        fig = plot_trajectories(plans, first, collided=collided, title=first.name)
         paths.append(save_figure(fig, out_dir / "trajectories.png"))
     if _shared_obstacles(result.scenarios):
         paths.append(save_figure(plot_scene(result.scenarios), out_dir / "scene.png"))
         for name, run in result.planners.items():
-            fig = plot_scene(result.scenarios, run.plans)
+            fig = plot_scene(result.scenarios, run.plans, collided=run.collided())
             paths.append(save_figure(fig, out_dir / f"scene_{name}.png"))
     return paths
+
+
+_TABLE_NOTE = ("Collision and Invalid in % of episodes (invalid plans count as collisions); goal error in m; "
+               "smoothness in m/s; path ratio = path length / start-goal distance; turning = total heading change.")
 
 
 def table_markdown(result: BenchmarkResult) -> str:
@@ -230,17 +344,18 @@ def table_markdown(result: BenchmarkResult) -> str:
     level = f", knowledge {result.knowledge}" if result.knowledge else ""
     header = f"# {result.suite} (seed {result.seed}{level})\n\n"
     note = "Cells: ours (paper Table I)." if paper else "Cells: ours."
-    return header + format_table(result.aggregates, paper) + f"\n{note} Collision in % of episodes; goal error in m; smoothness in m/s.\n"
+    return header + format_table(result.aggregates, paper) + f"\n{note} {_TABLE_NOTE}\n"
 
 
 def save_benchmark(result: BenchmarkResult, out_dir: str | Path, figures: bool = True) -> dict[str, Path]:
     """Write results.json, table.md, plans.npz and the figures into ``out_dir``."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    paths = {"results": out_dir / "results.json", "table": out_dir / "table.md", "plans": out_dir / "plans.npz"}
-    paths["results"].write_text(json.dumps(results_dict(result), indent=2) + "\n")
-    paths["table"].write_text(table_markdown(result))
-    np.savez_compressed(paths["plans"], **plan_arrays(result))
+    paths = {
+        "results": write_json(out_dir / "results.json", results_dict(result)),
+        "table": write_text(out_dir / "table.md", table_markdown(result)),
+        "plans": write_plans(out_dir / "plans.npz", result),
+    }
     if figures:
         for path in save_figures(result, out_dir):
             paths[path.stem] = path
@@ -250,7 +365,7 @@ def save_benchmark(result: BenchmarkResult, out_dir: str | Path, figures: bool =
 def save_knowledge_benchmark(results: dict[str, BenchmarkResult], out_dir: str | Path, figures: bool = True) -> dict[str, Path]:
     """The knowledge suite: one :func:`save_benchmark` folder per level under ``out_dir`` and a
     combined ``results.json`` (``{"suite": "knowledge", "seed", "hardware", "levels": {LEVEL:
-    {"planners": {NAME: aggregate}}}}``) and ``table.md`` (Table II layout)."""
+    {"planners": {NAME: aggregate + counts}}}}``) and ``table.md`` (Table II layout)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     for level, result in results.items():
@@ -260,19 +375,60 @@ def save_knowledge_benchmark(results: dict[str, BenchmarkResult], out_dir: str |
         "suite": "knowledge",
         "seed": any_result.seed,
         "hardware": any_result.hardware or hardware_string(),
-        "levels": {level: {"planners": r.aggregates} for level, r in results.items()},
+        "levels": {level: {"planners": planner_entries(r)} for level, r in results.items()},
     }
-    paths = {"results": out_dir / "results.json", "table": out_dir / "table.md"}
-    paths["results"].write_text(json.dumps(combined, indent=2) + "\n")
-    paths["table"].write_text(knowledge_table_markdown(results))
-    return paths
+    return {
+        "results": write_json(out_dir / "results.json", combined),
+        "table": write_text(out_dir / "table.md", knowledge_table_markdown({k: r.aggregates for k, r in results.items()},
+                                                                           f"seed {any_result.seed}")),
+    }
 
 
-def knowledge_table_markdown(results: dict[str, BenchmarkResult]) -> str:
-    by_level = {level: r.aggregates for level, r in results.items()}
-    seed = next(iter(results.values())).seed
+def knowledge_table_markdown(by_level: Mapping[str, Mapping[str, dict]], label: str) -> str:
+    """Table II of ``{level: {planner: aggregate (or summary over seeds)}}``; ``label`` names
+    the seed(s) in the title."""
     return (
-        f"# knowledge (seed {seed})\n\n"
+        f"# knowledge ({label})\n\n"
         + format_knowledge_table(by_level, PAPER_TABLE2)
-        + "\nCells: ours (paper Table II, CoBL only).\n"
+        + "\nCells: ours (paper Table II, CoBL only). Collision and Invalid in % of episodes.\n"
     )
+
+
+def save_seed_runs(by_seed: Mapping[int, BenchmarkResult | Mapping[str, BenchmarkResult]], out_dir: str | Path,
+                   figures: bool = True) -> dict[str, Path]:
+    """A run over several seeds (``{seed: result}``, or ``{seed: {level: result}}`` for the
+    knowledge suite): each seed's folder ``out_dir/seed-S`` (as :func:`save_benchmark` /
+    :func:`save_knowledge_benchmark`), and a combined ``results.json``::
+
+        {"suite", "seeds": [...], "hardware",
+         "planners": {NAME: {"seeds": [...], "episodes", "invalid",
+                             KEY: {"mean", "std", "per_seed": [...]}, ..., counts}},
+         "settings": {"episodes_per_scenario": {NAME: n}, "scenarios": [names]}}
+
+    (the knowledge suite has ``"levels": {LEVEL: {"planners": ...}}`` instead of
+    ``"planners"``) and ``table.md`` whose cells are mean ± std across seeds."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    seeds = list(by_seed)
+    for seed, result in by_seed.items():
+        if isinstance(result, BenchmarkResult):
+            save_benchmark(result, out_dir / f"seed-{seed}", figures=figures)
+        else:
+            save_knowledge_benchmark(dict(result), out_dir / f"seed-{seed}", figures=figures)
+    first = by_seed[seeds[0]]
+    label = ",".join(str(s) for s in seeds)
+    if isinstance(first, BenchmarkResult):
+        planners = summarise_seeds(by_seed)
+        combined = {"suite": first.suite, "seeds": seeds, "hardware": first.hardware or hardware_string(),
+                    "planners": planners,
+                    "settings": {"episodes_per_scenario": {n: r.n_samples for n, r in first.planners.items()},
+                                 "scenarios": [s.name for s in first.scenarios]}}
+        paper = paper_rows(first.suite)
+        note = "Cells: ours, mean ± std across seeds" + (" (paper Table I)." if paper else ".")
+        table = f"# {first.suite} (seeds {label})\n\n" + format_table(planners, paper) + f"\n{note} {_TABLE_NOTE}\n"
+    else:
+        levels = {level: summarise_seeds({s: by_seed[s][level] for s in seeds}) for level in first}
+        combined = {"suite": "knowledge", "seeds": seeds, "hardware": next(iter(first.values())).hardware or hardware_string(),
+                    "levels": {level: {"planners": p} for level, p in levels.items()}}
+        table = knowledge_table_markdown(levels, f"seeds {label}; mean ± std across seeds")
+    return {"results": write_json(out_dir / "results.json", combined), "table": write_text(out_dir / "table.md", table)}

@@ -1,4 +1,4 @@
-"""Per-episode metrics and their aggregation (paper §V-A). Pure NumPy functions.
+"""Per-episode metrics and their aggregation (paper §V-A and plan quality). Pure NumPy functions.
 
 An *episode* is one sample of a :class:`~cobl.types.Plan` scored against its
 :class:`~cobl.types.Scenario`. Metrics are always scored against the TRUE obstacles
@@ -7,17 +7,30 @@ step t when both its coordinates are finite there, and absent (ignored) otherwis
 
 Per-episode metrics (each an array ``[n]`` over the plan's samples):
 
-=================  ======  ==================================================================
-key                unit    definition
-=================  ======  ==================================================================
-``collision``      bool    some t ∈ 0..T and present q with ‖x_t − x_{q,t}‖ < collision_radius
-``goal_error``     m       ‖x_T − goal‖ (paper: "root squared error between goal and final point")
-``smoothness``     m/s     max_t ‖u_{t+1} − u_t‖, t = 0..T−2 (paper: "worst-case root squared
-                           difference in control inputs"); 0 when T = 1
-``min_clearance``  m       min over t, present q of ‖x_t − x_{q,t}‖; ``inf`` if none is present
-``path_length``    m       Σ_t ‖x_{t+1} − x_t‖
-``plan_time_s``    s       ``plan.plan_time_s``
-=================  ======  ==================================================================
+=====================  ======  ==============================================================
+key                    unit    definition
+=====================  ======  ==============================================================
+``invalid``            bool    some control or state of the sample is NaN or ±inf
+``collision``          bool    ``invalid``, or some t ∈ 0..T and present q with
+                               ‖x_t − x_{q,t}‖ < collision_radius
+``goal_error``         m       ‖x_T − goal‖ (paper: "root squared error between goal and final
+                               point")
+``smoothness``         m/s     max_t ‖u_{t+1} − u_t‖, t = 0..T−2 (paper: "worst-case root squared
+                               difference in control inputs"); 0 when T = 1
+``min_clearance``      m       min over t, present q of ‖x_t − x_{q,t}‖; ``inf`` if none is present
+``path_length``        m       Σ_t ‖x_{t+1} − x_t‖
+``path_length_ratio``  1       path_length / ‖goal − start‖ (1 for the straight line); NaN when
+                               the goal is the start
+``turning``            rad     Σ |Δheading| between consecutive segments on which the robot moves
+                               faster than :data:`MOVING_SPEED` (Δ wrapped to (−π, π]; segments
+                               slower than that are skipped, so a stop does not add a turn)
+``loops``              1       ⌊turning / 2π⌋, the number of full circles the path turns through
+``plan_time_s``        s       ``plan.plan_time_s``
+=====================  ======  ==============================================================
+
+An invalid episode (e.g. a diffusion planner whose samples overflowed to NaN) is a failure: it
+counts as a collision and its other metrics are NaN, so :func:`aggregate` leaves it out of every
+mean but counts it in ``invalid`` / ``invalid_rate`` and in ``collision_rate``.
 """
 
 from __future__ import annotations
@@ -28,10 +41,16 @@ import numpy as np
 
 from cobl.types import Plan, Scenario
 
+MOVING_SPEED = 0.05  # m/s, segments slower than this have no heading for ``turning``
+
 METRIC_KEYS: tuple[str, ...] = (
-    "collision", "goal_error", "smoothness", "min_clearance", "path_length", "plan_time_s",
+    "invalid", "collision", "goal_error", "smoothness", "min_clearance", "path_length",
+    "path_length_ratio", "turning", "loops", "plan_time_s",
 )
-_SUMMARISED: tuple[str, ...] = METRIC_KEYS[1:]
+# Summarised as {"mean", "std"} over the valid episodes (path_length_ratio also "median").
+_SUMMARISED: tuple[str, ...] = (
+    "goal_error", "smoothness", "min_clearance", "path_length", "path_length_ratio", "turning", "loops", "plan_time_s",
+)
 
 
 def centre_distances(states: np.ndarray, obstacles: np.ndarray) -> np.ndarray:
@@ -49,6 +68,20 @@ def centre_distances(states: np.ndarray, obstacles: np.ndarray) -> np.ndarray:
     return np.where(present[None], dist, np.inf)
 
 
+def turning_angle(states: np.ndarray, dt: float, moving_speed: float = MOVING_SPEED) -> np.ndarray:
+    """``states [n, 2, T+1]`` m -> ``[n]`` rad: the total absolute heading change of each path
+    over its segments faster than ``moving_speed`` m/s (see the module table)."""
+    steps = np.diff(np.asarray(states, dtype=np.float64), axis=-1)  # [n, 2, T] m
+    moving = np.hypot(steps[:, 0], steps[:, 1]) > moving_speed * dt  # [n, T]
+    heading = np.arctan2(steps[:, 1], steps[:, 0])  # [n, T] rad
+    total = np.zeros(steps.shape[0])
+    for i in range(steps.shape[0]):
+        h = heading[i, moving[i]]
+        turn = np.diff(h)
+        total[i] = np.abs((turn + np.pi) % (2.0 * np.pi) - np.pi).sum()
+    return total
+
+
 def episode_metrics(plan: Plan, scenario: Scenario) -> dict[str, np.ndarray]:
     """Score every sample of ``plan`` on ``scenario``; returns ``{key: [n]}`` (see module table).
 
@@ -61,23 +94,38 @@ def episode_metrics(plan: Plan, scenario: Scenario) -> dict[str, np.ndarray]:
             f"plan has {states.shape[-1] - 1} steps but scenario {scenario.name!r} has horizon {scenario.horizon}"
         )
     n = states.shape[0]
-    dist = centre_distances(states, scenario.obstacles).reshape(n, -1)  # [n, Q·(T+1)]
-    min_clearance = dist.min(axis=1) if dist.shape[1] else np.full(n, np.inf)
-    du = np.linalg.norm(np.diff(controls, axis=-1), axis=1)  # [n, T-1] m/s
-    return {
-        "collision": min_clearance < scenario.collision_radius,
-        "goal_error": np.linalg.norm(states[:, :, -1] - scenario.goal[None, :], axis=1),
-        "smoothness": du.max(axis=1) if du.shape[1] else np.zeros(n),
-        "min_clearance": min_clearance,
-        "path_length": np.linalg.norm(np.diff(states, axis=-1), axis=1).sum(axis=1),
-        "plan_time_s": plan.plan_time_s.copy(),
-    }
+    invalid = ~(np.isfinite(states).all(axis=(1, 2)) & np.isfinite(controls).all(axis=(1, 2)))
+    with np.errstate(invalid="ignore", over="ignore"):
+        dist = centre_distances(states, scenario.obstacles).reshape(n, -1)  # [n, Q·(T+1)]
+        min_clearance = dist.min(axis=1) if dist.shape[1] else np.full(n, np.inf)
+        du = np.linalg.norm(np.diff(controls, axis=-1), axis=1)  # [n, T-1] m/s
+        path_length = np.linalg.norm(np.diff(states, axis=-1), axis=1).sum(axis=1)
+        direct = float(np.linalg.norm(scenario.goal - scenario.start))
+        turning = turning_angle(states, scenario.dt)
+        out = {
+            "invalid": invalid,
+            "collision": invalid | (min_clearance < scenario.collision_radius),
+            "goal_error": np.linalg.norm(states[:, :, -1] - scenario.goal[None, :], axis=1),
+            "smoothness": du.max(axis=1) if du.shape[1] else np.zeros(n),
+            "min_clearance": min_clearance,
+            "path_length": path_length,
+            "path_length_ratio": path_length / direct if direct > 0 else np.full(n, np.nan),
+            "turning": turning,
+            "loops": np.floor(turning / (2.0 * np.pi)),
+        }
+    for key in _SUMMARISED[:-1]:
+        out[key] = np.where(invalid, np.nan, out[key]).astype(np.float64)
+    out["plan_time_s"] = plan.plan_time_s.copy()
+    return out
 
 
-def _mean_std(values: np.ndarray) -> dict[str, float | None]:
-    if values.size == 0:
-        return {"mean": None, "std": None}
-    return {"mean": float(np.mean(values)), "std": float(np.std(values))}
+def _summary(values: np.ndarray, median: bool = False) -> dict[str, float | None]:
+    out: dict[str, float | None] = {"mean": None, "std": None}
+    if values.size:
+        out = {"mean": float(np.mean(values)), "std": float(np.std(values))}
+    if median:
+        out["median"] = float(np.median(values)) if values.size else None
+    return out
 
 
 def aggregate(per_episode: dict[str, np.ndarray]) -> dict:
@@ -85,13 +133,16 @@ def aggregate(per_episode: dict[str, np.ndarray]) -> dict:
 
     Returns a JSON-serialisable dict::
 
-        {"episodes": n, "collision_rate": percent of collided episodes,
+        {"episodes": n, "invalid": count, "invalid_rate": percent,
+         "collision_rate": percent of collided episodes (invalid ones included),
          "goal_error": {"mean": m, "std": m}, "smoothness": {...}, "min_clearance": {...},
-         "path_length": {...}, "plan_time_s": {...}}
+         "path_length": {...}, "path_length_ratio": {"mean", "std", "median"},
+         "turning": {...}, "loops": {...}, "plan_time_s": {...}}
 
-    ``std`` is the population standard deviation (ddof = 0). Infinite clearances (episodes that
-    never saw an obstacle) are left out of ``min_clearance``'s mean and std; both are ``None``
-    when no episode has a finite clearance. Keys other than :data:`METRIC_KEYS` are ignored.
+    ``std`` is the population standard deviation (ddof = 0). Means, stds and medians are over
+    the valid episodes only (``None`` when there is none); non-finite values are left out too:
+    infinite clearances (episodes that never saw an obstacle) and undefined path ratios (goal
+    at the start). Keys other than :data:`METRIC_KEYS` are ignored.
 
     Raises:
         ValueError: on a missing key, arrays of different lengths, or zero episodes.
@@ -106,12 +157,16 @@ def aggregate(per_episode: dict[str, np.ndarray]) -> dict:
         raise ValueError(f"per-episode metrics have different lengths: {sizes}")
     if n == 0:
         raise ValueError("cannot aggregate zero episodes")
-    out: dict = {"episodes": int(n), "collision_rate": float(100.0 * np.mean(arrays["collision"].astype(bool)))}
+    invalid = arrays["invalid"].astype(bool)
+    out: dict = {
+        "episodes": int(n),
+        "invalid": int(invalid.sum()),
+        "invalid_rate": float(100.0 * np.mean(invalid)),
+        "collision_rate": float(100.0 * np.mean(arrays["collision"].astype(bool))),
+    }
     for key in _SUMMARISED:
-        values = arrays[key].astype(np.float64)
-        if key == "min_clearance":
-            values = values[np.isfinite(values)]
-        out[key] = _mean_std(values)
+        values = arrays[key].astype(np.float64)[~invalid]
+        out[key] = _summary(values[np.isfinite(values)], median=key == "path_length_ratio")
     return out
 
 
@@ -128,3 +183,34 @@ def concat_metrics(per_episode: Sequence[dict[str, np.ndarray]]) -> dict[str, np
         if set(d) != set(keys):
             raise ValueError(f"dict {i} has keys {sorted(d)}, expected {sorted(keys)}")
     return {k: np.concatenate([np.asarray(d[k]).reshape(-1) for d in per_episode]) for k in keys}
+
+
+# Keys of an aggregate that are one number per run (the others are {"mean", "std", ...}).
+_RATES: tuple[str, ...] = ("collision_rate", "invalid_rate")
+
+
+def across_seeds(aggregates: Sequence[dict]) -> dict:
+    """Summarise one planner's aggregates of several seeds (one :func:`aggregate` per seed).
+
+    Returns ``{"episodes": total, "invalid": total, KEY: {"mean", "std", "per_seed": [...]}}``
+    for ``collision_rate``, ``invalid_rate`` and every summarised metric, where ``per_seed`` holds
+    each seed's rate (percent) or mean, and ``mean`` / ``std`` are over seeds: ``std`` is the
+    sample standard deviation (ddof = 1), ``None`` with a single seed; seeds with no value
+    (``None`` means) are left out. The path ratio's ``per_seed`` values are its medians.
+    """
+    if not aggregates:
+        raise ValueError("across_seeds needs at least one aggregate")
+    out: dict = {
+        "episodes": int(sum(a["episodes"] for a in aggregates)),
+        "invalid": int(sum(a["invalid"] for a in aggregates)),
+    }
+    for key in _RATES + _SUMMARISED:
+        field = "median" if key == "path_length_ratio" else "mean"
+        per_seed = [a[key] if key in _RATES else a[key][field] for a in aggregates]
+        values = np.asarray([v for v in per_seed if v is not None], dtype=np.float64)
+        out[key] = {
+            "mean": float(values.mean()) if values.size else None,
+            "std": float(values.std(ddof=1)) if values.size > 1 else None,
+            "per_seed": per_seed,
+        }
+    return out

@@ -1,6 +1,8 @@
 """Markdown tables in the paper's layout, with the paper's numbers beside ours.
 
-Cells are ``mean ± std``; with ``paper`` values a cell reads ``ours (paper)``. The paper's
+Cells are ``mean ± std`` over episodes (rates in %, the path ratio as its median), or
+``mean ± std`` across seeds for a run over several seeds; with ``paper`` values the paper's
+columns (collision, goal error, smoothness) read ``ours (paper)``. The paper's
 values are copied from Tables I and II of the .tex source (deterministic baselines report a
 single number, absent rows are ``None``).
 """
@@ -73,20 +75,42 @@ PAPER_TABLE2: dict[str, dict[str, dict | None]] = {
     "init": {"cobl": _row(19.5, (0.45, 0.30), (0.67, 0.32))},
 }
 
-HEADER = ("Method", "Collision (%)", "Goal error (m)", "Smoothness")
+# Table columns: (header, aggregate key). The paper reports the first, third and fourth.
+COLUMNS: tuple[tuple[str, str], ...] = (
+    ("Collision (%)", "collision_rate"),
+    ("Invalid (%)", "invalid_rate"),
+    ("Goal error (m)", "goal_error"),
+    ("Smoothness", "smoothness"),
+    ("Path ratio (median)", "path_length_ratio"),
+    ("Turning (rad)", "turning"),
+)
+PAPER_KEYS: tuple[str, ...] = ("collision_rate", "goal_error", "smoothness")
+HEADER = ("Method",) + tuple(header for header, _ in COLUMNS)
+_RATES = ("collision_rate", "invalid_rate")
 
 
-def _fmt_pair(mean, std) -> str:
+def _fmt(mean, std, digits: int = 2) -> str:
     if mean is None:
         return "–"
-    return f"{mean:.2f}" if std is None else f"{mean:.2f} ± {std:.2f}"
+    return f"{mean:.{digits}f}" if std is None else f"{mean:.{digits}f} ± {std:.{digits}f}"
 
 
 def ours_cell(aggregate: Mapping, key: str) -> str:
-    if key == "collision_rate":
-        return f"{aggregate['collision_rate']:.1f}"
-    value = aggregate[key]
-    return _fmt_pair(value.get("mean"), value.get("std"))
+    """Our cell for ``key`` of an aggregate (:func:`cobl.eval.metrics.aggregate`: rates as
+    ``12.5``, metrics as ``mean ± std``, the path ratio as its median) or of a summary over
+    seeds (:func:`cobl.eval.metrics.across_seeds`: ``mean ± std`` across seeds); ``–`` when
+    the key is absent or has no value."""
+    digits = 1 if key in _RATES else 2
+    value = aggregate.get(key)
+    if value is None:
+        return "–"
+    if not isinstance(value, Mapping):
+        return _fmt(value, None, digits)
+    if "per_seed" in value:
+        return _fmt(value["mean"], value["std"], digits)
+    if key == "path_length_ratio":
+        return _fmt(value.get("median"), None, digits)
+    return _fmt(value.get("mean"), value.get("std"), digits)
 
 
 def paper_cell(row: Mapping | None, key: str) -> str:
@@ -94,29 +118,38 @@ def paper_cell(row: Mapping | None, key: str) -> str:
         return "–"
     if key == "collision_rate":
         return f"{row[key]:g}"
-    return _fmt_pair(*row[key])
+    return _fmt(*row[key])
 
 
 def display_name(name: str) -> str:
     return DISPLAY_NAMES.get(name, name)
 
 
+def _cells(aggregate: Mapping, paper_row: Mapping | None, with_paper: bool, keys) -> list[str]:
+    cells = []
+    for key in keys:
+        cell = ours_cell(aggregate, key)
+        if with_paper and key in PAPER_KEYS:
+            cell = f"{cell} ({paper_cell(paper_row, key)})"
+        cells.append(cell)
+    return cells
+
+
 def format_table(results_planners: Mapping[str, Mapping], paper: Mapping[str, Mapping | None] | None = None) -> str:
-    """Markdown table ``Method | Collision (%) | Goal error (m) | Smoothness``.
+    """Markdown table ``Method | Collision (%) | Invalid (%) | Goal error (m) | Smoothness |
+    Path ratio (median) | Turning (rad)``.
 
     Args:
-        results_planners: ``{planner name: aggregate}`` (:func:`cobl.eval.metrics.aggregate`).
-        paper: optional ``{planner name: paper row}`` (e.g. ``PAPER_TABLE1["ucy"]``); each cell
-            then reads ``ours (paper)``, with ``–`` where the paper has no value.
+        results_planners: ``{planner name: aggregate}`` (:func:`cobl.eval.metrics.aggregate`,
+            or :func:`cobl.eval.metrics.across_seeds` for several seeds).
+        paper: optional ``{planner name: paper row}`` (e.g. ``PAPER_TABLE1["ucy"]``); the
+            paper's columns then read ``ours (paper)``, with ``–`` where the paper has no value.
     """
+    keys = [key for _, key in COLUMNS]
     lines = ["| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
     for name, aggregate in results_planners.items():
-        cells = [display_name(name)]
-        for key in ("collision_rate", "goal_error", "smoothness"):
-            cell = ours_cell(aggregate, key)
-            if paper is not None:
-                cell = f"{cell} ({paper_cell(paper.get(name), key)})"
-            cells.append(cell)
+        row = paper.get(name) if paper is not None else None
+        cells = [display_name(name)] + _cells(aggregate, row, paper is not None, keys)
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -125,28 +158,27 @@ def format_knowledge_table(
     results_by_level: Mapping[str, Mapping[str, Mapping]],
     paper: Mapping[str, Mapping[str, Mapping | None]] | None = None,
 ) -> str:
-    """Table II layout: one block per planner, one row per knowledge level.
+    """Table II layout: one block per planner, one row per knowledge level
+    (``Planner | Scenario | Collision (%) | Invalid (%) | Goal error (m) | Smoothness``).
 
     Args:
-        results_by_level: ``{level: {planner: aggregate}}``.
+        results_by_level: ``{level: {planner: aggregate}}`` (or summaries over seeds).
         paper: optional ``{level: {planner: paper row}}`` (e.g. :data:`PAPER_TABLE2`).
     """
     from cobl.scenarios.knowledge import PAPER_NAMES
 
+    keys = ("collision_rate", "invalid_rate", "goal_error", "smoothness")
     planners: list[str] = []
     for per_planner in results_by_level.values():
         planners += [p for p in per_planner if p not in planners]
-    lines = ["| Planner | Scenario | Collision (%) | Goal error (m) | Smoothness |", "|---|---|---|---|---|"]
+    lines = ["| Planner | Scenario | Collision (%) | Invalid (%) | Goal error (m) | Smoothness |", "|---|---|---|---|---|---|"]
     for planner in planners:
         for level, per_planner in results_by_level.items():
             if planner not in per_planner:
                 continue
+            row = (paper or {}).get(level, {}).get(planner)
             cells = [display_name(planner), PAPER_NAMES.get(level, level)]
-            for key in ("collision_rate", "goal_error", "smoothness"):
-                cell = ours_cell(per_planner[planner], key)
-                if paper is not None:
-                    cell = f"{cell} ({paper_cell(paper.get(level, {}).get(planner), key)})"
-                cells.append(cell)
+            cells += _cells(per_planner[planner], row, paper is not None, keys)
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 

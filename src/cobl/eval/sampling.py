@@ -17,10 +17,12 @@ import numpy as np
 
 from cobl.config import GuidanceConfig
 from cobl.data.cache import cached_windows
-from cobl.data.paths import KNOWN_FILES, resolve_data_dir
+from cobl.data.paths import KNOWN_FILES, DataNotFoundError, resolve_data_dir
 from cobl.data.synthetic import synthetic_states
 from cobl.diffusion.train import load_training_data
+from cobl.eval.benchmark import progress_bar
 from cobl.eval.metrics import aggregate, episode_metrics
+from cobl.planners.base import plan_many_with_progress
 from cobl.scenarios.single_agent import single_agent_scenario
 from cobl.types import Scenario
 
@@ -45,14 +47,15 @@ def _evaluation_windows(planner, data_dir, n: int, seed: int) -> tuple[np.ndarra
     train = load_training_data(config, folder).train
     files = tuple(f for f in d.holdout if f in KNOWN_FILES and (folder / f).is_file())
     if not files:
-        raise ValueError(f"none of the model's held-out files {list(d.holdout)} is in {folder}")
+        raise DataNotFoundError(f"none of the model's held-out files {list(d.holdout)} is in {folder}")
     held_out = cached_windows(folder, files, d.horizon, d.stride, d.dt, d.interpolation)[0]
     rng = np.random.default_rng(seed)
     return train, held_out[rng.choice(len(held_out), size=min(n, len(held_out)), replace=False)]
 
 
-def realism(planner, data_dir=None, n: int = 500, seed: int = 0) -> dict:
-    """Speed statistics of unguided samples vs the training data (see the module docstring)."""
+def realism(planner, data_dir=None, n: int = 500, seed: int = 0, progress: bool | None = None) -> dict:
+    """Speed statistics of unguided samples vs the training data (see the module docstring).
+    Invalid samples (NaN / inf) are counted (``invalid``) and left out of the statistics."""
     train, evaluation = _evaluation_windows(planner, data_dir, n, seed)
     d = planner.train_config.data
     scenarios = [
@@ -60,34 +63,44 @@ def realism(planner, data_dir=None, n: int = 500, seed: int = 0) -> dict:
         for k, w in enumerate(evaluation)
     ]
     unguided = planner.variant(guidance=GuidanceConfig(safety="none", goal="none"))
-    plans = unguided.plan_many(scenarios, 1, seed)
+    with progress_bar(total=len(scenarios), desc=f"{planner.name} unguided", unit="plan", leave=False, progress=progress) as bar:
+        plans = plan_many_with_progress(unguided, scenarios, 1, seed, bar.update)
     controls = np.concatenate([p.controls for p in plans])
-    goal_error = np.concatenate([np.linalg.norm(p.states[:, :, -1] - s.goal, axis=1) for p, s in zip(plans, scenarios)])
+    states = np.concatenate([p.states for p in plans])
+    valid = np.isfinite(controls).all(axis=(1, 2)) & np.isfinite(states).all(axis=(1, 2))
+    goals = np.stack([s.goal for s in scenarios])
+    goal_error = np.linalg.norm(states[valid, :, -1] - goals[valid], axis=1)
+    controls = controls[valid]
     data = speed_statistics(np.diff(train, axis=-1) / d.dt)
     held = speed_statistics(np.diff(evaluation, axis=-1) / d.dt)
-    samples = speed_statistics(controls)
+    samples = speed_statistics(controls) if len(controls) else {"mean": float("nan"), "p95": float("nan")}
     return {
         "samples": len(scenarios),
+        "invalid": int((~valid).sum()),
         "training_data": data,
         "held_out_data": held,
         "unguided_samples": samples,
         "ratio_to_training": {k: samples[k] / data[k] for k in samples},
-        "unguided_goal_error": {"mean": float(goal_error.mean()), "std": float(goal_error.std())},
+        "unguided_goal_error": {"mean": float(goal_error.mean()) if goal_error.size else None,
+                                "std": float(goal_error.std()) if goal_error.size else None},
     }
 
 
 def timing(planner, batch_sizes: tuple[int, ...] = (1, 200), repeats: int = 10, seed: int = 0,
-           settings: tuple[tuple[str, int | None], ...] = TIMING_SETTINGS, scenario: Scenario | None = None) -> list[dict]:
+           settings: tuple[tuple[str, int | None], ...] = TIMING_SETTINGS, scenario: Scenario | None = None,
+           progress: bool | None = None) -> list[dict]:
     """Per-plan wall time for every ``(sampler, steps)`` of ``settings`` and batch size.
 
     Batch 1 is timed ``repeats`` times (after one warm-up call) and the median reported; large
     batches once. Quality (single-agent metrics) is taken from the largest batch. DDIM step
-    counts above the model's N are clamped to N.
+    counts above the model's N are clamped to N. Quality includes ``invalid_rate`` (% of
+    NaN / inf samples, counted as collisions).
     """
     scenario = scenario or single_agent_scenario()
     n_train = planner.process.schedule.n_steps
     rows = []
-    for sampler, steps in dict.fromkeys((s, min(k or n_train, n_train)) for s, k in settings):
+    unique = list(dict.fromkeys((s, min(k or n_train, n_train)) for s, k in settings))
+    for sampler, steps in progress_bar(unique, desc=f"{planner.name} timing", unit="setting", leave=False, progress=progress):
         variant = planner.variant(sampler=sampler, steps=steps)
         row = {"sampler": sampler, "steps": len(variant.sampler.timesteps), "per_plan_s": {}}
         for batch in batch_sizes:
@@ -100,7 +113,7 @@ def timing(planner, batch_sizes: tuple[int, ...] = (1, 200), repeats: int = 10, 
                 times.append((time.perf_counter() - t0) / batch)
             row["per_plan_s"][str(batch)] = float(np.median(times))
         metrics = aggregate(episode_metrics(plan, scenario))
-        row["quality"] = {k: metrics[k] for k in ("collision_rate", "goal_error", "smoothness")}
+        row["quality"] = {k: metrics[k] for k in ("collision_rate", "invalid_rate", "goal_error", "smoothness")}
         rows.append(row)
     return rows
 

@@ -1,23 +1,32 @@
-"""The planner protocol: ``plan(scenario, n_samples, seed) -> Plan``."""
+"""The planner protocol: ``plan(scenario, n_samples, seed) -> Plan``, and the robot's speed limit."""
 
 from __future__ import annotations
 
 import time
-from typing import Protocol, Sequence
+from typing import Callable, Protocol, Sequence
 
 import numpy as np
 import torch
 
 from cobl.dynamics import SingleIntegrator
-
+from cobl.errors import ConfigError
 from cobl.types import Plan, Scenario
+
+# m/s, the robot's speed limit ‖u_t‖ ≤ MAX_SPEED of the classical planners (straight, cbf-qp,
+# vo): a brisk run, 1.6× the fastest straight line of the paper's scenes (1.25 m/s).
+MAX_SPEED = 2.0
+
+# ``progress(k)``: k more samples of the call are done.
+Progress = Callable[[int], None]
 
 
 class Planner(Protocol):
     """Anything that turns a :class:`Scenario` into a :class:`Plan`.
 
     ``deterministic`` planners return the same plan for every seed; the benchmark runs them
-    once per scenario instead of ``n_samples`` times.
+    once per scenario instead of ``n_samples`` times. ``plan_many`` may take a keyword
+    ``progress`` (a :data:`Progress` callback, called as samples finish); callers check for it
+    (:func:`plan_many_with_progress`).
     """
 
     name: str
@@ -52,11 +61,50 @@ class BasePlanner:
         states = rollout_np(scenario.start, controls, scenario.dt)
         return Plan(self.name, controls, states, np.full(n_samples, elapsed / n_samples))
 
-    def plan_many(self, scenarios: Sequence[Scenario], n_samples: int = 1, seed: int = 0) -> list[Plan]:
-        return [self.plan(s, n_samples, seed + i) for i, s in enumerate(scenarios)]
+    def plan_many(self, scenarios: Sequence[Scenario], n_samples: int = 1, seed: int = 0,
+                  progress: Progress | None = None) -> list[Plan]:
+        """``plan(scenarios[i], n_samples, seed + i)`` for every i; ``progress(n_samples)``
+        after each."""
+        plans = []
+        for i, s in enumerate(scenarios):
+            plans.append(self.plan(s, n_samples, seed + i))
+            if progress is not None:
+                progress(n_samples)
+        return plans
 
     def _plan(self, scenario: Scenario, n_samples: int, rng: np.random.Generator) -> np.ndarray:
         raise NotImplementedError
+
+
+def plan_many_with_progress(planner, scenarios: Sequence[Scenario], n_samples: int, seed: int,
+                            progress: Progress | None) -> list[Plan]:
+    """``planner.plan_many(scenarios, n_samples, seed)`` reporting finished samples to
+    ``progress``: through the planner's own ``progress`` keyword when it has one, else all at
+    once when the call returns."""
+    import inspect
+
+    if progress is not None and "progress" in inspect.signature(planner.plan_many).parameters:
+        return planner.plan_many(scenarios, n_samples, seed, progress=progress)
+    plans = planner.plan_many(scenarios, n_samples, seed)
+    if progress is not None:
+        progress(n_samples * len(scenarios))
+    return plans
+
+
+def check_speed_limit(max_speed) -> float:
+    """``max_speed`` as a float, or :class:`ConfigError` unless it is a positive finite number."""
+    if isinstance(max_speed, bool) or not isinstance(max_speed, (int, float)) or not (np.isfinite(max_speed) and max_speed > 0):
+        raise ConfigError(f"max_speed must be a positive number of m/s, got {max_speed!r}")
+    return float(max_speed)
+
+
+def limit_speed(u: np.ndarray, max_speed: float) -> tuple[np.ndarray, bool]:
+    """``u [2]`` m/s scaled down to norm ``max_speed`` if it is faster; returns ``(u, limited)``.
+    A non-finite ``u`` is returned as it is, so the plan is flagged invalid by the metrics."""
+    speed = float(np.hypot(u[0], u[1]))
+    if np.isfinite(speed) and speed > max_speed:
+        return u * (max_speed / speed), True
+    return u, False
 
 
 def rollout_np(start: np.ndarray, controls: np.ndarray, dt: float) -> np.ndarray:

@@ -8,8 +8,12 @@ At every step t, with robot position ``x_t``:
 * for each considered obstacle q, joint single-integrator CBF (robot ẋ = u, obstacle ẋ_q = u_q)
   with ``h = ‖x − x_q‖² − r²`` (r = ``scenario.barrier_radius``), ``∇h = 2(x − x_q)``,
   ``ḣ = ∇h·(u − u_q)``, and the constraint ``∇h·(u − u_q) + α·h ≥ 0`` (linear class-K α·h);
-* QP ``min ‖u − u_nom‖²`` subject to those constraints and, optionally, ``|u_i| ≤ max_speed``
-  (box constraints on each component), solved with :func:`qpsolvers.solve_qp` (OSQP by default).
+* QP ``min ‖u − u_nom‖²`` subject to those constraints and ``|u_i| ≤ max_speed`` (box
+  constraints on each component), solved with :func:`qpsolvers.solve_qp` (OSQP by default);
+* speed limit: the solution is scaled down to norm ``max_speed`` (the robot's speed limit,
+  default :data:`~cobl.planners.base.MAX_SPEED` = 2 m/s) when it is faster (the box holds
+  ``‖u‖ ≤ √2·max_speed`` only). Such a step may then violate the CBF constraint: the robot
+  cannot move fast enough to keep it.
 
 Considered obstacles: ``"nearest"`` (the paper's setting: the present obstacle with the smallest
 centre distance at step t) or ``"all"`` present ones. Only ``scenario.known_obstacles`` are used;
@@ -18,12 +22,16 @@ NaN entries mean the obstacle is absent at that step and it is ignored. The obst
 obstacle disappears at t+1) the previous step's velocity is used, and 0 if there is none.
 
 Infeasibility: if the hard QP has no solution (conflicting half-planes, a box that excludes them,
-the robot exactly on an obstacle centre, or a solver failure), the step is counted in
-``last_infeasible_steps`` and the least-violating control is used instead: the slack QP
+the robot exactly on an obstacle centre or already deep inside a barrier, or a solver failure),
+the step is counted in ``last_infeasible_steps`` and the least-violating control is used
+instead: the slack QP
 ``min ½‖u − u_nom‖² + ½ρ‖s‖²`` s.t. ``∇h_q·(u − u_q) + α·h_q + s_q ≥ 0``, ``s ≥ 0``, with the
 box kept hard (ρ = ``slack_weight``, 1e6 by default, so the constraint violation is minimised in
 the least-squares sense first and the distance to the nominal only breaks ties; it is solved
 exactly as a bounded least-squares problem, see :meth:`CBFQPPlanner._least_violating`).
+OSQP's "primal infeasible" warnings are silenced: the planner counts those steps instead, in
+``Plan.info`` (``qp_infeasible_steps``, ``speed_limited_steps``: totals over the plan's
+samples), which the benchmark sums into ``results.json``.
 
 Symmetric deadlock: when the nominal relative velocity ``u_nom − u_q`` is exactly anti-parallel
 to ``∇h`` (a head-on encounter) the QP solution has no lateral component, so the robot just
@@ -37,15 +45,18 @@ asymmetry a real solver sees; 0 gives the exact QP, which deadlocks head-on.
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.metadata
+import warnings
 
 import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import lsq_linear
 from qpsolvers import solve_qp
 
-from cobl.planners.base import BasePlanner
-from cobl.types import Scenario
+from cobl.errors import ConfigError
+from cobl.planners.base import MAX_SPEED, BasePlanner, check_speed_limit, limit_speed
+from cobl.types import Plan, Scenario
 
 _PARALLEL_TOL = 1e-9
 
@@ -110,7 +121,8 @@ class CBFQPPlanner(BasePlanner):
             scene's scale; α·dt = 1 lets the robot ride exactly on h = 0, where rounding
             already reads as a collision (centre distance 1 − 1e-16 on the single-agent scene).
         obstacles: ``"nearest"`` (paper) or ``"all"``.
-        max_speed: optional bound ``|u_x|, |u_y| ≤ max_speed`` m/s (box constraints).
+        max_speed: m/s, the robot's speed limit (default 2): box ``|u_x|, |u_y| ≤ max_speed``
+            in the QP, then the solution's norm is capped at it.
         solver: qpsolvers backend name (``"osqp"``).
         slack_weight: ρ of the least-violation fallback.
         symmetry_breaking: radians (default 1e-3); 0 disables the head-on deadlock perturbation.
@@ -118,8 +130,9 @@ class CBFQPPlanner(BasePlanner):
             to ~1e-9: ``eps_abs=1e-10, eps_rel=1e-10``, polishing on: the setting is
             ``polishing`` from OSQP 1.0 on, ``polish`` before).
 
-    After :meth:`plan`, ``last_infeasible_steps`` lists the steps t where the hard QP had no
-    solution and the fallback was used. Deterministic.
+    After :meth:`filter_sequence` (and :meth:`plan`), ``last_infeasible_steps`` lists the steps
+    t where the hard QP had no solution and the fallback was used, and ``last_limited_steps``
+    those whose solution was scaled down to the speed limit. Deterministic.
     """
 
     name = "cbf-qp"
@@ -129,25 +142,23 @@ class CBFQPPlanner(BasePlanner):
         self,
         alpha: float = 1.0,
         obstacles: str = "nearest",
-        max_speed: float | None = None,
+        max_speed: float = MAX_SPEED,
         solver: str = "osqp",
         slack_weight: float = 1e6,
         symmetry_breaking: float = 1e-3,
         solver_options: dict | None = None,
     ) -> None:
         if not (np.isfinite(alpha) and alpha > 0):
-            raise ValueError(f"alpha must be positive, got {alpha!r}")
+            raise ConfigError(f"alpha must be positive, got {alpha!r}")
         if obstacles not in ("nearest", "all"):
-            raise ValueError(f"obstacles must be 'nearest' or 'all', got {obstacles!r}")
-        if max_speed is not None and not (np.isfinite(max_speed) and max_speed > 0):
-            raise ValueError(f"max_speed must be positive or None, got {max_speed!r}")
-        if not slack_weight > 0:
-            raise ValueError(f"slack_weight must be positive, got {slack_weight!r}")
-        if not symmetry_breaking >= 0:
-            raise ValueError(f"symmetry_breaking must be >= 0, got {symmetry_breaking!r}")
+            raise ConfigError(f"obstacles must be 'nearest' or 'all', got {obstacles!r}")
+        if not (np.isfinite(slack_weight) and slack_weight > 0):
+            raise ConfigError(f"slack_weight must be positive, got {slack_weight!r}")
+        if not (np.isfinite(symmetry_breaking) and symmetry_breaking >= 0):
+            raise ConfigError(f"symmetry_breaking must be >= 0, got {symmetry_breaking!r}")
         self.alpha = float(alpha)
         self.obstacles = obstacles
-        self.max_speed = None if max_speed is None else float(max_speed)
+        self.max_speed = check_speed_limit(max_speed)
         self.solver = solver
         self.slack_weight = float(slack_weight)
         self.symmetry_breaking = float(symmetry_breaking)
@@ -155,6 +166,7 @@ class CBFQPPlanner(BasePlanner):
         options.update(solver_options or {})
         self.solver_options = options
         self.last_infeasible_steps: list[int] = []
+        self.last_limited_steps: list[int] = []
 
     # ------------------------------------------------------------------ constraints
     def constraints(self, x: np.ndarray, x_q: np.ndarray, u_q: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
@@ -175,19 +187,19 @@ class CBFQPPlanner(BasePlanner):
     # ------------------------------------------------------------------ QP
     def filter(self, u_nom: np.ndarray, A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, bool]:
         """``argmin ‖u − u_nom‖²`` s.t. ``A u ≥ b`` and the box; returns ``(u, feasible)``."""
-        lb = ub = None
-        if self.max_speed is not None:
-            lb, ub = np.full(2, -self.max_speed), np.full(2, self.max_speed)
+        lb, ub = np.full(2, -self.max_speed), np.full(2, self.max_speed)
         if A.shape[0] == 0:
-            return (u_nom.copy() if lb is None else np.clip(u_nom, lb, ub)), True
-        if np.all(A @ u_nom >= b) and (lb is None or np.all((u_nom >= lb) & (u_nom <= ub))):
+            return np.clip(u_nom, lb, ub), True
+        if np.all(A @ u_nom >= b) and np.all((u_nom >= lb) & (u_nom <= ub)):
             # The nominal is feasible, hence the exact optimum: skip the solver (faster, and
             # OSQP >= 1.0 prints a "Polishing not needed" line for every inactive-set solve).
             return u_nom.copy(), True
-        u = solve_qp(
-            sp.csc_matrix(np.eye(2)), -u_nom, sp.csc_matrix(-A), -b, lb=lb, ub=ub,
-            solver=self.solver, **self.solver_options,
-        )
+        with warnings.catch_warnings():  # "primal infeasible": counted by the caller instead
+            warnings.simplefilter("ignore", UserWarning)
+            u = solve_qp(
+                sp.csc_matrix(np.eye(2)), -u_nom, sp.csc_matrix(-A), -b, lb=lb, ub=ub,
+                solver=self.solver, **self.solver_options,
+            )
         if u is not None and np.all(np.isfinite(u)) and np.all(A @ u - b >= -1e-6 * (1.0 + np.abs(b))):
             return np.asarray(u, dtype=np.float64), True
         return self._least_violating(u_nom, A, b, lb, ub), False
@@ -205,13 +217,13 @@ class CBFQPPlanner(BasePlanner):
         root = np.sqrt(self.slack_weight)
         M = np.block([[np.eye(2), np.zeros((2, m))], [root * A, -root * np.eye(m)]])
         r = np.concatenate([u_nom, root * b])
-        lo = np.concatenate([np.full(2, -np.inf) if lb is None else lb, np.zeros(m)])
-        hi = np.full(2 + m, np.inf) if ub is None else np.concatenate([ub, np.full(m, np.inf)])
+        lo = np.concatenate([lb, np.zeros(m)])
+        hi = np.concatenate([ub, np.full(m, np.inf)])
         res = lsq_linear(M, r, bounds=(lo, hi), method="bvls", tol=1e-12)
         z = np.asarray(res.x, dtype=np.float64)
         if not np.all(np.isfinite(z[:2])):
-            return u_nom.copy() if lb is None else np.clip(u_nom, lb, ub)
-        return z[:2] if lb is None else np.clip(z[:2], lb, ub)
+            return np.clip(u_nom, lb, ub)
+        return np.clip(z[:2], lb, ub)
 
     def _break_symmetry(self, u_nom: np.ndarray, A: np.ndarray, b: np.ndarray, u_q: np.ndarray) -> np.ndarray:
         if self.symmetry_breaking == 0.0:
@@ -227,6 +239,12 @@ class CBFQPPlanner(BasePlanner):
         return u_nom
 
     # ------------------------------------------------------------------ planning
+    def plan(self, scenario: Scenario, n_samples: int = 1, seed: int = 0) -> Plan:
+        plan = super().plan(scenario, n_samples, seed)
+        info = {"qp_infeasible_steps": n_samples * len(self.last_infeasible_steps),
+                "speed_limited_steps": n_samples * len(self.last_limited_steps)}
+        return dataclasses.replace(plan, info=info)
+
     def _plan(self, scenario: Scenario, n_samples: int, rng: np.random.Generator) -> np.ndarray:
         controls = self.filter_sequence(scenario)
         return np.broadcast_to(controls, (n_samples, 2, scenario.horizon)).copy()
@@ -236,16 +254,22 @@ class CBFQPPlanner(BasePlanner):
 
         ``nominal [2, T]`` m/s is the control to track at each step (e.g. a learned plan's
         velocities, as for the Diffuser baseline); ``None`` re-plans the straight line to the
-        goal from the current position at every step (the CBF-QP baseline).
+        goal from the current position at every step (the CBF-QP baseline). Every control
+        respects the speed limit ``max_speed``; a nominal with a NaN or inf is returned as it
+        is (the plan is then invalid, not silently repaired).
         """
         T, dt = scenario.horizon, scenario.dt
         if nominal is not None and np.shape(nominal) != (2, T):
             raise ValueError(f"nominal controls must have shape [2, {T}], got {np.shape(nominal)}")
+        if nominal is not None and not np.all(np.isfinite(nominal)):
+            self.last_infeasible_steps, self.last_limited_steps = [], []
+            return np.array(nominal, dtype=np.float64)
         known = scenario.known_obstacles
         velocities = scenario.known_obstacle_velocities
         x = scenario.start.copy()
         controls = np.zeros((2, T))
         self.last_infeasible_steps = []
+        self.last_limited_steps = []
         for t in range(T):
             u_nom = (scenario.goal - x) / ((T - t) * dt) if nominal is None else np.asarray(nominal[:, t], dtype=np.float64)
             x_q, u_q = self.select(x, *obstacles_at(known, velocities, t))
@@ -254,6 +278,9 @@ class CBFQPPlanner(BasePlanner):
             u, feasible = self.filter(u_nom, A, b)
             if not feasible:
                 self.last_infeasible_steps.append(t)
+            u, limited = limit_speed(u, self.max_speed)
+            if limited:
+                self.last_limited_steps.append(t)
             controls[:, t] = u
             x = x + dt * u
         return controls

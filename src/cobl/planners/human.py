@@ -6,6 +6,7 @@ import time
 
 import numpy as np
 
+from cobl.errors import ConfigError
 from cobl.planners.base import BasePlanner
 from cobl.types import Plan, Scenario
 
@@ -20,7 +21,7 @@ class HumanReplayPlanner(BasePlanner):
     ``scenario.start``; the planner does not move it. Deterministic.
 
     Raises:
-        ValueError: if the scenario has no ``reference_states`` or they are not all finite.
+        ConfigError: if the scenario has no ``reference_states`` or they are not all finite.
     """
 
     name = "human"
@@ -36,19 +37,15 @@ class HumanReplayPlanner(BasePlanner):
         elapsed = time.perf_counter() - t0
         return Plan(self.name, controls, states, np.full(n_samples, elapsed / n_samples))
 
-    def _plan(self, scenario: Scenario, n_samples: int, rng: np.random.Generator) -> np.ndarray:
-        reference = self._reference(scenario)
-        return np.broadcast_to(np.diff(reference, axis=-1) / scenario.dt, (n_samples, 2, scenario.horizon)).copy()
-
     @staticmethod
     def _reference(scenario: Scenario) -> np.ndarray:
         reference = scenario.reference_states
         if reference is None:
-            raise ValueError(
+            raise ConfigError(
                 f"scenario {scenario.name!r} has no reference_states: the 'human' planner can only "
                 "replay scenarios built from a recorded trajectory (e.g. the ETH/UCY scenes)"
             )
         reference = np.asarray(reference, dtype=np.float64)
         if not np.all(np.isfinite(reference)):
-            raise ValueError(f"scenario {scenario.name!r} has non-finite reference_states")
+            raise ConfigError(f"scenario {scenario.name!r} has non-finite reference_states")
         return reference

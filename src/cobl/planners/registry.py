@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import importlib
 
+from cobl.errors import ConfigError
+
 _COBL = ("cobl.planners.cobl", "CoBLPlanner")
 
 PLANNERS: dict[str, tuple[str, str, dict]] = {
@@ -26,14 +28,22 @@ PLANNERS: dict[str, tuple[str, str, dict]] = {
     "diffuser": ("cobl.planners.diffuser", "DiffuserPlanner", {}),
 }
 
-# Planners built on a diffusion checkpoint (they take checkpoint / sampler / steps options).
-DIFFUSION_PLANNERS: tuple[str, ...] = tuple(n for n, (m, c, _) in PLANNERS.items() if (m, c) == _COBL) + ("diffuser",)
+# Reward-guided diffusion planners (they take the guidance option).
+GUIDED_PLANNERS: tuple[str, ...] = tuple(n for n, (m, c, _) in PLANNERS.items() if (m, c) == _COBL)
+# Planners built on a diffusion checkpoint (they take checkpoint / sampler / steps / eta options).
+DIFFUSION_PLANNERS: tuple[str, ...] = GUIDED_PLANNERS + ("diffuser",)
+# The planners that sample from the main (shipped ``cobl``) model; the others have their own.
+MAIN_MODEL_PLANNERS: tuple[str, ...] = tuple(n for n in GUIDED_PLANNERS if "shipped_checkpoint" not in PLANNERS[n][2])
 
 
 def make_planner(name: str, **options):
-    """Instantiate the planner registered as ``name``; ``options`` override its preset."""
+    """Instantiate the planner registered as ``name``; ``options`` override its preset.
+
+    Raises:
+        ConfigError: unknown name.
+    """
     if name not in PLANNERS:
-        raise ValueError(f"unknown planner {name!r}; known: {', '.join(sorted(PLANNERS))}")
+        raise ConfigError(f"unknown planner {name!r}; known: {', '.join(sorted(PLANNERS))}")
     module, cls, preset = PLANNERS[name]
     kwargs = {**preset, **options}
     if name in DIFFUSION_PLANNERS:

@@ -35,11 +35,14 @@ Deterministic: every sample is the same.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
-from cobl.planners.base import BasePlanner
+from cobl.errors import ConfigError
+from cobl.planners.base import MAX_SPEED, BasePlanner, check_speed_limit
 from cobl.planners.cbf_qp import obstacles_at
-from cobl.types import Scenario
+from cobl.types import Plan, Scenario
 
 
 def _closest_approach(v, rel_position, obstacle_velocity, time_horizon):
@@ -118,14 +121,16 @@ class VelocityObstaclePlanner(BasePlanner):
     """Greedy per-step velocity-obstacle planner (see the module docstring).
 
     Args:
-        max_speed: m/s largest candidate speed (and the clip of ``u_pref``'s norm); 2.0.
+        max_speed: m/s, the robot's speed limit: the largest candidate speed (and the clip
+            of ``u_pref``'s norm); default :data:`~cobl.planners.base.MAX_SPEED` (2).
         n_speeds: number of candidate speeds ``linspace(0, max_speed)`` (≥ 1); 20.
         n_headings: number of candidate headings (≥ 1); 72 (5° apart).
         radius: m combined radius R; ``None`` uses ``scenario.barrier_radius``.
         time_horizon: s look-ahead τ; ``None`` uses the remaining horizon ``(T − t)·dt``.
 
     After :meth:`plan`, ``last_fallback_steps`` lists the steps t where no candidate was
-    admissible and the largest-time-to-collision fallback was used.
+    admissible and the largest-time-to-collision fallback was used; ``Plan.info`` counts them
+    over the plan's samples as ``vo_fallback_steps``.
     """
 
     name = "vo"
@@ -133,22 +138,20 @@ class VelocityObstaclePlanner(BasePlanner):
 
     def __init__(
         self,
-        max_speed: float = 2.0,
+        max_speed: float = MAX_SPEED,
         n_speeds: int = 20,
         n_headings: int = 72,
         radius: float | None = None,
         time_horizon: float | None = None,
     ) -> None:
-        if not (np.isfinite(max_speed) and max_speed > 0):
-            raise ValueError(f"max_speed must be positive, got {max_speed!r}")
         for key, value in (("n_speeds", n_speeds), ("n_headings", n_headings)):
             if not (isinstance(value, (int, np.integer)) and value >= 1):
-                raise ValueError(f"{key} must be a positive integer, got {value!r}")
+                raise ConfigError(f"{key} must be a positive integer, got {value!r}")
         if radius is not None and not (np.isfinite(radius) and radius > 0):
-            raise ValueError(f"radius must be positive or None, got {radius!r}")
+            raise ConfigError(f"radius must be positive or None, got {radius!r}")
         if time_horizon is not None and not (np.isfinite(time_horizon) and time_horizon > 0):
-            raise ValueError(f"time_horizon must be positive or None, got {time_horizon!r}")
-        self.max_speed = float(max_speed)
+            raise ConfigError(f"time_horizon must be positive or None, got {time_horizon!r}")
+        self.max_speed = check_speed_limit(max_speed)
         self.n_speeds = int(n_speeds)
         self.n_headings = int(n_headings)
         self.radius = None if radius is None else float(radius)
@@ -187,6 +190,10 @@ class VelocityObstaclePlanner(BasePlanner):
             best &= exit_time == np.min(np.where(best, exit_time, np.inf))
         k = int(np.argmin(np.where(best, cost, np.inf)))
         return candidates[k].copy(), False
+
+    def plan(self, scenario: Scenario, n_samples: int = 1, seed: int = 0) -> Plan:
+        plan = super().plan(scenario, n_samples, seed)
+        return dataclasses.replace(plan, info={"vo_fallback_steps": n_samples * len(self.last_fallback_steps)})
 
     def _plan(self, scenario: Scenario, n_samples: int, rng: np.random.Generator) -> np.ndarray:
         T, dt = scenario.horizon, scenario.dt

@@ -1,6 +1,8 @@
-"""Planning problems: the paper's suites and user scenario files.
+"""Planning problems: the suites of the benchmark and user scenario files.
 
-Suites (:data:`SUITES`):
+Every suite is one entry of :data:`SUITE_REGISTRY` (name -> :class:`SuiteSpec`); the command
+line's ``--suite`` choices, ``cobl plan --scenario NAME`` and the benchmark's default episode
+counts all read it. The registered suites:
 
 ============== ========================================================== ==============
 suite          scenarios                                                  data needed
@@ -13,12 +15,19 @@ crossing       40 random scenes, 1–4 walkers crossing the path (ours)     no
 crossing-dev   20 other random crossing scenes (seed 100): the set on     no
                which the guidance defaults were chosen
 ============== ========================================================== ==============
+
+A new suite is one more entry: ``SUITE_REGISTRY["name"] = SuiteSpec(factory, default_episodes,
+needs_data, description)``, where ``factory(data_dir)`` returns its scenarios (named
+``name/...`` so that ``cobl plan --scenario name/...`` finds one of them).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
+from cobl.errors import ConfigError
 from cobl.scenarios.crossing import crossing_scenarios
 from cobl.scenarios.human import human_scenarios
 from cobl.scenarios.io import ScenarioFormatError, load_scenario, save_scenario
@@ -27,18 +36,61 @@ from cobl.scenarios.single_agent import single_agent_scenario
 from cobl.scenarios.ucy import ucy_scenarios
 from cobl.types import Scenario
 
-SUITES: tuple[str, ...] = ("single-agent", "ucy", "knowledge", "human", "crossing", "crossing-dev")
+
+@dataclass(frozen=True)
+class SuiteSpec:
+    """One benchmark suite.
+
+    Attributes:
+        factory: ``data_dir -> [Scenario]`` (``data_dir`` is the ``--data-dir`` option or None;
+            suites that need no data ignore it).
+        default_episodes: samples per scenario for stochastic planners when ``--episodes`` is
+            not given.
+        needs_data: whether the factory reads the ETH/UCY files.
+        description: one line for ``--help``.
+        by_knowledge_level: the benchmark runs the scenarios once per knowledge level
+            (:data:`~cobl.scenarios.knowledge.LEVELS`) instead of once.
+    """
+
+    factory: Callable[[str | Path | None], list[Scenario]]
+    default_episodes: int
+    needs_data: bool
+    description: str
+    by_knowledge_level: bool = False
+
+
+SUITE_REGISTRY: dict[str, SuiteSpec] = {
+    "single-agent": SuiteSpec(lambda data_dir: [single_agent_scenario()], 50, False,
+                              "one head-on obstacle (paper §V-B)"),
+    "ucy": SuiteSpec(ucy_scenarios, 25, True, "8 goals in the UCY students003 scene (paper §V-C)"),
+    "knowledge": SuiteSpec(ucy_scenarios, 25, True, "the ucy scenarios at every knowledge level (Table II)",
+                           by_knowledge_level=True),
+    "human": SuiteSpec(human_scenarios, 1, True, "200 recorded pedestrians of students003 replayed"),
+    "crossing": SuiteSpec(lambda data_dir: crossing_scenarios(), 10, False,
+                          "40 random scenes with 1-4 walkers crossing the path"),
+    "crossing-dev": SuiteSpec(lambda data_dir: crossing_scenarios(20, seed=100), 10, False,
+                              "20 other crossing scenes, where the guidance defaults were chosen"),
+}
+SUITES: tuple[str, ...] = tuple(SUITE_REGISTRY)
 
 __all__ = [
     "LEVELS",
     "SUITES",
+    "SUITE_REGISTRY",
     "ScenarioFormatError",
+    "SuiteSpec",
     "get_suite",
     "knowledge_suite",
     "load_scenario",
     "resolve_scenarios",
     "save_scenario",
 ]
+
+
+def _spec(name: str) -> SuiteSpec:
+    if name not in SUITE_REGISTRY:
+        raise ConfigError(f"unknown suite {name!r}; known: {', '.join(SUITE_REGISTRY)}")
+    return SUITE_REGISTRY[name]
 
 
 def get_suite(name: str, data_dir: str | Path | None = None, knowledge: str = "full") -> list[Scenario]:
@@ -49,31 +101,21 @@ def get_suite(name: str, data_dir: str | Path | None = None, knowledge: str = "f
     all levels at once).
 
     Raises:
-        ValueError: unknown suite or level.
+        ConfigError: unknown suite or level.
         DataNotFoundError: the suite needs the ETH/UCY data and it is missing.
     """
     if knowledge not in LEVELS:
-        raise ValueError(f"unknown knowledge level {knowledge!r}; known: {', '.join(LEVELS)}")
-    if name == "single-agent":
-        scenarios = [single_agent_scenario()]
-    elif name in ("ucy", "knowledge"):
-        scenarios = ucy_scenarios(data_dir)
-    elif name == "human":
-        scenarios = human_scenarios(data_dir)
-    elif name == "crossing":
-        scenarios = crossing_scenarios()
-    elif name == "crossing-dev":
-        scenarios = crossing_scenarios(20, seed=100)
-    else:
-        raise ValueError(f"unknown suite {name!r}; known: {', '.join(SUITES)}")
+        raise ConfigError(f"unknown knowledge level {knowledge!r}; known: {', '.join(LEVELS)}")
+    scenarios = _spec(name).factory(data_dir)
     if knowledge != "full":
         scenarios = [with_knowledge(s, knowledge) for s in scenarios]
     return scenarios
 
 
-def knowledge_suite(data_dir: str | Path | None = None) -> dict[str, list[Scenario]]:
-    """``{level: the 8 ucy scenarios with that knowledge}`` for every level of Table II."""
-    base = ucy_scenarios(data_dir)
+def knowledge_suite(data_dir: str | Path | None = None, suite: str = "knowledge") -> dict[str, list[Scenario]]:
+    """``{level: the scenarios of ``suite`` with that knowledge}`` for every level of Table II
+    (the ``knowledge`` suite: the 8 ucy scenarios)."""
+    base = _spec(suite).factory(data_dir)
     return {level: [with_knowledge(s, level) for s in base] for level in LEVELS}
 
 
@@ -84,21 +126,21 @@ def resolve_scenarios(name_or_path: str, data_dir: str | Path | None = None) -> 
     name (``ucy/goal3``, ``human/ped12``); anything else is read as a scenario JSON file.
 
     Raises:
-        ValueError: neither a known name nor an existing file.
+        ConfigError: neither a known name nor an existing file.
         ScenarioFormatError: the file is invalid.
     """
-    if name_or_path in SUITES:
+    if name_or_path in SUITE_REGISTRY:
         return get_suite(name_or_path, data_dir)
     suite = name_or_path.split("/", 1)[0]
-    if suite in ("ucy", "human", "crossing") and not Path(name_or_path).exists():
+    if suite in SUITE_REGISTRY and not Path(name_or_path).exists():
         matches = [s for s in get_suite(suite, data_dir) if s.name == name_or_path]
         if not matches:
-            raise ValueError(f"no scenario named {name_or_path!r} in suite {suite!r}")
+            raise ConfigError(f"--scenario: no scenario named {name_or_path!r} in suite {suite!r}")
         return matches
     path = Path(name_or_path)
     if not path.is_file():
-        raise ValueError(
-            f"--scenario {name_or_path!r} is neither a suite ({', '.join(SUITES)}), a scenario "
+        raise ConfigError(
+            f"--scenario {name_or_path!r} is neither a suite ({', '.join(SUITE_REGISTRY)}), a scenario "
             "name such as ucy/goal3, nor an existing scenario JSON file"
         )
     return [load_scenario(path)]

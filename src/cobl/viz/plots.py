@@ -3,11 +3,14 @@
 Figures are built with :class:`matplotlib.figure.Figure` and the Agg canvas directly, so no
 pyplot state or GUI backend is involved and nothing needs closing; save them with
 :func:`save_figure` (or ``fig.savefig``). Colours: robot samples blue, colliding samples red,
-pedestrians / obstacles purple, start a red dot, goals blue markers.
+pedestrians / obstacles purple, start a red dot, goals blue markers. Which samples collided is
+an input (``collided``, e.g. the ``collision`` metric of :mod:`cobl.eval.metrics`): the
+figures draw values, they do not score plans.
 """
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -16,7 +19,6 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
-from cobl.eval.metrics import centre_distances
 from cobl.types import Plan, Scenario
 
 ROBOT = "tab:blue"
@@ -33,10 +35,16 @@ def _new_figure(width: float, height: float) -> Figure:
 
 
 def save_figure(fig: Figure, path: str | Path, dpi: int = 120) -> Path:
-    """Write ``fig`` to ``path`` (PNG by the suffix); returns the path."""
+    """Write ``fig`` to ``path`` (the format from the suffix, e.g. PNG) through a temporary
+    file and a rename, so that ``path`` is never a partial image; returns the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi, bbox_inches="tight")
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        fig.savefig(tmp, dpi=dpi, bbox_inches="tight", format=path.suffix.lstrip(".") or "png")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
     return path
 
 
@@ -48,11 +56,17 @@ def _as_named_plans(plans) -> list[tuple[str, Plan]]:
     return [(p.planner, p) for p in plans]
 
 
-def _collided(states: np.ndarray, obstacles: np.ndarray, radius: float) -> np.ndarray:
-    """``[n]`` bool: the sample comes within ``radius`` of a present obstacle."""
-    if obstacles.shape[0] == 0:
-        return np.zeros(states.shape[0], dtype=bool)
-    return centre_distances(states, obstacles).reshape(states.shape[0], -1).min(axis=1) < radius
+def _flags(collided, plans: Sequence[Plan]) -> list[np.ndarray | None]:
+    """Per-plan ``[n]`` bool collision flags (``None`` entries: not known)."""
+    if collided is None:
+        return [None] * len(plans)
+    if len(collided) != len(plans):
+        raise ValueError(f"got {len(collided)} collision flag arrays for {len(plans)} plans")
+    flags = [np.asarray(c, dtype=bool).reshape(-1) for c in collided]
+    for c, plan in zip(flags, plans):
+        if c.shape != (plan.n_samples,):
+            raise ValueError(f"collision flags must have shape [{plan.n_samples}], got {c.shape}")
+    return flags
 
 
 def _draw_obstacles(ax, obstacles: np.ndarray, radius: float | None, label: str = "pedestrian") -> None:
@@ -83,6 +97,7 @@ def plot_trajectories(
     plans,
     scenario_or_obstacles: Scenario | np.ndarray,
     *,
+    collided: Sequence[np.ndarray] | None = None,
     collision_radius: float | None = None,
     start: Sequence[float] | None = None,
     goal: Sequence[float] | None = None,
@@ -96,8 +111,10 @@ def plot_trajectories(
         plans: a :class:`Plan`, a list of them, or ``{title: Plan}``.
         scenario_or_obstacles: the :class:`Scenario` (its true obstacles, radius, start and
             goal are used) or an obstacle array ``[Q, 2, T+1]`` m.
-        collision_radius: m, overrides the scenario's (needed to mark collisions when only
-            obstacles are given; without it nothing is marked red).
+        collided: one ``[n]`` bool array per plan (in the order of ``plans``): the samples
+            drawn red and counted in the panel title; ``None`` marks nothing.
+        collision_radius: m, the radius of the circles drawn around the obstacles' first
+            positions; overrides the scenario's.
         start, goal: ``[2]`` m markers, override the scenario's.
         max_samples: at most this many samples drawn per panel (colliding ones first).
     """
@@ -113,22 +130,23 @@ def plot_trajectories(
     named = _as_named_plans(plans)
     if not named:
         raise ValueError("plot_trajectories needs at least one plan")
+    flags = _flags(collided, [plan for _, plan in named])
     cols = min(3, len(named))
     rows = -(-len(named) // cols)
     fig = _new_figure(panel_size * cols, panel_size * rows)
     axes = fig.subplots(rows, cols, squeeze=False)
     for ax in axes.flat[len(named):]:
         ax.set_visible(False)
-    for ax, (name, plan) in zip(axes.flat, named):
-        collided = _collided(plan.states, obstacles, radius) if radius is not None else np.zeros(plan.n_samples, bool)
+    for ax, (name, plan), flag in zip(axes.flat, named, flags):
+        hit = np.zeros(plan.n_samples, bool) if flag is None else flag
         _draw_obstacles(ax, obstacles, radius, label="obstacle")
-        _draw_samples(ax, plan.states, collided, max_samples)
+        _draw_samples(ax, plan.states, hit, max_samples)
         if start is not None:
             ax.plot(*np.asarray(start), "o", color=START, ms=6, zorder=5)
         if goal is not None:
             ax.plot(*np.asarray(goal), "*", color=GOAL, ms=10, zorder=5)
-        rate = 100.0 * collided.mean() if plan.n_samples else 0.0
-        ax.set_title(f"{name} (n={plan.n_samples}, {rate:.0f}% collide)", fontsize=9)
+        rate = "" if flag is None else f", {100.0 * hit.mean():.0f}% collide"
+        ax.set_title(f"{name} (n={plan.n_samples}{rate})", fontsize=9)
         ax.set_aspect("equal", adjustable="datalim")
         ax.grid(True, lw=0.3, alpha=0.5)
         ax.set_xlabel("x [m]", fontsize=8)
@@ -144,15 +162,16 @@ def plot_scene(
     scenarios: Sequence[Scenario],
     plans: Sequence[Plan] | None = None,
     *,
+    collided: Sequence[np.ndarray] | None = None,
     title: str | None = None,
     max_samples: int = 25,
     size: float = 6.0,
 ) -> Figure:
     """Fig. 4: the pedestrians' trajectories (purple, circles of the collision radius at their
     initial positions), the robot start (red dot), every scenario's goal (blue dots, labelled
-    by index) and, optionally, robot trajectories (``plans[i]`` for ``scenarios[i]``;
-    colliding samples red). Obstacles are drawn from ``scenarios[0]`` (the ucy goals share
-    them)."""
+    by index) and, optionally, robot trajectories (``plans[i]`` for ``scenarios[i]``; the
+    samples flagged in ``collided[i]`` (``[n]`` bool) red). Obstacles are drawn from
+    ``scenarios[0]`` (the ucy goals share them)."""
     if not scenarios:
         raise ValueError("plot_scene needs at least one scenario")
     if plans is not None and len(plans) != len(scenarios):
@@ -164,11 +183,12 @@ def plot_scene(
     collided_total = 0
     samples_total = 0
     if plans is not None:
-        for scenario, plan in zip(scenarios, plans):
-            collided = _collided(plan.states, scenario.obstacles, scenario.collision_radius)
-            collided_total += int(collided.sum())
+        flags = _flags(collided, plans)
+        for plan, flag in zip(plans, flags):
+            hit = np.zeros(plan.n_samples, bool) if flag is None else flag
+            collided_total += int(hit.sum())
             samples_total += plan.n_samples
-            _draw_samples(ax, plan.states, collided, max_samples)
+            _draw_samples(ax, plan.states, hit, max_samples)
     for k, scenario in enumerate(scenarios):
         ax.plot(*scenario.goal, "o", color=GOAL, ms=7, zorder=5)
         ax.annotate(str(scenario.metadata.get("goal_index", k)), scenario.goal, textcoords="offset points",
@@ -181,8 +201,8 @@ def plot_scene(
     label = title or first.name.split("/")[0]
     if plans is not None:
         planner = plans[0].planner if plans else ""
-        rate = 100.0 * collided_total / max(samples_total, 1)
-        label = f"{label}: {planner} (n={samples_total}, {rate:.1f}% collide)"
+        rate = "" if collided is None else f", {100.0 * collided_total / max(samples_total, 1):.1f}% collide"
+        label = f"{label}: {planner} (n={samples_total}{rate})"
     ax.set_title(label, fontsize=10)
     fig.tight_layout()
     return fig

@@ -1,0 +1,79 @@
+"""Plumbing shared by the planners that sample from a diffusion checkpoint: loading the model
+and sampling many scenarios in fixed-size chunks."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+from cobl.checkpoints import shipped
+from cobl.diffusion.checkpoint import CheckpointError, load_checkpoint
+from cobl.errors import ConfigError
+from cobl.planners.base import Progress, rollout_np
+from cobl.types import Plan, Scenario
+
+# ``sample(batch) -> (controls [B, 2, T] m/s, counts {key: [B] int})`` for a batch of
+# scenarios (one entry per sample).
+ChunkSampler = Callable[[list[Scenario]], tuple[np.ndarray, dict[str, np.ndarray]]]
+
+
+def load_model(checkpoint: str | Path | None, shipped_name: str, kind: str, planner: str, device: str = "cpu"):
+    """``(model, process, train_config, meta)`` of ``checkpoint`` (default: the shipped
+    checkpoint ``shipped_name``), whose ``model.kind`` must be ``kind``.
+
+    Raises:
+        CheckpointError: a malformed checkpoint, or one holding another kind of model.
+        FileNotFoundError: no ``checkpoint`` given and ``shipped_name`` is not shipped.
+    """
+    folder = checkpoint or shipped(shipped_name)
+    model, process, config, meta = load_checkpoint(folder, device=device)
+    if config.model.kind != kind:
+        raise CheckpointError(f"checkpoint {folder} holds a {config.model.kind!r} model; {planner} needs {kind!r}")
+    return model, process, config, meta
+
+
+def check_scenario(config, scenario: Scenario) -> None:
+    """:class:`ConfigError` unless ``scenario`` has the horizon and dt the model was trained for."""
+    d = config.data
+    if scenario.horizon != d.horizon or abs(scenario.dt - d.dt) > 1e-9:
+        raise ConfigError(
+            f"scenario {scenario.name!r} has horizon {scenario.horizon} and dt {scenario.dt}, but the model was "
+            f"trained for horizon {d.horizon} and dt {d.dt}"
+        )
+
+
+def plans_in_chunks(name: str, scenarios: Sequence[Scenario], n_samples: int, batch_size: int,
+                    sample: ChunkSampler, progress: Progress | None = None) -> list[Plan]:
+    """``n_samples`` plans for every scenario, sampled scenario by scenario in chunks of at most
+    ``batch_size`` samples (one ``sample`` call each, in order, so that a seeded generator
+    shared by the calls gives the same plans on every machine).
+
+    Each chunk's wall time is shared equally by its samples; ``counts`` are summed per
+    scenario into ``Plan.info``; ``progress(k)`` is called after each chunk of k samples.
+    """
+    if n_samples < 1:
+        raise ValueError(f"n_samples must be >= 1, got {n_samples}")
+    owners = np.repeat(np.arange(len(scenarios)), n_samples)
+    controls = np.zeros((len(owners), 2, scenarios[0].horizon)) if len(owners) else np.zeros((0, 2, 1))
+    counts: dict[str, np.ndarray] = {}
+    times = np.zeros(len(scenarios))
+    for lo in range(0, len(owners), batch_size):
+        chunk = owners[lo : lo + batch_size]
+        t0 = time.perf_counter()
+        u, extra = sample([scenarios[j] for j in chunk])
+        controls[lo : lo + len(chunk)] = u
+        for key, values in extra.items():
+            counts.setdefault(key, np.zeros(len(owners), dtype=np.int64))[lo : lo + len(chunk)] = values
+        np.add.at(times, chunk, (time.perf_counter() - t0) / len(chunk))
+        if progress is not None:
+            progress(len(chunk))
+    plans = []
+    for j, s in enumerate(scenarios):
+        mine = owners == j
+        info = {key: int(values[mine].sum()) for key, values in counts.items()}
+        states = rollout_np(s.start, controls[mine], s.dt)
+        plans.append(Plan(name, controls[mine], states, np.full(n_samples, times[j] / n_samples), info))
+    return plans
