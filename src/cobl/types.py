@@ -17,6 +17,9 @@ import numpy as np
 
 DT = 0.1  # s, control period used throughout the paper
 HORIZON = 80  # steps, 8 s plans
+# m, the largest |x| or |y| accepted from a user's file (ETH/UCY data or scenario JSON):
+# 10 km, far beyond any scene, and small enough that distances and plots stay finite
+MAX_COORDINATE = 1e4
 
 
 def _as_points(value, name: str, length: int | None = None) -> np.ndarray:
@@ -110,12 +113,16 @@ class Plan:
         states: ``[n, 2, T+1]`` m, the integration of ``controls`` from the scenario's start.
         plan_time_s: ``[n]`` s wall time attributed to each sample (batch time / n for
             batched planners).
+        info: planner diagnostics as counts over the plan's samples, e.g.
+            ``{"qp_infeasible_steps": 3, "speed_limited_steps": 0}`` for the CBF-QP; the
+            benchmark sums them per planner into ``results.json``.
     """
 
     planner: str
     controls: np.ndarray
     states: np.ndarray
     plan_time_s: np.ndarray
+    info: dict[str, int] = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
         controls = np.asarray(self.controls, dtype=np.float64)

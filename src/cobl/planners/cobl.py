@@ -10,22 +10,21 @@ from __future__ import annotations
 import contextlib
 import copy
 import dataclasses
-import time
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 import torch
 
-from cobl.checkpoints import shipped
 from cobl.config import GuidanceConfig
-from cobl.diffusion.checkpoint import load_checkpoint
 from cobl.diffusion.forward import ForwardProcess
 from cobl.diffusion.noise import sample_noise
 from cobl.diffusion.samplers import make_sampler
 from cobl.dynamics import SingleIntegrator
+from cobl.errors import ConfigError
 from cobl.guidance import Guidance, ObstacleSet
-from cobl.planners.base import BasePlanner, rollout_np
+from cobl.planners.base import BasePlanner, Progress
+from cobl.planners.diffusion_common import check_scenario, load_model, plans_in_chunks
 from cobl.types import Plan, Scenario
 
 
@@ -170,10 +169,8 @@ class CoBLPlanner(BasePlanner):
     ) -> None:
         self.name = name
         self.device = torch.device(device)
-        folder = checkpoint or shipped(shipped_checkpoint)
-        self.model, self.process, self.train_config, self.meta = load_checkpoint(folder, device=device)
-        if self.train_config.model.kind != self.model_kind:
-            raise ValueError(f"checkpoint {folder} holds a {self.train_config.model.kind!r} model; {name} needs {self.model_kind!r}")
+        self.model, self.process, self.train_config, self.meta = load_model(
+            checkpoint, shipped_checkpoint, self.model_kind, name, device)
         self.batch_size = batch_size
         self._configure(sampler, steps, eta, clip_controls, guidance)
 
@@ -192,7 +189,7 @@ class CoBLPlanner(BasePlanner):
         ``clip_controls``, ``guidance`` changed (no checkpoint reload)."""
         unknown = set(options) - {"sampler", "steps", "eta", "clip_controls", "guidance"}
         if unknown:
-            raise ValueError(f"unknown CoBL planner options {sorted(unknown)}")
+            raise ConfigError(f"unknown CoBL planner options {sorted(unknown)}")
         other = copy.copy(self)
         other.name = name or self.name
         current = {"sampler": self.sampler_name, "steps": self.steps, "eta": self.eta,
@@ -216,46 +213,26 @@ class CoBLPlanner(BasePlanner):
         known = scenario.metadata.get("known_index", scenario.horizon)
         return scenario.barrier_radius + config.radius_growth * scenario.dt * np.maximum(steps - known, 0)
 
-    def _check(self, scenario: Scenario) -> None:
-        d = self.train_config.data
-        if scenario.horizon != d.horizon or abs(scenario.dt - d.dt) > 1e-9:
-            raise ValueError(
-                f"scenario {scenario.name!r} has horizon {scenario.horizon} and dt {scenario.dt}, but the model was "
-                f"trained for horizon {d.horizon} and dt {d.dt}"
-            )
-
     def plan(self, scenario: Scenario, n_samples: int = 1, seed: int = 0) -> Plan:
         return self.plan_many([scenario], n_samples, seed)[0]
 
-    def plan_many(self, scenarios: Sequence[Scenario], n_samples: int = 1, seed: int = 0) -> list[Plan]:
+    def plan_many(self, scenarios: Sequence[Scenario], n_samples: int = 1, seed: int = 0,
+                  progress: Progress | None = None) -> list[Plan]:
         """All ``n_samples × len(scenarios)`` plans, in chunks of ``batch_size`` that share one
-        network call per step; scenarios sharing a guidance config are batched together."""
-        if n_samples < 1:
-            raise ValueError(f"n_samples must be >= 1, got {n_samples}")
+        network call per step; scenarios sharing a guidance config are batched together.
+        Sample j of scenario s depends only on (seed, s.name, j) (:mod:`cobl.diffusion.noise`)."""
         for s in scenarios:
-            self._check(s)
-        controls: list[np.ndarray | None] = [None] * len(scenarios)
-        times = np.zeros(len(scenarios))
+            check_scenario(self.train_config, s)
         groups: dict[GuidanceConfig, list[int]] = {}
         for j, s in enumerate(scenarios):
             groups.setdefault(self._guidance_for(s).config, []).append(j)
+        plans: list[Plan | None] = [None] * len(scenarios)
         for config, members in groups.items():
             guidance = Guidance(config, scenarios[members[0]].dt)
-            owners = np.repeat(np.asarray(members), n_samples)
-            index = np.tile(np.arange(n_samples), len(members))
-            out = np.zeros((len(owners), 2, scenarios[members[0]].horizon))
-            for lo in range(0, len(owners), self.batch_size):
-                chunk = slice(lo, lo + self.batch_size)
-                t0 = time.perf_counter()
-                out[chunk] = self._sample([scenarios[j] for j in owners[chunk]], index[chunk], guidance, seed)
-                elapsed = time.perf_counter() - t0
-                np.add.at(times, owners[chunk], elapsed / len(owners[chunk]))
-            for j in members:
-                controls[j] = out[owners == j]
-        plans = []
-        for j, s in enumerate(scenarios):
-            states = rollout_np(s.start, controls[j], s.dt)
-            plans.append(Plan(self.name, controls[j], states, np.full(n_samples, times[j] / n_samples)))
+            sample = lambda batch, indices: (self._sample(batch, indices, guidance, seed), {})  # noqa: E731
+            group = plans_in_chunks(self.name, [scenarios[j] for j in members], n_samples, self.batch_size, sample, progress)
+            for j, plan in zip(members, group):
+                plans[j] = plan
         return plans
 
     def _sample(self, scenarios: list[Scenario], indices: np.ndarray, guidance: Guidance, seed: int) -> np.ndarray:
