@@ -99,7 +99,7 @@ class GuidanceConfig:
     alpha: float = 3.0  # 1/s, class-K gain of the CBF, alpha(h) = alpha·h (paper: unspecified)
     clf_alpha: float = 0.1  # 1/s, rate λ of the CLF, and gamma of the discrete CLF (paper: unspecified)
     dcbf_alpha: float = 0.5  # discrete CBF gain, must lie in (0, 1] so that alpha(h) < h
-    obstacles: str = "nearest"  # "nearest" (paper) | "all" | "k-nearest" | "worst-k": the k most violating, weighted k:…:1 (authors' code)
+    obstacles: str = "all"  # "all" present obstacles (chosen on crowd-dev) | "nearest" (paper) | "k-nearest" | "worst-k": the k most violating, weighted k:…:1 (authors' code)
     k_nearest: int = 3  # k of "k-nearest" and "worst-k"
     gradient: str = "dynamics"  # "dynamics": autograd through the rollout | "direct": the paper's L_g h
     iterations: int = 3  # guidance updates per denoising step

@@ -14,6 +14,11 @@ human          200 real pedestrians of students003 replayed (Table I)     studen
 crossing       40 random scenes, 1–4 walkers crossing the path (ours)     no
 crossing-dev   20 other random crossing scenes (seed 100): the set on     no
                which the guidance defaults were chosen
+crowd-dev      96 dense windows × goals of the TRAINING files (zara,      training files
+               students001), built by the ucy rules: where the crowd
+               defaults were chosen (:mod:`cobl.scenarios.crowd_dev`)
+crowd-dev-     crowd-dev at every knowledge level (full, 4s, 2s, init)    training files
+knowledge
 ============== ========================================================== ==============
 
 A new suite is one more entry: ``SUITE_REGISTRY["name"] = SuiteSpec(factory, default_episodes,
@@ -29,6 +34,7 @@ from typing import Callable
 
 from cobl.errors import ConfigError
 from cobl.scenarios.crossing import crossing_scenarios
+from cobl.scenarios.crowd_dev import crowd_dev_scenarios
 from cobl.scenarios.human import human_scenarios
 from cobl.scenarios.io import ScenarioFormatError, load_scenario, save_scenario
 from cobl.scenarios.knowledge import LEVELS, with_knowledge
@@ -70,6 +76,10 @@ SUITE_REGISTRY: dict[str, SuiteSpec] = {
                           "40 random scenes with 1-4 walkers crossing the path"),
     "crossing-dev": SuiteSpec(lambda data_dir: crossing_scenarios(20, seed=100), 10, False,
                               "20 other crossing scenes, where the guidance defaults were chosen"),
+    "crowd-dev": SuiteSpec(crowd_dev_scenarios, 4, True,
+                           "dense windows of the training files, where the crowd defaults were chosen"),
+    "crowd-dev-knowledge": SuiteSpec(crowd_dev_scenarios, 4, True, "crowd-dev at every knowledge level",
+                                     by_knowledge_level=True),
 }
 SUITES: tuple[str, ...] = tuple(SUITE_REGISTRY)
 
