@@ -76,7 +76,8 @@ def test_ucy_and_replay_scenes(data_dir):
     assert len({s.name for s in replay}) == 3
     for s in replay:
         assert np.linalg.norm(s.goal - s.start) >= 4.0
-        assert s.metadata["pedestrian_id"] not in []  # recorded
+        near = np.linalg.norm(s.tracks[:, :, :11] - s.start[None, :, None], axis=1)
+        assert np.nanmin(near) >= 1.0  # nobody at the start during the first second
         assert s.tracks.shape[0] == s.people_start.shape[0]
     again = make_scenes("replay", 3, seed=0, data_dir=data_dir)
     assert [s.name for s in again] == [s.name for s in replay]

@@ -97,7 +97,7 @@ def animate_episode(ep: Episode, path: str | Path, fps: int | None = None, dpi: 
             plan_line.set_data(ep.plans[r, 0], ep.plans[r, 1])
         if ep.predictions is not None and 0 <= r < len(ep.predictions):
             predictions.set_segments([q.T for q in ep.predictions[r]])
-        title.set_text(f"{ep.planner} · {ep.scene} · t = {k * ep.dt:4.1f} s · {ep.outcome}")
+        title.set_text(f"{ep.planner} · {ep.scene} · t = {k * ep.dt:4.1f} s (ends: {ep.outcome})")
         return [trail, robot, plan_line, predictions, title, *circles]
 
     anim = animation.FuncAnimation(fig, draw, frames=frames, blit=False)

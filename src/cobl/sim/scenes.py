@@ -16,8 +16,9 @@ speeds (for reactive ``orca`` / ``sf`` people). Generators (one :class:`Scene` p
   eight goals, its start time) with every recorded pedestrian of ``students003.txt`` during the
   episode (the eight of the open-loop scene among them); scene k has goal k.
 * :func:`replay_scenes`: long episodes of the held-out ``students003.txt``: the robot takes the
-  first and last point of one recorded track (≥ :data:`REPLAY_MIN_DISTANCE` m apart) and
-  every other pedestrian is replayed; that pedestrian is removed.
+  first and last point of one recorded track (≥ :data:`REPLAY_MIN_DISTANCE` m apart, nobody
+  within :data:`REPLAY_START_CLEARANCE` m of the start in the first second) and every other
+  pedestrian is replayed; that pedestrian is removed.
 * :func:`file_scene`: a scenario JSON file (:mod:`cobl.scenarios.io`, dt must be 0.1 s); its
   obstacle trajectories are the tracks; for reactive people each person starts at the first
   point of its trajectory and walks to the last one.
@@ -44,6 +45,8 @@ DISCOMFORT = 0.2  # m, extra spacing of starts and goals (CrowdNav discomfort_di
 PERSON_SPEED = 1.0  # m/s, preferred speed of generated people (CrowdNav v_pref)
 MAX_DRAWS = 1000  # rejection-sampling draws per person before giving up
 REPLAY_MIN_DISTANCE = 4.0  # m, the recorded track's start-to-end distance for a replay episode
+REPLAY_START_CLEARANCE = 1.0  # m, nobody this close to the robot's start during its first second
+REPLAY_CLEAR_TICKS = 10  # ticks (1 s) over which the start must be clear
 RECORDED_SPEED_RANGE = (0.3, 1.5)  # m/s, clip of a recorded person's speed when it turns reactive
 DATA_FILE = "students003.txt"
 SCENE_KINDS: tuple[str, ...] = ("circle", "square", "ucy", "replay")
@@ -227,16 +230,28 @@ def ucy_scenes(data_dir=None, timeout_s: float | None = None, config=None) -> li
     return scenes
 
 
-def replay_candidates(scene_tracks, min_distance: float = REPLAY_MIN_DISTANCE) -> np.ndarray:
-    """Rows of ``scene_tracks`` whose first and last points are ≥ ``min_distance`` m apart."""
+def replay_candidates(scene_tracks, min_distance: float = REPLAY_MIN_DISTANCE,
+                      start_clearance: float = REPLAY_START_CLEARANCE) -> np.ndarray:
+    """Rows of ``scene_tracks`` whose first and last points are ≥ ``min_distance`` m apart and
+    whose first point stays ≥ ``start_clearance`` m from every other pedestrian during the
+    first :data:`REPLAY_CLEAR_TICKS` ticks (a robot put in the place of one member of a walking
+    group would start in a collision with the others)."""
     rows = []
+    positions = scene_tracks.positions
     for row in range(scene_tracks.num_rows):
         present = np.flatnonzero(scene_tracks.present[row])
         if present.size < 2:
             continue
-        a, b = scene_tracks.positions[row, :, present[0]], scene_tracks.positions[row, :, present[-1]]
-        if np.linalg.norm(b - a) >= min_distance:
-            rows.append(row)
+        c0 = int(present[0])
+        a, b = positions[row, :, c0], positions[row, :, present[-1]]
+        if np.linalg.norm(b - a) < min_distance:
+            continue
+        others = scene_tracks.ped_ids != scene_tracks.ped_ids[row]
+        near = np.linalg.norm(positions[others, :, c0 : c0 + REPLAY_CLEAR_TICKS + 1] - a[None, :, None], axis=1)
+        near = near[np.isfinite(near)]
+        if near.size and near.min() < start_clearance:
+            continue
+        rows.append(row)
     return np.asarray(rows, dtype=np.int64)
 
 
