@@ -74,12 +74,12 @@ def turning_angle(states: np.ndarray, dt: float, moving_speed: float = MOVING_SP
     steps = np.diff(np.asarray(states, dtype=np.float64), axis=-1)  # [n, 2, T] m
     moving = np.hypot(steps[:, 0], steps[:, 1]) > moving_speed * dt  # [n, T]
     heading = np.arctan2(steps[:, 1], steps[:, 0])  # [n, T] rad
-    total = np.zeros(steps.shape[0])
-    for i in range(steps.shape[0]):
-        h = heading[i, moving[i]]
-        turn = np.diff(h)
-        total[i] = np.abs((turn + np.pi) % (2.0 * np.pi) - np.pi).sum()
-    return total
+    # index of the latest moving segment before each segment (-1: none yet)
+    latest = np.maximum.accumulate(np.where(moving, np.arange(moving.shape[1]), -1), axis=1)  # [n, T]
+    previous = np.concatenate([np.full((moving.shape[0], 1), -1), latest[:, :-1]], axis=1)  # [n, T]
+    turn = heading - np.take_along_axis(heading, np.maximum(previous, 0), axis=1)
+    turn = np.abs((turn + np.pi) % (2.0 * np.pi) - np.pi)  # wrapped to [0, π]
+    return np.where(moving & (previous >= 0), turn, 0.0).sum(axis=1)
 
 
 def episode_metrics(plan: Plan, scenario: Scenario) -> dict[str, np.ndarray]:
