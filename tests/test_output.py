@@ -133,11 +133,15 @@ def test_reproduce_writes_each_suite_atomically_and_resumes(data_dir, tmp_path, 
 @pytest.mark.data
 def test_reproduce_over_seeds_reports_mean_and_std(data_dir, tmp_path, capsys):
     out = tmp_path / "reproduce"
+    from cobl.checkpoints import shipped
+
     rc = main(["reproduce", "--quick", "--planners", "dcol,vo", "--seeds", "0,1,2", "--data-dir", str(data_dir),
-               "--out", str(out), "--no-progress"])
+               "--checkpoint", str(shipped("cobl")), "--out", str(out), "--no-progress"])
     assert rc == 0
     results = json.loads((out / "results.json").read_text())
     assert results["seeds"] == [0, 1, 2]
+    settings = json.loads((out / "ucy" / "settings.json").read_text())
+    assert settings["checkpoint"] == str(shipped("cobl")) and settings["planners"] == ["dcol", "vo"]
     dcol = results["suites"]["single-agent"]["planners"]["dcol"]
     assert dcol["seeds"] == [0, 1, 2] and len(dcol["goal_error"]["per_seed"]) == 3
     assert set(results["suites"]) == {"single-agent", "ucy"}  # no knowledge rows without cobl

@@ -620,6 +620,8 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exit_:  # --help, --version, usage errors (printed by the parser)
         return int(exit_.code or 0) if not isinstance(exit_.code, str) else 2
     _configure_logging(args.verbose or 0)
+    if args.quiet and hasattr(args, "no_progress"):
+        args.no_progress = True  # -q implies each subcommand's own --no-progress (train's too)
     _, run = SUBCOMMANDS[args.command]
     try:
         return int(run(args) or 0)
