@@ -103,13 +103,14 @@ def test_plan_many_keeps_each_scenario_apart(tiny_checkpoint):
         np.testing.assert_allclose(p.states[:, :, 0], np.broadcast_to(sc.start, (2, 2)))
 
 
-def test_goal_coefficient_follows_the_paper_presets(tiny_checkpoint):
+def test_goal_coefficient_is_the_same_for_every_scene(tiny_checkpoint):
     planner = CoBLPlanner(tiny_checkpoint, steps=2)
     crowd = dataclasses.replace(scenario(), obstacles=np.repeat(scenario().obstacles, 3, axis=0), known_obstacles=None)
     assert planner._guidance_for(scenario()).config.goal_coef == 0.1
-    assert planner._guidance_for(crowd).config.goal_coef == 0.01
-    explicit = CoBLPlanner(tiny_checkpoint, steps=2, guidance={"goal_coef": 0.05})
-    assert explicit._guidance_for(crowd).config.goal_coef == 0.05
+    assert planner._guidance_for(crowd).config.goal_coef == 0.1
+    paper_crowd = CoBLPlanner(tiny_checkpoint, steps=2, guidance={"goal_coef": 0.01})
+    assert paper_crowd._guidance_for(crowd).config.goal_coef == 0.01
+    assert paper_crowd.variant(steps=3)._guidance_for(crowd).config.goal_coef == 0.01
 
 
 def test_wrong_horizon_is_rejected(tiny_checkpoint):

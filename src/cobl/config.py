@@ -61,8 +61,9 @@ class TrainConfig:
     checkpoint_every: int = 1000  # steps between atomic checkpoints
     log_every: int = 50  # steps between progress-bar loss updates
     seed: int = 0
-    device: str = "auto"  # "auto" = CUDA when present, else CPU
-    num_threads: int = 0  # torch CPU threads (0 = torch default)
+    device: str = "auto"  # "auto" = CUDA when present, else CPU; under torchrun each process takes cuda:LOCAL_RANK
+    num_threads: int = 0  # torch CPU threads per machine, split among torchrun's processes on it (0 = torch default)
+    precision: str = "fp32"  # "fp32" | "bf16" | "fp16" (autocast, fp16 with a gradient scaler); CUDA only, the CPU runs fp32
 
 
 @dataclass(frozen=True)
@@ -95,7 +96,7 @@ class GuidanceConfig:
     safety: str = "cbf"  # "cbf" | "dcbf" | "dist" | "none"
     goal: str = "clf"  # "clf" | "dclf" | "none"
     safety_coef: float = 0.3  # paper: 0.3 (CBF and distance)
-    goal_coef: float = 0.1  # paper: 0.1 single-agent, 0.01 multi-agent (the planner applies the preset)
+    goal_coef: float = 0.1  # paper: 0.1 single-agent, 0.01 multi-agent; 0.1 everywhere here (chosen on crowd-dev)
     alpha: float = 3.0  # 1/s, class-K gain of the CBF, alpha(h) = alpha·h (paper: unspecified)
     clf_alpha: float = 0.1  # 1/s, rate λ of the CLF, and gamma of the discrete CLF (paper: unspecified)
     dcbf_alpha: float = 0.5  # discrete CBF gain, must lie in (0, 1] so that alpha(h) < h

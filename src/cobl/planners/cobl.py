@@ -34,12 +34,6 @@ from cobl.types import Plan, Scenario
 # threads when anything else is running).
 SINGLE_THREAD_BELOW = 32
 
-# Paper §V-B / §V-C coefficients: the single-agent scene uses CLF 0.1, the crowd 0.01 (safety
-# weighted more as obstacles multiply). A scenario with more than one obstacle gets the
-# multi-agent preset unless the goal coefficient is given explicitly.
-SINGLE_AGENT_GOAL_COEF = 0.1
-MULTI_AGENT_GOAL_COEF = 0.01
-
 
 def _guide(guidance: Guidance, process: ForwardProcess, dynamics, i: int, u, probe, start, goal, obstacles, final: bool = False):
     """Algorithm 1 lines 6–11 at diffusion step ``i``: ``iterations`` reward-gradient pushes on
@@ -145,8 +139,9 @@ class CoBLPlanner(BasePlanner):
         clip_controls: m/s, clamp the predicted clean controls each step (``None`` = off).
             ᾱ at the noisiest step is 2.4e-7, so the first x0 estimate divides the ε error by
             5e-4; 3 m/s is twice a brisk walk.
-        guidance: a :class:`GuidanceConfig` or a dict of its fields; ``goal_coef`` left unset
-            follows the paper's single-/multi-agent presets.
+        guidance: a :class:`GuidanceConfig` or a dict of its fields (the same for every
+            scenario: the paper's CLF 0.01 for crowds is ``{"goal_coef": 0.01}``; see the
+            README's *Guidance defaults* for why the default is 0.1 everywhere).
         batch_size: samples per network call when planning many scenarios at once.
         name: registry name reported in results.
     """
@@ -178,10 +173,7 @@ class CoBLPlanner(BasePlanner):
         self.sampler_name, self.steps, self.eta, self.clip_controls = sampler, steps, eta, clip_controls
         self.sampler = make_sampler(self.process, sampler, steps, eta, clip_controls)
         if isinstance(guidance, dict):
-            self._goal_coef_given = "goal_coef" in guidance
             guidance = dataclasses.replace(GuidanceConfig(), **guidance)
-        else:
-            self._goal_coef_given = guidance is not None
         self.guidance_config = guidance or GuidanceConfig()
 
     def variant(self, name: str | None = None, **options) -> "CoBLPlanner":
@@ -193,16 +185,12 @@ class CoBLPlanner(BasePlanner):
         other = copy.copy(self)
         other.name = name or self.name
         current = {"sampler": self.sampler_name, "steps": self.steps, "eta": self.eta,
-                   "clip_controls": self.clip_controls, "guidance": self.guidance_config if self._goal_coef_given else None}
+                   "clip_controls": self.clip_controls, "guidance": self.guidance_config}
         other._configure(**{**current, **options})
         return other
 
     def _guidance_for(self, scenario: Scenario) -> Guidance:
-        config = self.guidance_config
-        if not self._goal_coef_given:
-            coef = SINGLE_AGENT_GOAL_COEF if scenario.num_obstacles <= 1 else MULTI_AGENT_GOAL_COEF
-            config = dataclasses.replace(config, goal_coef=coef)
-        return Guidance(config, scenario.dt)
+        return Guidance(self.guidance_config, scenario.dt)
 
     @staticmethod
     def _barrier_radius(scenario: Scenario, config: GuidanceConfig) -> np.ndarray:
