@@ -10,9 +10,9 @@ planner of its first episode) into ``DIR`` through a temporary folder renamed at
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
+from cobl.argtypes import names as _names, non_negative_int as _non_negative_int, positive_int as _positive_int
 from cobl.errors import ConfigError
 
 DEFAULT_PLANNERS = ("vo", "cbf-qp", "orca", "cobl")
@@ -20,33 +20,6 @@ GENERATED_SCENES = ("circle", "square")
 RECORDED_SCENES = ("ucy", "replay")
 DEFAULT_EPISODES = {"circle": 10, "square": 10, "ucy": 8, "replay": 10}
 DEFAULT_PEOPLE = 5
-
-
-def _names(text: str) -> list[str]:
-    names = [n.strip() for n in text.split(",") if n.strip()]
-    if not names:
-        raise argparse.ArgumentTypeError("needs at least one planner name")
-    return names
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
-
-
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
-    return value
 
 
 def add_parser(sub) -> None:
