@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import math
 import shutil
 
 import pytest
@@ -81,3 +82,61 @@ def test_config_files_round_trip_and_reject_unknown_keys(tmp_path):
     path.write_text("model: {base_channel: 8}\n")
     with pytest.raises(ValueError, match=r"TrainRunConfig.model: unknown keys \['base_channel'\]"):
         load_config(path)
+
+
+def _raw(folder):
+    from cobl.diffusion.checkpoint import read_run
+
+    return torch.load(read_run(folder)[2], weights_only=True)
+
+
+def test_device_flag_and_precision_on_the_cpu(tmp_path, capsys):
+    """`--device cpu` overrides train.device; bf16 asks for CUDA autocast, so on the CPU it trains
+    the very same fp32 run (and says so)."""
+    from cobl.cli import main
+
+    config = dataclasses.replace(TINY, train=dataclasses.replace(TINY.train, steps=4, val_every=2, checkpoint_every=2,
+                                                                 device="cuda", precision="bf16"))
+    save_config(config, tmp_path / "c.yaml")
+    assert main(["train", "--config", str(tmp_path / "c.yaml"), "--out", str(tmp_path / "bf16"), "--device", "cpu",
+                 "--no-progress"]) == 0
+    assert "train.precision 'bf16' applies on CUDA only: training in fp32 on cpu" in capsys.readouterr().out
+    assert load_checkpoint(tmp_path / "bf16")[2].train.device == "cpu"
+    fp32 = dataclasses.replace(config, train=dataclasses.replace(config.train, device="cpu", precision="fp32"))
+    train(fp32, tmp_path / "fp32", progress=False)
+    a, b = _raw(tmp_path / "bf16"), _raw(tmp_path / "fp32")
+    assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
+    if not torch.cuda.is_available():
+        assert main(["train", "--config", str(tmp_path / "c.yaml"), "--out", str(tmp_path / "cuda"), "--device", "cuda"]) == 2
+        assert "CUDA is not available here" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="train.precision: must be 'fp32' or 'bf16' or 'fp16', got 'fp8'"):
+        train(dataclasses.replace(TINY, train=dataclasses.replace(TINY.train, precision="fp8")), tmp_path / "x", progress=False)
+
+
+@pytest.mark.gpu
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+@pytest.mark.parametrize("precision", ["fp32", "bf16", "fp16"])
+def test_cuda_training_matches_the_cpu_draws_and_resumes(tmp_path, precision):
+    """On CUDA the batches and noise are the CPU run's (drawn on the CPU), so fp32 weights agree
+    closely; bf16/fp16 autocast trains (finite, lower loss), and an interrupted fp16 run resumes
+    with its gradient scaler to the uninterrupted weights."""
+    if precision == "bf16" and not torch.cuda.is_bf16_supported():
+        pytest.skip("this GPU has no bf16")
+    cuda = dataclasses.replace(TINY, train=dataclasses.replace(TINY.train, device="cuda", precision=precision))
+    result = train(cuda, tmp_path / "cuda", progress=False)
+    assert all(math.isfinite(v) for v in result["train"].values()) and result["val"]["loss"] < 1.0
+    state = _raw(tmp_path / "cuda")
+    assert all(t.dtype == torch.float32 and t.device.type == "cpu" for t in state["model"].values())
+    assert ("scaler" in state) == (precision == "fp16")
+    if precision == "fp32":
+        cpu = dataclasses.replace(cuda, train=dataclasses.replace(cuda.train, device="cpu"))
+        assert train(cpu, tmp_path / "cpu", progress=False)["val"]["loss"] == pytest.approx(result["val"]["loss"], rel=2e-2)
+        reference = _raw(tmp_path / "cpu")  # cuDNN may use TF32: close, not equal
+        for k in state["model"]:
+            torch.testing.assert_close(state["model"][k], reference["model"][k], rtol=1e-2, atol=1e-2, msg=k)
+    half = dataclasses.replace(cuda, train=dataclasses.replace(cuda.train, steps=20))
+    train(half, tmp_path / "part", progress=False)
+    train(cuda, tmp_path / "part", resume=True, progress=False)
+    resumed = _raw(tmp_path / "part")
+    for k in state["model"]:
+        torch.testing.assert_close(resumed["model"][k], state["model"][k], rtol=1e-3, atol=1e-3, msg=k)  # cuDNN is not bit-deterministic

@@ -449,6 +449,8 @@ def _add_train_parser(sub) -> None:
     p.add_argument("--data", choices=("eth_ucy", "synthetic"), default=None,
                    help="override the config's data.source (synthetic needs no data files)")
     p.add_argument("--steps", type=_positive_int, default=None, help="override train.steps")
+    p.add_argument("--device", choices=("auto", "cpu", "cuda"), default=None,
+                   help="override train.device (auto: CUDA when present; under torchrun each process takes cuda:LOCAL_RANK)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar (always hidden when stderr is not a terminal)")
     _add_data_dir(p)
 
@@ -457,15 +459,19 @@ def _run_train(args) -> int:
     import dataclasses
 
     from cobl.config import load_config
+    from cobl.diffusion.distributed import is_main_process
     from cobl.diffusion.train import train
 
     config = load_config(args.config)
     if args.data is not None:
         config = dataclasses.replace(config, data=dataclasses.replace(config.data, source=args.data))
-    if args.steps is not None:
-        config = dataclasses.replace(config, train=dataclasses.replace(config.train, steps=args.steps))
+    overrides = {k: v for k, v in (("steps", args.steps), ("device", args.device)) if v is not None}
+    if overrides:
+        config = dataclasses.replace(config, train=dataclasses.replace(config.train, **overrides))
     out = args.out if args.out is not None else Path("runs") / args.config.stem
     result = train(config, out, data_dir=args.data_dir, resume=args.resume, progress=not args.no_progress)
+    if not is_main_process():  # under torchrun rank 0 reports
+        return 0
     print(f"step {result['step']}: train loss {result['train']['loss']:.4f}, val loss {result['val']['loss']:.4f}")
     print(f"wrote {out}" if result["steps_run"] else f"nothing to train: {out} is already at step {result['step']}")
     return 0

@@ -66,6 +66,8 @@ def cobl_losses(
     generator: torch.Generator | None = None,
     traj_weight: float = 1.0,
     snr_weighting: bool = True,
+    i: torch.Tensor | None = None,
+    noise: torch.Tensor | None = None,
 ) -> dict[str, torch.Tensor]:
     """CoBL training losses on a batch.
 
@@ -76,14 +78,20 @@ def cobl_losses(
         traj_weight: weight of L_traj.
         snr_weighting: scale each sample's L_traj by ᾱ_i, which keeps it bounded at high noise
             where û0 divides by √ᾱ_i → 0 (our choice; the paper does not say).
+        i, noise: the diffusion steps ``[B]`` and noise ``[B, 2, T]`` to use; drawn from
+            ``generator`` on the CPU (steps first, then noise) when not given. The trainer passes
+            its slice of a global batch's draws here (distributed training).
 
     Returns:
         ``{"loss", "simple", "traj"}`` scalars.
     """
     B = controls.shape[0]
     n = process.schedule.n_steps
-    i = torch.randint(0, n, (B,), generator=generator, device="cpu").to(controls.device)
-    noise = torch.randn(controls.shape, generator=generator, device="cpu", dtype=controls.dtype).to(controls.device)
+    if i is None:
+        i = torch.randint(0, n, (B,), generator=generator, device="cpu")
+    if noise is None:
+        noise = torch.randn(controls.shape, generator=generator, device="cpu", dtype=controls.dtype)
+    i, noise = i.to(controls.device), noise.to(controls.device)
     u_i = process.q_sample(controls, i, noise)
     start, goal = states[:, :, 0], states[:, :, -1]
     cond = condition_states(rollout, start, u_i, goal)
@@ -116,13 +124,18 @@ def diffuser_inpaint(sequence: torch.Tensor, goal: torch.Tensor, position_scale:
 
 
 def diffuser_losses(model, process: ForwardProcess, states: torch.Tensor, dt: float, position_scale: float,
-                    generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+                    generator: torch.Generator | None = None, i: torch.Tensor | None = None,
+                    noise: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
     """Diffuser's ``L_simple`` with the goal inpainted into the noisy sequence (Janner et al.):
-    ``states [B, 2, T+1]`` m -> ``{"loss", "simple"}``."""
+    ``states [B, 2, T+1]`` m -> ``{"loss", "simple"}``; ``i [B]``, ``noise [B, 4, T]`` as in
+    :func:`cobl_losses`."""
     x0 = diffuser_sequence(states, dt, position_scale)
     B = x0.shape[0]
-    i = torch.randint(0, process.schedule.n_steps, (B,), generator=generator).to(x0.device)
-    noise = torch.randn(x0.shape, generator=generator, dtype=x0.dtype).to(x0.device)
+    if i is None:
+        i = torch.randint(0, process.schedule.n_steps, (B,), generator=generator)
+    if noise is None:
+        noise = torch.randn(x0.shape, generator=generator, dtype=x0.dtype)
+    i, noise = i.to(x0.device), noise.to(x0.device)
     x_i = diffuser_inpaint(process.q_sample(x0, i, noise), states[:, :, -1], position_scale)
     eps = model(x_i, i)
     mask = torch.ones_like(noise)

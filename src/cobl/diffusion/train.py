@@ -10,6 +10,19 @@ end, each committed atomically as a whole (:mod:`cobl.diffusion.checkpoint`), an
 Every random draw comes from the trainer's own ``torch.Generator`` objects (the initial weights
 from a private one seeded with ``train.seed``); torch's global random state is never touched and
 ``train.num_threads`` applies only while :meth:`Trainer.fit` runs.
+
+Devices and reproducibility: ``train.device`` picks the CPU or CUDA, ``train.precision`` bf16 or
+fp16 autocast on CUDA (fp16 with a gradient scaler; the CPU always trains in fp32). Every random
+draw (window indices, rotation angles, diffusion steps, noise) is made **on the CPU** from the
+trainer's generator and the batch is then moved to the device, so a CPU and a CUDA run with the
+same seed see the same batches and the same noise, and only the arithmetic differs.
+
+Several processes (``torchrun``, :mod:`cobl.diffusion.distributed`): ``train.batch_size`` is the
+*global* batch. Each step every process draws the whole global batch's randomness in the order
+of a single process (indices ``[B]``, angles ``[B]``, steps ``[B]``, noise ``[B, C, T]``) and
+trains on its slice of ``B / WORLD_SIZE`` samples, so the randomness of a sample depends on its
+position in the global batch, never on the rank, and N processes compute the gradient one
+process computes with batch ``B``. Rank 0 validates, writes checkpoints and shows progress.
 """
 
 from __future__ import annotations
@@ -37,6 +50,7 @@ from cobl.diffusion.checkpoint import (
     RUN, CheckpointError, build_model, build_process, config_differences, finish_save, is_run, load_trainer_state, read_run,
     save_checkpoint,
 )
+from cobl.diffusion.distributed import Distributed, session
 from cobl.diffusion.forward import cobl_losses, diffuser_losses
 from cobl.dynamics import SingleIntegrator
 from cobl.errors import ConfigError, OutputError
@@ -45,6 +59,7 @@ VAL_WINDOWS_MAX = 2048  # windows used per validation evaluation
 VAL_SEED = 12345  # fixed noise for comparable validation losses
 # Train fields a resume may change: the length of the run and where it runs, not how it learns.
 RESUME_MAY_CHANGE = ("train.steps", "train.device", "train.num_threads")
+PRECISIONS = {"fp32": None, "bf16": torch.bfloat16, "fp16": torch.float16}  # train.precision -> autocast dtype on CUDA
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,6 +97,7 @@ def check_config(config: TrainRunConfig) -> None:
         ("train.checkpoint_every", t.checkpoint_every >= 1, ">= 1"),
         ("train.log_every", t.log_every >= 1, ">= 1"),
         ("train.num_threads", t.num_threads >= 0, ">= 0 (0 = torch's default)"),
+        ("train.precision", t.precision in PRECISIONS, " or ".join(map(repr, PRECISIONS))),
     ]
     for name, ok, wanted in rules:
         if not ok:
@@ -147,18 +163,27 @@ def _torch_threads(n: int) -> Iterator[None]:
 
 
 class Trainer:
-    """Owns the model, its EMA copy, the optimiser and the data for one run."""
+    """Owns the model, its EMA copy, the optimiser and the data for one run (in one process of
+    ``dist``; default: a single process on ``train.device``)."""
 
-    def __init__(self, config: TrainRunConfig, data: TrainingData, out_dir: str | Path) -> None:
+    def __init__(self, config: TrainRunConfig, data: TrainingData, out_dir: str | Path, dist: Distributed | None = None) -> None:
         t = config.train
         self.config, self.data, self.out_dir = config, data, Path(out_dir)
-        self.device = _device(t.device)
+        self.dist = dist if dist is not None else Distributed(device=_device(t.device))
+        self.device = self.dist.device
+        self.dist.part(t.batch_size)  # ConfigError unless the global batch splits evenly
+        # Autocast dtype (None: fp32). The CPU always trains in fp32 (fit() says so once).
+        self.amp_dtype = PRECISIONS[t.precision] if self.device.type == "cuda" else None
+        if self.amp_dtype is torch.bfloat16 and not torch.cuda.is_bf16_supported():
+            raise ConfigError(f"train.precision: 'bf16', but {torch.cuda.get_device_name(self.device)} does not support bf16; use 'fp16'")
+        self.scaler = torch.amp.GradScaler("cuda") if self.amp_dtype is torch.float16 else None
         self.dynamics = SingleIntegrator(dt=config.data.dt)
         self.model = build_model(config, seed=t.seed).to(self.device)
         self.ema = copy.deepcopy(self.model).eval()
+        self.net = self.dist.wrap(self.model)  # what the training step calls (DDP with several processes)
         self.process = build_process(config)
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=t.lr, betas=tuple(t.betas))
-        self.generator = torch.Generator().manual_seed(t.seed)  # batches, rotations, noise
+        self.generator = torch.Generator().manual_seed(t.seed)  # batches, rotations, noise (same on every rank)
         self.step = 0
         self.history: list[dict] = []
         self.last_losses: tuple[dict[str, float], dict[str, float]] = ({}, {})  # (train, val) of the last checkpoint
@@ -166,40 +191,77 @@ class Trainer:
         self.val_states = torch.as_tensor(data.val[:VAL_WINDOWS_MAX], dtype=torch.float32)
 
     # ---------------------------------------------------------------- one step
-    def _losses(self, model, states: torch.Tensor, generator: torch.Generator) -> dict[str, torch.Tensor]:
-        states = states.to(self.device)
-        if self.config.model.kind == "diffuser":
-            return diffuser_losses(model, self.process, states, self.config.data.dt, self.config.model.position_scale, generator)
-        controls = self.dynamics.controls_from_states(states)
-        d = self.config.diffusion
-        return cobl_losses(
-            model, self.process, self.dynamics.rollout, controls, states, generator, d.traj_loss_weight, d.traj_loss_snr_weighting
-        )
+    def _autocast(self):
+        return torch.autocast("cuda", dtype=self.amp_dtype) if self.amp_dtype is not None else contextlib.nullcontext()
+
+    def _losses(self, model, states: torch.Tensor, generator: torch.Generator | None = None,
+                i: torch.Tensor | None = None, noise: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """Losses of ``states [B, 2, T+1]`` (any device); ``i``/``noise`` drawn from ``generator`` unless given."""
+        states = states.to(self.device, non_blocking=True)
+        with self._autocast():
+            if self.config.model.kind == "diffuser":
+                return diffuser_losses(model, self.process, states, self.config.data.dt, self.config.model.position_scale,
+                                       generator, i=i, noise=noise)
+            controls = self.dynamics.controls_from_states(states)
+            d = self.config.diffusion
+            return cobl_losses(model, self.process, self.dynamics.rollout, controls, states, generator,
+                               d.traj_loss_weight, d.traj_loss_snr_weighting, i=i, noise=noise)
+
+    def _draw(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """This rank's slice of one global batch: ``(states [b, 2, T+1] m, steps [b], noise [b, C, T])``
+        and the ``[b]`` window indices, all drawn on the CPU in a single process's order (see the
+        module docstring)."""
+        t, d = self.config.train, self.config.data
+        B, part, g = t.batch_size, self.dist.part(t.batch_size), self.generator
+        idx = torch.randint(0, len(self.train_states), (B,), generator=g)
+        angles = torch.rand(B, generator=g) * 2 * math.pi if d.rotate else None  # [B] rad
+        steps = torch.randint(0, self.process.schedule.n_steps, (B,), generator=g)
+        channels = 4 if self.config.model.kind == "diffuser" else 2
+        noise = torch.randn((B, channels, d.horizon), generator=g, dtype=torch.float32)
+        batch = self.train_states[idx[part]]  # [b, 2, T+1] m, on the CPU
+        if angles is not None:
+            batch = torch.as_tensor(rotate(batch.numpy(), angles[part].numpy()), dtype=torch.float32)
+        return batch, steps[part], noise[part], idx[part]
+
+    def _to_device(self, x: torch.Tensor) -> torch.Tensor:
+        if self.device.type == "cuda":  # pinned host memory: the copy need not wait for the GPU
+            return x.pin_memory().to(self.device, non_blocking=True)
+        return x.to(self.device)
 
     def train_step(self) -> dict[str, float]:
+        """One optimiser step; returns this rank's losses (its slice of the global batch)."""
+        return {k: float(v) for k, v in self._step().items()}
+
+    def _step(self) -> dict[str, torch.Tensor]:
+        """:meth:`train_step` with the losses as float64 tensors on the device (no GPU sync)."""
         t = self.config.train
-        idx = torch.randint(0, len(self.train_states), (t.batch_size,), generator=self.generator)
-        batch = self.train_states[idx]  # [B, 2, T+1] m, on the CPU
-        if self.config.data.rotate:
-            angles = torch.rand(t.batch_size, generator=self.generator) * 2 * math.pi  # [B] rad
-            batch = torch.as_tensor(rotate(batch.numpy(), angles.numpy()), dtype=torch.float32)
+        batch, steps, noise = (self._to_device(x) for x in self._draw()[:3])
         self.model.train()
-        losses = self._losses(self.model, batch, self.generator)
+        losses = self._losses(self.net, batch, i=steps, noise=noise)
         self.optimizer.zero_grad(set_to_none=True)
-        losses["loss"].backward()
+        if self.scaler is not None:  # fp16: scaled loss, gradients unscaled before clipping
+            self.scaler.scale(losses["loss"]).backward()
+            self.scaler.unscale_(self.optimizer)
+        else:
+            losses["loss"].backward()
         if t.grad_clip > 0:
             torch.nn.utils.clip_grad_norm_(self.model.parameters(), t.grad_clip)
-        self.optimizer.step()
+        if self.scaler is not None:
+            self.scaler.step(self.optimizer)
+            self.scaler.update()
+        else:
+            self.optimizer.step()
         self.step += 1
         self._update_ema()
-        return {k: float(v.detach()) for k, v in losses.items()}
+        return {k: v.detach().double() for k, v in losses.items()}
 
     @torch.no_grad()
     def _update_ema(self) -> None:
         t = self.config.train
         decay = 0.0 if self.step < t.ema_start else t.ema_decay
-        for e, p in zip(self.ema.parameters(), self.model.parameters()):
-            e.mul_(decay).add_(p.detach(), alpha=1 - decay)
+        ema, params = list(self.ema.parameters()), [p.detach() for p in self.model.parameters()]
+        torch._foreach_mul_(ema, decay)  # e = e * decay + p * (1 - decay), all tensors in one call each
+        torch._foreach_add_(ema, params, alpha=1 - decay)
         for e, b in zip(self.ema.buffers(), self.model.buffers()):
             e.copy_(b)
 
@@ -208,8 +270,7 @@ class Trainer:
         """EMA-model losses on the held-out windows with fixed noise (comparable across steps)."""
         generator = torch.Generator().manual_seed(VAL_SEED)
         totals: dict[str, float] = {}
-        chunks = torch.split(self.val_states, 512)
-        for chunk in chunks:
+        for chunk in torch.split(self.val_states, 512):
             for k, v in self._losses(self.ema, chunk, generator).items():
                 totals[k] = totals.get(k, 0.0) + float(v) * len(chunk)
         return {k: v / len(self.val_states) for k, v in totals.items()}
@@ -223,6 +284,8 @@ class Trainer:
             "generator": self.generator.get_state(),
             "history": self.history,
         }
+        if self.scaler is not None:
+            state["scaler"] = self.scaler.state_dict()
         save_checkpoint(
             self.out_dir,
             self.config,
@@ -241,7 +304,9 @@ class Trainer:
             self.model.load_state_dict(state["model"])
             self.ema.load_state_dict(state["ema"])
             self.optimizer.load_state_dict(state["optimizer"])
-            self.generator.set_state(state["generator"])
+            self.generator.set_state(state["generator"].cpu())
+            if self.scaler is not None and "scaler" in state:
+                self.scaler.load_state_dict(state["scaler"])
             history, step = list(state["history"]), int(state["step"])
         except (KeyError, RuntimeError, ValueError, TypeError) as error:
             raise CheckpointError(f"{self.out_dir}: the trainer state does not fit the config: {error}") from None
@@ -258,38 +323,54 @@ class Trainer:
         The mean training losses since the previous report are computed at every log,
         validation and checkpoint step; every checkpoint step also validates, so the cadences
         (``log_every``, ``val_every``, ``checkpoint_every``) are independent. The progress bar
-        (loss and ETA) goes to stderr, only when ``progress`` and stderr is a terminal.
+        (loss and ETA) goes to stderr, only when ``progress`` and stderr is a terminal, and only
+        on rank 0. With several processes the reported training losses are the means over the
+        ranks (the global batch's); rank 0 validates and saves while the others wait, and every
+        rank returns the same losses.
 
         Returns:
             ``{"step", "steps_run", "train", "val"}``: the losses of the last checkpoint, the
             saved ones when the run was already at ``train.steps`` (``steps_run == 0``).
         """
-        t = self.config.train
+        t, dist = self.config.train, self.dist
         train_losses, val_losses = self.last_losses
         first = self.step
-        running: dict[str, float] = {}
+        running: dict[str, torch.Tensor] = {}  # loss sums since the last report, float64 on the device
         count = 0
         start = time.perf_counter()
-        bar = tqdm(total=t.steps, initial=self.step, desc="train", disable=None if progress else True, dynamic_ncols=True)
-        with _torch_threads(t.num_threads), bar:
+        shown = progress and dist.is_main
+        bar = tqdm(total=t.steps, initial=self.step, desc="train", unit="step", disable=None if shown else True, dynamic_ncols=True)
+
+        def report(checkpoint: bool) -> dict:  # rank 0: validate, record, save
+            entry = {"step": self.step, "train": train_losses, "val": self.validate(), "elapsed_s": time.perf_counter() - start}
+            self.history.append(entry)
+            parts = ", ".join(f"{k} {v:.4f}" for k, v in entry["val"].items() if k != "loss")
+            bar.write(f"step {self.step}: train {train_losses['loss']:.4f} val {entry['val']['loss']:.4f} ({parts})")
+            if checkpoint:
+                self.save(train_losses, entry["val"])
+            return entry
+
+        if self.amp_dtype is None and t.precision != "fp32" and dist.is_main and self.step < t.steps:
+            bar.write(f"train.precision {t.precision!r} applies on CUDA only: training in fp32 on {self.device}")
+        with _torch_threads(dist.threads(t.num_threads)), bar:
             while self.step < t.steps:
-                for k, v in self.train_step().items():
-                    running[k] = running.get(k, 0.0) + v
+                for k, v in self._step().items():
+                    running[k] = running[k] + v if k in running else v
                 count += 1
                 bar.update(1)
                 checkpoint = self.step % t.checkpoint_every == 0 or self.step == t.steps
                 validate = checkpoint or self.step % t.val_every == 0
                 if validate or self.step % t.log_every == 0:
-                    train_losses = {k: v / count for k, v in running.items()}
+                    train_losses = dist.mean({k: float(v) / count for k, v in running.items()})
                     running, count = {}, 0
                     bar.set_postfix({k: f"{v:.4f}" for k, v in train_losses.items()})
                 if validate:
-                    val_losses = self.validate()
-                    self.history.append({"step": self.step, "train": train_losses, "val": val_losses, "elapsed_s": time.perf_counter() - start})
-                    parts = ", ".join(f"{k} {v:.4f}" for k, v in val_losses.items() if k != "loss")
-                    bar.write(f"step {self.step}: train {train_losses['loss']:.4f} val {val_losses['loss']:.4f} ({parts})")
-                if checkpoint:
-                    self.save(train_losses, val_losses)
+                    entry = dist.on_main(lambda: report(checkpoint))  # the other ranks wait here
+                    val_losses = entry["val"]
+                    if not dist.is_main:
+                        self.history.append(entry)
+                        if checkpoint:
+                            self.last_losses = (train_losses, val_losses)
         return {"step": self.step, "steps_run": self.step - first, "train": train_losses, "val": val_losses}
 
 
@@ -336,6 +417,20 @@ def _check_resume(config: TrainRunConfig, out: Path) -> tuple[dict, Path]:
     return meta, state_path
 
 
+def _prepare_out(config: TrainRunConfig, out: Path, resume: bool) -> tuple[dict, Path] | None:
+    check_out_dir(out, resume)
+    return _check_resume(config, out) if resume else None
+
+
+def _resume_state(out: Path, meta: dict, state_path: Path, data: TrainingData) -> dict:
+    """The saved trainer state (on the CPU) after checking the data and completing the save."""
+    if meta["data_checksums"] != data.checksums:
+        raise CheckpointError(f"cannot resume {out}: the training data changed since the checkpoint")
+    state = load_trainer_state(state_path, "cpu")
+    finish_save(out, state_path.parent)
+    return state
+
+
 def train(config: TrainRunConfig, out_dir: str | Path, data_dir: str | Path | None = None, resume: bool = False, progress: bool = True) -> dict:
     """Train a model for ``config`` into ``out_dir``; returns :meth:`Trainer.fit`'s summary.
 
@@ -344,19 +439,31 @@ def train(config: TrainRunConfig, out_dir: str | Path, data_dir: str | Path | No
     trains nothing and returns the saved losses. Everything that needs no data (config values,
     the folder, the saved run) is checked before the data is loaded.
 
+    Started by ``torchrun`` (``WORLD_SIZE > 1``) it trains in DistributedDataParallel
+    (:mod:`cobl.diffusion.distributed`): rank 0 checks and writes ``out_dir`` (which need not be
+    reachable from the other machines), every rank loads the data (the same files everywhere:
+    checked), and on resume rank 0 reads the saved state and sends it to every rank.
+
     Raises:
-        ConfigError, OutputError, CheckpointError: (all :class:`~cobl.errors.CoblError`) see above.
+        ConfigError, OutputError, CheckpointError: (all :class:`~cobl.errors.CoblError`) see above;
+            under torchrun on every rank.
     """
     out = Path(out_dir)
     check_config(config)
-    check_out_dir(out, resume)
-    saved = _check_resume(config, out) if resume else None
-    data = load_training_data(config, data_dir)
-    trainer = Trainer(config, data, out)
-    if saved is not None:
-        meta, state_path = saved
-        if meta["data_checksums"] != data.checksums:
-            raise CheckpointError(f"cannot resume {out}: the training data changed since the checkpoint")
-        trainer.load_state(load_trainer_state(state_path, trainer.device), meta)
-        finish_save(out, state_path.parent)
-    return trainer.fit(progress)
+    with session(_device(config.train.device)) as dist:
+        dist.part(config.train.batch_size)  # the same ConfigError on every rank, before any work
+        saved = dist.on_main(lambda: _prepare_out(config, out, resume))
+        data = dist.on_all(lambda: load_training_data(config, data_dir))
+        checksums = dist.broadcast(data.checksums)
+        dist.on_all(lambda: _same_data(checksums, data))
+        trainer = Trainer(config, data, out, dist)
+        if saved is not None:
+            meta, state_path = saved
+            trainer.load_state(dist.on_main(lambda: _resume_state(out, meta, state_path, data)), meta)
+        return trainer.fit(progress)
+
+
+def _same_data(expected: dict[str, str], data: TrainingData) -> None:
+    if data.checksums != expected:
+        raise ConfigError("the training processes read different data files (checksums differ from rank 0's): "
+                          "give every machine the same ETH/UCY files")
