@@ -35,6 +35,7 @@ from typing import Callable
 import numpy as np
 
 from cobl import __version__
+from cobl.argtypes import finite_float as _finite_float, positive_int as _positive_int, seed as _seed
 from cobl.errors import CoblError, ConfigError
 from cobl.planners.registry import DIFFUSION_PLANNERS, GUIDED_PLANNERS, MAIN_MODEL_PLANNERS
 from cobl.sim import command as simulate_command
@@ -44,7 +45,6 @@ DEMO_PLANNERS: tuple[str, ...] = ("straight", "cbf-qp", "vo", "cobl")
 # Benchmarks of a diffusion planner's sampling rather than of a scenario suite.
 SAMPLING_SUITES: tuple[str, ...] = ("timing", "realism")
 DEFAULT_OUT = Path("out")
-SEED_LIMIT = 2**32  # seeds are NumPy / torch generator seeds: 0 <= seed < 2**32
 
 
 class _Parser(argparse.ArgumentParser):
@@ -73,36 +73,6 @@ def _planner_name(text: str) -> str:
     if len(names) != 1:
         raise argparse.ArgumentTypeError(f"expected one planner name, got {text!r}")
     return names[0]
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
-
-
-def _finite_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
-    return value
-
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if not 0 <= value < SEED_LIMIT:
-        raise argparse.ArgumentTypeError(f"expected an integer in [0, 2**32), got {text!r}")
-    return value
 
 
 def _seed_list(text: str) -> list[int]:
