@@ -3,6 +3,12 @@
 from __future__ import annotations
 
 import os
+
+# Set before torch starts its OpenMP pool: idle OpenMP threads that spin make the whole suite
+# 30-160x slower whenever another process shares the 2 cores (measured, issue 9 notes).
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+os.environ.setdefault("MPLBACKEND", "Agg")  # never a GUI backend in tests
+
 import random
 import sys
 from pathlib import Path
@@ -11,7 +17,6 @@ import numpy as np
 import pytest
 import torch
 
-os.environ.setdefault("MPLBACKEND", "Agg")  # never a GUI backend in tests
 
 
 @pytest.fixture
