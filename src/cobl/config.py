@@ -89,9 +89,10 @@ class TrainRunConfig:
 @dataclass(frozen=True)
 class GuidanceConfig:
     """Reward guidance of the reverse diffusion (Algorithm 1). Defaults: the paper's rewards and
-    coefficients; the fields the paper leaves open were chosen on a held-out family of random
-    crossing scenes (``crossing_scenarios(seed=100)``, never on the benchmark scenes); see the
-    README's *Guidance defaults*."""
+    CBF coefficient; the fields the paper leaves open, the obstacle selection and the CLF
+    coefficient were chosen on development suites only — random crossings
+    (``crossing-dev``) and dense windows of the training files (``crowd-dev``), never on the
+    benchmark scenes; see the README's *Guidance defaults*."""
 
     safety: str = "cbf"  # "cbf" | "dcbf" | "dist" | "none"
     goal: str = "clf"  # "clf" | "dclf" | "none"
