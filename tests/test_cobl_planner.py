@@ -12,6 +12,7 @@ from cobl.diffusion.samplers import make_sampler
 from cobl.diffusion.schedule import make_schedule, temporal_weights
 from cobl.diffusion.train import train
 from cobl.dynamics import SingleIntegrator
+from cobl.errors import ConfigError
 from cobl.guidance import Guidance, ObstacleSet
 from cobl.planners.cobl import CoBLPlanner, guided_sample
 from cobl.planners.registry import make_planner
@@ -163,6 +164,28 @@ def test_sampling_benchmarks_through_the_cli(tmp_path, tiny_checkpoint):
     assert [(r["sampler"], r["steps"]) for r in rows] == [("ddim", 3), ("ddim", 20)]
     assert all(r["per_plan_s"]["1"] > 0 and r["per_plan_s"]["4"] > 0 for r in rows)
     assert main(["benchmark", "--suite", "timing", "--planners", "vo"]) == 2
+    from cobl.eval.sampling import timing_comparison, timing_table
+
+    rows = timing_comparison(CoBLPlanner(tiny_checkpoint, steps=3), batch_sizes=(1, 3), repeats=1, scenario=scenario(),
+                             names=("default", "previous-default", "authors-style"))
+    assert [(r["name"], r["steps"], r["guidance_iterations"]) for r in rows] == [
+        ("default", 3, 3), ("previous-default", 3, 3), ("authors-style", 20, 10)]
+    assert rows[1]["speedup_batch1"] == 1.0 and all(r["batch1_s"] > 0 and r["batch3_s"] > 0 for r in rows)
+    assert len(timing_table(rows, (1, 3))) == 5
+
+
+def test_network_paths_and_gradient_modes_give_the_same_plans(tiny_checkpoint):
+    """network="traced" / "fused" / "module" and gradient="dynamics" (closed form) / "autograd"
+    are the same computation: plans agree within float32 rounding."""
+    planner = CoBLPlanner(tiny_checkpoint, steps=4)
+    s = scenario(obstacle_y=0.1)
+    reference = planner.variant(network="module", guidance={"gradient": "autograd"}).plan(s, 3, seed=1).controls
+    for network in ("traced", "fused", "module"):
+        for gradient in ("dynamics", "autograd"):
+            plan = planner.variant(network=network, guidance={"gradient": gradient}).plan(s, 3, seed=1)
+            np.testing.assert_allclose(plan.controls, reference, atol=1e-4, rtol=1e-4)
+    with pytest.raises(ConfigError):
+        planner.variant(network="onnx")
 
 
 @pytest.mark.parametrize("name, safety, goal", [("cobl", "cbf", "clf"), ("cob", "cbf", "none"), ("dcobl", "dcbf", "dclf"), ("dcol", "dist", "clf")])

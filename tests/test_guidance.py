@@ -1,5 +1,7 @@
 """Rewards on hand-computed cases, masking, selection, and gradients against finite differences."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -207,3 +209,40 @@ def test_per_step_normalisation_gives_each_reward_the_norm_of_the_controls():
     g = Guidance(config, DT).gradient(lambda s, c: torch.cat([s[:, :, None], s[:, :, None] + DT * c.cumsum(-1)], -1),
                                       torch.zeros((1, 2)), u, torch.tensor([[10.0, 0.0]]), None)
     torch.testing.assert_close(g.norm(dim=1), 0.5 * u.norm(dim=1))
+
+
+@pytest.mark.parametrize("safety", ["cbf", "dcbf", "dist", "none"])
+@pytest.mark.parametrize("goal", ["clf", "dclf", "none"])
+@pytest.mark.parametrize("obstacles, normalize, mask", [("all", "none", True), ("nearest", "per-step", True),
+                                                        ("worst-k", "none", False)])
+def test_closed_form_dynamics_gradient_equals_autograd(safety, goal, obstacles, normalize, mask):
+    """gradient="dynamics" on the single integrator (closed form, reverse cumulative sum) gives
+    autograd's numbers (gradient="autograd") for every reward, selection and normalisation."""
+    u, start, xq, uq, goal_pos = random_problem(1)
+    present = torch.rand(xq.shape[:2] + xq.shape[-1:], generator=torch.Generator().manual_seed(3)) > 0.2
+    obstacles_ = ObstacleSet(xq, uq, present, torch.full((3,), 0.8, dtype=torch.float64))
+    config = GuidanceConfig(safety=safety, goal=goal, obstacles=obstacles, normalize=normalize, mask=mask)
+    closed = Guidance(config, DT).gradient(ROLL, start, u, goal_pos, obstacles_)
+    auto = Guidance(dataclasses.replace(config, gradient="autograd"), DT).gradient(ROLL, start, u, goal_pos, obstacles_)
+    np.testing.assert_allclose(closed.numpy(), auto.numpy(), rtol=1e-10, atol=1e-10)
+
+
+def test_closed_form_gradient_is_the_reverse_cumulative_sum():
+    """closed_form_gradient: ∂S/∂u_s = direct_s + dt·Σ_{t>s} ∂S/∂x_t, checked against finite
+    differences of S = Σ_t a_t·x_t + Σ_t b_t·u_t through the rollout."""
+    from cobl.guidance.compose import closed_form_gradient
+
+    gen = torch.Generator().manual_seed(0)
+    a, b = torch.randn(2, 2, 7, generator=gen, dtype=torch.float64), torch.randn(2, 2, 6, generator=gen, dtype=torch.float64)
+    start, u = torch.randn(2, 2, dtype=torch.float64, generator=gen), torch.randn(2, 2, 6, dtype=torch.float64, generator=gen)
+
+    def total(u_):
+        return ((a * ROLL(start, u_)).sum() + (b * u_).sum()).item()
+
+    g = closed_form_gradient(a, b, DT)
+    eps = 1e-6
+    for idx in [(0, 0, 0), (1, 1, 3), (0, 1, 5)]:
+        up, um = u.clone(), u.clone()
+        up[idx] += eps
+        um[idx] -= eps
+        assert g[idx].item() == pytest.approx((total(up) - total(um)) / (2 * eps), rel=1e-6, abs=1e-8)

@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import logging
 import math
+import os
 import sys
 from pathlib import Path
 from typing import Callable
@@ -358,7 +359,7 @@ def _sampling_benchmark(args, out: Path) -> int:
     from cobl.eval.benchmark import hardware_string
     from cobl.eval.output import staged_output, write_json, write_text
     from cobl.eval.report import ours_cell
-    from cobl.eval.sampling import realism, timing
+    from cobl.eval.sampling import realism, timing_comparison, timing_table
     from cobl.planners.registry import make_planner
 
     names = args.planners or ["cobl"]
@@ -374,19 +375,14 @@ def _sampling_benchmark(args, out: Path) -> int:
     import torch
 
     with staged_output(out, "benchmark") as tmp:
-        results, lines = {}, []
+        results, lines, all_rows = {}, [], []
         for name in names:
             planner = make_planner(name, **options[name])
             if args.suite == "timing":
-                rows = timing(planner, seed=args.seed, progress=progress)
+                rows = timing_comparison(planner, seed=args.seed, progress=progress)
                 results[planner.name] = rows
-                lines += [f"### {planner.name}", "", "| Sampler | Steps | s/plan, batch 1 | s/plan, batch 200 | Collision (%) | Invalid (%) | Goal error (m) | Smoothness |",
-                          "|---|---|---|---|---|---|---|---|"]
-                for r in rows:
-                    q = r["quality"]
-                    cells = [ours_cell(q, k) for k in ("collision_rate", "invalid_rate", "goal_error", "smoothness")]
-                    lines.append(f"| {r['sampler']} | {r['steps']} | {r['per_plan_s']['1']:.4f} | {r['per_plan_s']['200']:.4f} | "
-                                 + " | ".join(cells) + " |")
+                all_rows += [{"planner": planner.name, **r} for r in rows]
+                lines += [f"### {planner.name}", ""] + timing_table(rows)
             else:
                 r = realism(planner, args.data_dir, n=args.samples, seed=args.seed, progress=progress)
                 results[planner.name] = r
@@ -399,6 +395,11 @@ def _sampling_benchmark(args, out: Path) -> int:
             lines.append("")
         payload = {"suite": args.suite, "seed": args.seed, "hardware": hardware_string(),
                    "torch_threads": torch.get_num_threads(), "planners": results}
+        if args.suite == "timing":
+            load = os.getloadavg()
+            payload.update(rows=all_rows, load_average=[round(x, 2) for x in load])
+            lines.append(f"Load average at the end (1, 5, 15 min): {load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}; "
+                         f"{os.cpu_count()} CPUs. Speed-ups (×) are relative to previous-default, measured in the same run.")
         write_json(tmp / "results.json", payload)
         write_text(tmp / "table.md", "\n".join(lines) + "\n")
     print((out / "table.md").read_text())

@@ -7,10 +7,14 @@
 * :func:`timing` — wall time per plan at batch 1 and per plan at a large batch, for DDPM and
   DDIM with several step counts, with the single-agent metrics of each setting so that a
   faster setting is never reported without its quality.
+* :func:`timing_comparison` — the ``--suite timing`` table: the default path, the previous
+  default path and an authors'-style reference (and the sampler sweep), measured in one run,
+  interleaved, with speed-ups and quality.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -117,3 +121,93 @@ def timing(planner, batch_sizes: tuple[int, ...] = (1, 200), repeats: int = 10, 
         rows.append(row)
     return rows
 
+
+
+# (name, what it is, planner.variant options as a function of the planner) of --suite timing
+def _comparison_settings(planner) -> list[tuple[str, str, dict]]:
+    if not hasattr(planner, "guidance_config"):  # an unguided diffusion planner (Diffuser)
+        n = planner.process.schedule.n_steps
+        return [(f"{s}-{min(k or n, n)}", f"{s}, {min(k or n, n)} steps", {"sampler": s, "steps": min(k or n, n)})
+                for s, k in TIMING_SETTINGS]
+    g = planner.guidance_config
+    n = planner.process.schedule.n_steps
+    previous = {"network": "module", "guidance": dataclasses.replace(g, gradient="autograd")}
+    return [
+        ("default", "the default: DDIM 20, closed-form guidance gradient, traced fused network", {}),
+        ("previous-default", "the previous default: DDIM 20, autograd guidance gradient, network module",
+         {**previous}),
+        ("authors-style", "reference: DDIM 50, 10 guidance iterations, previous path",
+         {"steps": min(50, n), "network": "module", "guidance": dataclasses.replace(g, gradient="autograd", iterations=10)}),
+        ("ddpm-100", "default path, DDPM (all steps)", {"sampler": "ddpm"}),
+        ("ddim-50", "default path, DDIM 50", {"steps": min(50, n)}),
+        ("ddim-10", "default path, DDIM 10", {"steps": 10}),
+    ]
+
+
+def timing_comparison(planner, batch_sizes: tuple[int, int] = (1, 200), repeats: int = 10, seed: int = 0,
+                      scenario: Scenario | None = None, names: tuple[str, ...] | None = None,
+                      progress: bool | None = None) -> list[dict]:
+    """Rows ``{"name", "description", "sampler", "steps", "batch1_s", "batch200_s",
+    "collision_rate", "invalid_rate", "goal_error", "smoothness", "speedup_batch1",
+    "speedup_batch200"}`` (the batch keys follow ``batch_sizes``; speed-ups relative to
+    ``previous-default`` where present, else to the first row).
+
+    Every setting is warmed up once at each batch size; then batch 1 is timed ``repeats``
+    rounds, each round timing one plan of every setting in turn (so load changes hit all
+    settings alike), and the median is reported; the large batch is timed once per setting,
+    also in turn. Quality (single-agent metrics) is taken from the large batch. ``names``
+    keeps only those settings (default: all).
+    """
+    scenario = scenario or single_agent_scenario()
+    small, large = batch_sizes
+    settings = [s for s in _comparison_settings(planner) if names is None or s[0] in names]
+    variants = [(name, text, planner.variant(name=planner.name, **options)) for name, text, options in settings]
+    times: dict[str, list[float]] = {name: [] for name, _, _ in variants}
+    large_times, plans = {}, {}
+    with progress_bar(total=len(variants) * (2 + repeats), desc=f"{planner.name} timing", unit="run", leave=False,
+                      progress=progress) as bar:
+        for name, _, v in variants:
+            v.plan(scenario, small, seed)  # warm-up (and the traced network's first call)
+            v.plan(scenario, large, seed)
+            bar.update(1)
+        for r in range(repeats):
+            for name, _, v in variants:
+                t0 = time.perf_counter()
+                v.plan(scenario, small, seed + r)
+                times[name].append((time.perf_counter() - t0) / small)
+                bar.update(1)
+        for name, _, v in variants:
+            t0 = time.perf_counter()
+            plans[name] = v.plan(scenario, large, seed)
+            large_times[name] = (time.perf_counter() - t0) / large
+            bar.update(1)
+    rows = []
+    for name, text, v in variants:
+        metrics = aggregate(episode_metrics(plans[name], scenario))
+        rows.append({"name": name, "description": text, "sampler": v.sampler_name,
+                     "steps": len(v.sampler.timesteps),
+                     "guidance_iterations": getattr(getattr(v, "guidance_config", None), "iterations", None),
+                     f"batch{small}_s": float(np.median(times[name])), f"batch{large}_s": large_times[name],
+                     **{k: metrics[k] for k in ("collision_rate", "invalid_rate", "goal_error", "smoothness")}})
+    base = next((r for r in rows if r["name"] == "previous-default"), rows[0])
+    for r in rows:
+        for b in (small, large):
+            r[f"speedup_batch{b}"] = base[f"batch{b}_s"] / r[f"batch{b}_s"]
+    return rows
+
+
+def timing_table(rows: list[dict], batch_sizes: tuple[int, int] = (1, 200)) -> list[str]:
+    """Markdown lines of :func:`timing_comparison`'s rows (ms per plan, speed-up vs the previous default)."""
+    from cobl.eval.report import ours_cell
+
+    small, large = batch_sizes
+    lines = [f"| Setting | Sampler | Steps | Guidance iterations | ms/plan, batch {small} | × vs previous | "
+             f"ms/plan, batch {large} | × vs previous | Collision (%) | Invalid (%) | Goal error (m) | Smoothness |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        cells = [ours_cell(r, k) for k in ("collision_rate", "invalid_rate", "goal_error", "smoothness")]
+        it = "–" if r["guidance_iterations"] is None else str(r["guidance_iterations"])
+        lines.append(f"| {r['name']} | {r['sampler']} | {r['steps']} | {it} | {1e3 * r[f'batch{small}_s']:.1f} | "
+                     f"{r[f'speedup_batch{small}']:.2f} | {1e3 * r[f'batch{large}_s']:.2f} | {r[f'speedup_batch{large}']:.2f} | "
+                     + " | ".join(cells) + " |")
+    return lines

@@ -7,8 +7,14 @@ or all present ones; absent obstacles (NaN in the scenario) never contribute.
 
 Gradients: ``"direct"`` uses the paper's closed forms (the dependence of ``W_t`` on ``u_t`` only,
 :mod:`cobl.guidance.cbf`, :mod:`cobl.guidance.clf`); ``"dynamics"`` differentiates the masked sum
-``Σ_k coef_k Σ_t mask·W_k,t`` through the rollout with autograd (every earlier control moves
-``x_t`` too). Masks and obstacle selection are taken at the current controls in both modes.
+``S = Σ_k coef_k Σ_t mask·W_k,t`` through the rollout (every earlier control moves ``x_t`` too).
+For the single integrator ``x_t = x_0 + dt·Σ_{s<t} u_s`` that derivative is written out
+(:func:`closed_form_gradient`): ``∂S/∂u_s = ∂S/∂u_s|direct + dt·Σ_{t>s} ∂S/∂x_t``, a reverse
+cumulative sum of the state gradients, exact (equal to autograd up to float rounding,
+``tests/test_guidance.py``) and several times cheaper; other dynamics go through autograd.
+``"autograd"`` always differentiates with autograd (the previous default path, kept for the
+timing comparison and as a reference). Masks and obstacle selection are taken at the current
+controls in every mode (they are piecewise constant, so they carry no gradient).
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ import numpy as np
 import torch
 
 from cobl.config import GuidanceConfig
+from cobl.dynamics import SingleIntegrator
 from cobl.guidance.cbf import cbf_reward, dcbf_reward
 from cobl.guidance.clf import clf_reward, dclf_reward
 from cobl.guidance.distance import distance_reward
@@ -27,6 +34,7 @@ FAR = 1.0e4  # m, where absent obstacles are parked (their rewards are masked ou
 
 SAFETY = ("cbf", "dcbf", "dist", "none")
 GOAL = ("clf", "dclf", "none")
+GRADIENT = ("dynamics", "autograd", "direct")
 SELECTION = ("nearest", "all", "k-nearest", "worst-k")
 NORMALIZE = ("none", "per-step")
 NORM_EPS = 1e-8  # m/s, guards the per-step normalisation against zero gradients
@@ -80,7 +88,7 @@ class Guidance:
             ("safety", config.safety, SAFETY),
             ("goal", config.goal, GOAL),
             ("obstacles", config.obstacles, SELECTION),
-            ("gradient", config.gradient, ("direct", "dynamics")),
+            ("gradient", config.gradient, GRADIENT),
             ("noise_scaling", config.noise_scaling, ("signal", "uncertainty", "none")),
             ("evaluate_on", config.evaluate_on, ("sample", "prediction")),
             ("normalize", config.normalize, NORMALIZE),
@@ -146,7 +154,10 @@ class Guidance:
         c = self.config
         use_safety = c.safety != "none" and obstacles is not None and obstacles.positions.shape[1] > 0
         use_goal = c.goal != "none"
-        if c.gradient == "dynamics":
+        integrator = getattr(rollout, "__self__", None)
+        if c.gradient == "dynamics" and isinstance(integrator, SingleIntegrator):
+            terms = self._closed_form(integrator.dt, rollout, start, u, goal, obstacles, use_safety, use_goal)
+        elif c.gradient in ("dynamics", "autograd"):
             terms = self._autograd(rollout, start, u, goal, obstacles, use_safety, use_goal)
         else:
             terms = self._direct(rollout, start, u, goal, obstacles, use_safety, use_goal)
@@ -171,6 +182,27 @@ class Guidance:
             value, grad = self.goal_terms(x, u, goal)
             weight = (value < 0).to(u.dtype) if c.mask else torch.ones_like(value)
             terms.append((c.goal_coef, weight[:, None] * grad))
+        return terms
+
+    def _closed_form(self, dt: float, rollout, start, u, goal, obstacles, use_safety: bool, use_goal: bool) -> list:
+        """As :meth:`_autograd` for the single integrator with step ``dt``, without autograd:
+        each reward's ``∂S/∂x [B, 2, T+1]`` and direct ``∂S/∂u [B, 2, T]`` in closed form, then
+        :func:`closed_form_gradient`."""
+        c = self.config
+        x = rollout(start, u)
+        terms = []
+        if use_safety:
+            value, _, select = self.safety_terms(x, u, obstacles)
+            weight = select * (value < 0).to(u.dtype) if c.mask else select
+            gx, gu = _safety_partials(c, self.dt, x, u, obstacles, weight)
+            terms.append((c.safety_coef, closed_form_gradient(gx, gu, dt)))
+        if use_goal:
+            value, _ = self.goal_terms(x, u, goal)
+            weight = (value < 0).to(u.dtype) if c.mask else torch.ones_like(value)
+            gx, gu = _goal_partials(c, self.dt, x, u, goal, weight)
+            terms.append((c.goal_coef, closed_form_gradient(gx, gu, dt)))
+        if c.normalize == "none" and terms:
+            terms = [(1.0, sum(coef * t for coef, t in terms))]
         return terms
 
     def _autograd(self, rollout, start, u, goal, obstacles, use_safety: bool, use_goal: bool) -> list:
@@ -198,3 +230,50 @@ class Guidance:
                 (g,) = torch.autograd.grad(s, u, retain_graph=n + 1 < len(sums))
                 terms.append((coef, g))
         return terms
+
+
+def closed_form_gradient(grad_x: torch.Tensor, grad_u: torch.Tensor | None, dt: float) -> torch.Tensor:
+    """``∂S/∂u [B, 2, T]`` through ``x_t = x_0 + dt·Σ_{s<t} u_s`` (``x_0`` fixed) from the partial
+    derivatives ``grad_x = ∂S/∂x [B, 2, T+1]`` and the direct ``grad_u = ∂S/∂u [B, 2, T]``
+    (``None``: none): ``∂S/∂u_s = grad_u[s] + dt·Σ_{t=s+1}^{T} grad_x[t]``."""
+    tail = grad_x[..., 1:]
+    total = dt * tail.flip(-1).cumsum(-1).flip(-1)
+    return total if grad_u is None else total + grad_u
+
+
+def _safety_partials(c: GuidanceConfig, dt: float, x, u, obstacles: ObstacleSet, weight):
+    """``(∂S/∂x [B, 2, T+1], ∂S/∂u [B, 2, T] or None)`` of ``S = Σ_{q,t} weight·W_q,t`` for the
+    configured safety reward at states ``x`` and controls ``u`` (weights held constant)."""
+    xq = obstacles.positions
+    w = weight[:, :, None]  # [B, Q, 1, T]
+    gx = x.new_zeros(x.shape)
+    if c.safety == "cbf":
+        # W = 2 d·(u − u_q) + α(‖d‖² − r²), d = x_t − x_q,t
+        diff = x[:, None, :, :-1] - xq[..., :-1]
+        wd = (w * diff).sum(dim=1)  # [B, 2, T]
+        gx[..., :-1] = 2 * (weight.sum(dim=1)[:, None] * u - (w * obstacles.velocities).sum(dim=1)) + 2 * c.alpha * wd
+        return gx, 2 * wd
+    diff = x[:, None] - xq  # [B, Q, 2, T+1]
+    if c.safety == "dcbf":
+        # W = h_{t+1} − (1 − α) h_t
+        gx[..., 1:] = 2 * (w * diff[..., 1:]).sum(dim=1)
+        gx[..., :-1] -= 2 * (1 - c.dcbf_alpha) * (w * diff[..., :-1]).sum(dim=1)
+        return gx, None
+    # distance: W = h_t
+    gx[..., :-1] = 2 * (w * diff[..., :-1]).sum(dim=1)
+    return gx, None
+
+
+def _goal_partials(c: GuidanceConfig, dt: float, x, u, goal, weight):
+    """As :func:`_safety_partials` for the goal reward (``weight [B, T]``)."""
+    d = x - goal[:, :, None]  # [B, 2, T+1]
+    w = weight[:, None]  # [B, 1, T]
+    gx = x.new_zeros(x.shape)
+    if c.goal == "clf":
+        # W = −2 d_t·u_t − λ‖d_t‖²
+        gx[..., :-1] = w * (-2 * u - 2 * c.clf_alpha * d[..., :-1])
+        return gx, -2 * w * d[..., :-1]
+    # dclf: W = −V_{t+1} + (1 − γ) V_t
+    gx[..., 1:] = -2 * w * d[..., 1:]
+    gx[..., :-1] += 2 * (1 - c.clf_alpha) * w * d[..., :-1]
+    return gx, None

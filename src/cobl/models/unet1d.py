@@ -14,6 +14,7 @@ condition is of unit order, like the controls.
 
 from __future__ import annotations
 
+import copy
 import math
 
 import torch
@@ -165,3 +166,106 @@ class TemporalUnet(nn.Module):
             h = torch.cat([upsample(h), skips[level]], dim=1)
             h = res2(res1(h, emb, cond[level]), emb, cond[level])
         return self.out(h)
+
+
+class InferenceUnet:
+    """Inference-only view of a :class:`TemporalUnet` (same weights, same numbers up to float32
+    rounding) with less per-call work, for the sampler's fixed steps:
+
+    * the step (and goal) embedding and every residual block's projection of it are computed
+      once per sampling run for all visited steps (:meth:`step_biases`), as one matrix product;
+    * the state condition's 1×1 convolutions of all blocks at a resolution are one convolution;
+    * the forward pass calls the functional ops directly (no module dispatch).
+
+    ``InferenceUnet(model)(x, states, biases)`` equals ``model(x, steps, states)`` when
+    ``biases = step_biases(steps, goal_displacement)``. Build it after the weights are final
+    (the fused matrices are copies).
+    """
+
+    def __init__(self, model: TemporalUnet) -> None:
+        if not model.state_condition:
+            raise ValueError("InferenceUnet needs a state-conditioned TemporalUnet")
+        model = copy.deepcopy(model).eval().requires_grad_(False)
+        self.model = model
+        self.levels = model.levels
+        self.position_scale = model.position_scale
+        self.embed_dim = model.embed_dim
+        blocks: list[tuple[ResidualBlock, int]] = []  # in call order, with the level of their condition
+        for level, (res1, res2, _) in enumerate(model.down):
+            blocks += [(res1, level), (res2, level)]
+        blocks += [(b, self.levels - 1) for b in model.mid]
+        for i, (_, res1, res2) in enumerate(model.up):
+            level = self.levels - 2 - i
+            blocks += [(res1, level), (res2, level)]
+        self.blocks = blocks
+        with torch.no_grad():
+            self.embed_weight = torch.cat([b.embed[1].weight for b, _ in blocks]).detach().clone()
+            self.embed_bias = torch.cat([b.embed[1].bias for b, _ in blocks]).detach().clone()
+            self.embed_sizes = [b.embed[1].out_features for b, _ in blocks]
+            self.cond_weight, self.cond_bias, self.cond_sizes = [], [], []
+            for level in range(self.levels):
+                members = [b for b, lv in blocks if lv == level]
+                self.cond_weight.append(torch.cat([b.cond.weight for b in members]).detach().clone())
+                self.cond_bias.append(torch.cat([b.cond.bias for b in members]).detach().clone())
+                self.cond_sizes.append([b.cond.out_channels for b in members])
+
+    def step_biases(self, steps: torch.Tensor, goal_displacement: torch.Tensor) -> list[torch.Tensor]:
+        """Per residual block, in call order, the step-embedding term ``[B, c_out, 1]`` for steps
+        ``[B]`` and the state condition's ``x_T − x_0`` ``[B, 2]`` m."""
+        m = self.model
+        with torch.no_grad():
+            emb = m.step_mlp(sinusoidal_embedding(steps, self.embed_dim))
+            if m.goal_mlp is not None:
+                emb = emb + m.goal_mlp(goal_displacement / self.position_scale)
+            proj = nn.functional.linear(nn.functional.mish(emb), self.embed_weight, self.embed_bias)
+        return [p[:, :, None] for p in proj.split(self.embed_sizes, dim=1)]
+
+    @staticmethod
+    def _conv_block(block: ConvBlock, x: torch.Tensor) -> torch.Tensor:
+        conv, norm = block[0], block[1]
+        h = nn.functional.conv1d(x, conv.weight, conv.bias, padding=conv.padding)
+        return nn.functional.mish(nn.functional.group_norm(h, norm.num_groups, norm.weight, norm.bias, norm.eps))
+
+    def __call__(self, x: torch.Tensor, states: torch.Tensor, biases: list[torch.Tensor]) -> torch.Tensor:
+        """``x [B, C, T]``, ``states [B, 2, T+1]`` m, ``biases`` from :meth:`step_biases`."""
+        F = nn.functional
+        m = self.model
+        conv = self._conv_block
+        scaled = states / self.position_scale
+        feats = torch.cat([scaled[:, :, :-1], scaled[:, :, 1:]], dim=1)
+        terms: list[torch.Tensor] = []  # per block: condition + step embedding, [B, c_out, L]
+        pooled = feats
+        per_level = []
+        for level in range(self.levels):
+            if level:
+                pooled = F.avg_pool1d(pooled, 2)
+            per_level.append(F.conv1d(pooled, self.cond_weight[level], self.cond_bias[level]).split(self.cond_sizes[level], dim=1))
+        used = [0] * self.levels
+        for n, (_, level) in enumerate(self.blocks):
+            terms.append(per_level[level][used[level]] + biases[n])
+            used[level] += 1
+        n = 0
+
+        def res(h: torch.Tensor) -> torch.Tensor:
+            nonlocal n
+            block = self.blocks[n][0]
+            out = conv(block.block1, h) + terms[n]
+            skip = block.skip
+            s = h if isinstance(skip, nn.Identity) else F.conv1d(h, skip.weight, skip.bias)
+            n += 1
+            return conv(block.block2, out) + s
+
+        h = conv(m.inp, x)
+        skips = []
+        for level, (_, _, down) in enumerate(m.down):
+            h = res(res(h))
+            skips.append(h)
+            if not isinstance(down, nn.Identity):
+                h = F.conv1d(h, down.weight, down.bias, stride=down.stride, padding=down.padding)
+        for _ in m.mid:
+            h = res(h)
+        for i, (upsample, _, _) in enumerate(m.up):
+            level = self.levels - 2 - i
+            up = F.conv_transpose1d(h, upsample.weight, upsample.bias, stride=upsample.stride, padding=upsample.padding)
+            h = res(res(torch.cat([up, skips[level]], dim=1)))
+        return F.conv1d(h, m.out.weight, m.out.bias)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import copy
 import dataclasses
+import warnings
 from pathlib import Path
 from typing import Sequence
 
@@ -23,6 +24,7 @@ from cobl.diffusion.samplers import make_sampler
 from cobl.dynamics import SingleIntegrator
 from cobl.errors import ConfigError
 from cobl.guidance import Guidance, ObstacleSet
+from cobl.models.unet1d import InferenceUnet
 from cobl.planners.base import BasePlanner, Progress
 from cobl.planners.diffusion_common import check_scenario, load_model, plans_in_chunks
 from cobl.types import Plan, Scenario
@@ -33,6 +35,38 @@ from cobl.types import Plan, Scenario
 # 2-core reference machine: 0.14 s per plan with one thread, several times that with two
 # threads when anything else is running).
 SINGLE_THREAD_BELOW = 32
+
+NETWORKS = ("traced", "fused", "module")  # CoBLPlanner(network=...)
+
+
+class FastNetwork:
+    """The planner's denoiser for sampling: an :class:`~cobl.models.unet1d.InferenceUnet` of the
+    model, its forward pass traced with TorchScript (``torch.jit.trace``, about 0.1 s, done
+    once per planner on first use; the traced graph holds for every batch size). Called as
+    ``network(u, states, biases)`` with ``biases`` from :meth:`step_biases`."""
+
+    def __init__(self, model, trace: bool = True) -> None:
+        self.unet = InferenceUnet(model)
+        self.step_biases = self.unet.step_biases
+        self._forward = None
+        self._trace = trace
+
+    def __call__(self, u: torch.Tensor, states: torch.Tensor, biases: list[torch.Tensor]) -> torch.Tensor:
+        if self._forward is None:
+            self._forward = self._build(u, states, biases)
+        return self._forward(u, states, *biases)
+
+    def _build(self, u, states, biases):
+        unet = self.unet
+
+        def forward(u_, states_, *biases_):
+            return unet(u_, states_, list(biases_))
+
+        if not self._trace:
+            return forward
+        with torch.no_grad(), warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return torch.jit.trace(forward, (u, states, *biases), check_trace=False)
 
 
 def _guide(guidance: Guidance, process: ForwardProcess, dynamics, i: int, u, probe, start, goal, obstacles, final: bool = False):
@@ -75,6 +109,8 @@ def guided_sample(
     """Algorithm 1 for a batch. Returns controls ``[B, 2, T]`` m/s.
 
     Args:
+        model: a :class:`~cobl.models.unet1d.TemporalUnet`, or a :class:`FastNetwork` of it
+            (the same numbers up to float32 rounding, less overhead per call).
         start, goal: ``[B, 2]`` m (the planner's frame; the model was trained on windows that
             start at the origin).
         obstacles: per-sample obstacles (``None`` or ``guidance=None``: unguided).
@@ -84,6 +120,15 @@ def guided_sample(
     """
     B, T = start.shape[0], process.v.shape[0]
     dtype = start.dtype
+    fast = isinstance(model, FastNetwork)
+    if fast:
+        # the step embeddings of every visited step at once (the condition's x_T − x_0 is the
+        # goal from step 1 on; step 0 sees the prior trajectory's)
+        K = len(sampler.timesteps)
+        steps_all = torch.tensor(sampler.timesteps, dtype=torch.long, device=start.device).repeat_interleave(B)
+        first = (initial_states[:, :, -1] - initial_states[:, :, 0]) if initial_states is not None else goal - start
+        disp = torch.cat([first, (goal - start).repeat(K - 1, 1)]) if K > 1 else first
+        biases = [b.reshape(K, B, *b.shape[1:]) for b in model.step_biases(steps_all, disp)]
     v = process.weights(start.new_zeros(1))
     guided = guidance is not None and guidance.active
     # 1. observe start x_s and goal x_g (arguments)
@@ -104,8 +149,11 @@ def guided_sample(
             x_hat = dynamics.rollout(start, u)
             x_hat = torch.cat([start[:, :, None], x_hat[:, :, 1:-1], goal[:, :, None]], dim=-1)
         # 4./16. u^{i-1} ~ N(μ_θ(û^i, x̂^i), V Σ^i)
-        steps = torch.full((B,), i, dtype=torch.long, device=start.device)
-        eps = model(u, steps, x_hat)
+        if fast:
+            eps = model(u, x_hat, [b[k] for b in biases])
+        else:
+            steps = torch.full((B,), i, dtype=torch.long, device=start.device)
+            eps = model(u, steps, x_hat)
         result = sampler.step(eps, k, u, noise=noise[:, k + 1].to(dtype=dtype, device=start.device))
         u, pred_x0 = result.prev, result.pred_x0
     if guided and guidance.config.final_guidance:
@@ -143,6 +191,10 @@ class CoBLPlanner(BasePlanner):
             scenario: the paper's CLF 0.01 for crowds is ``{"goal_coef": 0.01}``; see the
             README's *Guidance defaults* for why the default is 0.1 everywhere).
         batch_size: samples per network call when planning many scenarios at once.
+        network: how the denoiser is called: ``"traced"`` (default) a :class:`FastNetwork`
+            (fused step embeddings and condition convolutions, TorchScript-traced), ``"fused"``
+            the same untraced, ``"module"`` the :class:`~cobl.models.unet1d.TemporalUnet` module
+            itself (the previous path). All three give the same plans up to float32 rounding.
         name: registry name reported in results.
     """
 
@@ -158,6 +210,7 @@ class CoBLPlanner(BasePlanner):
         clip_controls: float | None = 3.0,
         guidance: GuidanceConfig | dict | None = None,
         batch_size: int = 1024,
+        network: str = "traced",
         device: str = "cpu",
         name: str = "cobl",
         shipped_checkpoint: str = "cobl",
@@ -167,10 +220,15 @@ class CoBLPlanner(BasePlanner):
         self.model, self.process, self.train_config, self.meta = load_model(
             checkpoint, shipped_checkpoint, self.model_kind, name, device)
         self.batch_size = batch_size
-        self._configure(sampler, steps, eta, clip_controls, guidance)
+        self._networks: dict[str, FastNetwork] = {}  # built on first use, shared with variants
+        self._configure(sampler, steps, eta, clip_controls, guidance, network)
 
-    def _configure(self, sampler: str, steps: int, eta: float, clip_controls: float | None, guidance) -> None:
+    def _configure(self, sampler: str, steps: int, eta: float, clip_controls: float | None, guidance,
+                   network: str = "traced") -> None:
+        if network not in NETWORKS:
+            raise ConfigError(f"network must be one of {NETWORKS}, got {network!r}")
         self.sampler_name, self.steps, self.eta, self.clip_controls = sampler, steps, eta, clip_controls
+        self.network = network
         self.sampler = make_sampler(self.process, sampler, steps, eta, clip_controls)
         if isinstance(guidance, dict):
             guidance = dataclasses.replace(GuidanceConfig(), **guidance)
@@ -178,16 +236,24 @@ class CoBLPlanner(BasePlanner):
 
     def variant(self, name: str | None = None, **options) -> "CoBLPlanner":
         """A planner sharing this one's network with some of ``sampler``, ``steps``, ``eta``,
-        ``clip_controls``, ``guidance`` changed (no checkpoint reload)."""
-        unknown = set(options) - {"sampler", "steps", "eta", "clip_controls", "guidance"}
+        ``clip_controls``, ``guidance``, ``network`` changed (no checkpoint reload)."""
+        unknown = set(options) - {"sampler", "steps", "eta", "clip_controls", "guidance", "network"}
         if unknown:
             raise ConfigError(f"unknown CoBL planner options {sorted(unknown)}")
         other = copy.copy(self)
         other.name = name or self.name
         current = {"sampler": self.sampler_name, "steps": self.steps, "eta": self.eta,
-                   "clip_controls": self.clip_controls, "guidance": self.guidance_config}
+                   "clip_controls": self.clip_controls, "guidance": self.guidance_config, "network": self.network}
         other._configure(**{**current, **options})
         return other
+
+    def _denoiser(self):
+        """The network as :attr:`network` says (see the class docstring)."""
+        if self.network == "module":
+            return self.model
+        if self.network not in self._networks:
+            self._networks[self.network] = FastNetwork(self.model, trace=self.network == "traced")
+        return self._networks[self.network]
 
     def _guidance_for(self, scenario: Scenario) -> Guidance:
         return Guidance(self.guidance_config, scenario.dt)
@@ -239,7 +305,7 @@ class CoBLPlanner(BasePlanner):
         small = self.device.type == "cpu" and len(scenarios) < SINGLE_THREAD_BELOW
         with _cpu_threads(1 if small else None):
             u = guided_sample(
-                self.model,
+                self._denoiser(),
                 self.process,
                 self.sampler,
                 SingleIntegrator(scenarios[0].dt),
