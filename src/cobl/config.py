@@ -103,7 +103,7 @@ class GuidanceConfig:
     dcbf_alpha: float = 0.5  # discrete CBF gain, must lie in (0, 1] so that alpha(h) < h
     obstacles: str = "all"  # "all" present obstacles (chosen on crowd-dev) | "nearest" (paper) | "k-nearest" | "worst-k": the k most violating, weighted k:…:1 (authors' code)
     k_nearest: int = 3  # k of "k-nearest" and "worst-k"
-    gradient: str = "dynamics"  # "dynamics": autograd through the rollout | "direct": the paper's L_g h
+    gradient: str = "dynamics"  # "dynamics": through the rollout (closed form for the single integrator) | "autograd": the same by autograd (previous path) | "direct": the paper's L_g h
     iterations: int = 3  # guidance updates per denoising step
     noise_scaling: str = "uncertainty"  # g on u^i scaled by √ᾱ_i·√(1−ᾱ_i) | "signal": √ᾱ_i | "none": 1 (paper)
     evaluate_on: str = "prediction"  # rewards on the predicted clean controls | "sample": the noisy u^i (paper)
