@@ -246,3 +246,23 @@ def test_closed_form_gradient_is_the_reverse_cumulative_sum():
         up[idx] += eps
         um[idx] -= eps
         assert g[idx].item() == pytest.approx((total(up) - total(um)) / (2 * eps), rel=1e-6, abs=1e-8)
+
+
+@pytest.mark.parametrize("config", [GuidanceConfig(), GuidanceConfig(goal="none"), GuidanceConfig(safety="none"),
+                                    GuidanceConfig(mask=False, iterations=2)])
+def test_fused_pushes_equal_the_gradient_loop(config):
+    """Guidance.fused_pushes (the compiled loop used for the default shape of config) gives the
+    numbers of ``iterations`` calls of Guidance.gradient."""
+    u, start, xq, uq, goal_pos = random_problem(2)
+    present = torch.rand(xq.shape[:2] + xq.shape[-1:], generator=torch.Generator().manual_seed(4)) > 0.2
+    obstacles = ObstacleSet(xq, uq, present, 0.5 + torch.rand(3, 7, dtype=torch.float64, generator=torch.Generator().manual_seed(5)))
+    guidance = Guidance(config, DT)
+    pushes = guidance.fused_pushes(ROLL, obstacles)
+    probe = 0.7 * u
+    fused = pushes(u, probe, start, goal_pos, 0.3, 0.5)
+    for _ in range(config.iterations):
+        g = guidance.gradient(ROLL, start, probe, goal_pos, obstacles)
+        u, probe = u + 0.3 * g, probe + 0.5 * g
+    np.testing.assert_allclose(fused.numpy(), u.numpy(), rtol=1e-12, atol=1e-12)
+    assert Guidance(dataclasses.replace(config, gradient="autograd"), DT).fused_pushes(ROLL, obstacles) is None
+    assert Guidance(dataclasses.replace(config, obstacles="nearest"), DT).fused_pushes(ROLL, obstacles) is None

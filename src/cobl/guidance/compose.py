@@ -19,6 +19,7 @@ controls in every mode (they are piecewise constant, so they carry no gradient).
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -146,6 +147,34 @@ class Guidance:
         return dclf_reward(x, u, goal, c.clf_alpha, self.dt)
 
     # ------------------------------------------------------------------ gradient
+    def fused_pushes(self, rollout, obstacles: ObstacleSet | None):
+        """For the configurations that are the default's shape (CBF and/or CLF, all present
+        obstacles, masked or not, no normalisation, closed-form "dynamics" gradient on the single
+        integrator): ``pushes(u, probe, start, goal, scale, shift) -> u`` doing all
+        ``iterations`` pushes in one compiled call (:func:`_cbf_clf_pushes`); else ``None``."""
+        c = self.config
+        integrator = getattr(rollout, "__self__", None)
+        if type(self).gradient is not Guidance.gradient:  # a subclass with its own gradient
+            return None
+        if not (c.gradient == "dynamics" and isinstance(integrator, SingleIntegrator) and c.normalize == "none"
+                and c.safety in ("cbf", "none") and c.goal in ("clf", "none") and c.obstacles == "all"):
+            return None
+        use_safety = c.safety != "none" and obstacles is not None and obstacles.positions.shape[1] > 0
+        if use_safety:
+            xq, uq = obstacles.positions[..., :-1].contiguous(), obstacles.velocities
+            present = obstacles.present[..., :-1].to(xq.dtype)
+            r2 = obstacles.radius[:, None, :-1].pow(2)
+        else:
+            xq = uq = present = r2 = torch.zeros(0)
+        dt = float(integrator.dt)
+
+        def pushes(u, probe, start, goal, scale: float, shift: float):
+            return _compiled_pushes()(u, probe, start, xq.to(u.dtype), uq.to(u.dtype), r2.to(u.dtype), present.to(u.dtype),
+                                   goal, float(c.alpha), float(c.clf_alpha), float(c.safety_coef), float(c.goal_coef),
+                                   dt, float(scale), float(shift), int(c.iterations), use_safety, c.goal != "none", bool(c.mask))
+
+        return pushes
+
     def gradient(self, rollout, start: torch.Tensor, u: torch.Tensor, goal: torch.Tensor, obstacles: ObstacleSet | None) -> torch.Tensor:
         """``g [B, 2, T]`` m/s for controls ``u [B, 2, T]`` (Algorithm 1 lines 6–9).
 
@@ -277,3 +306,51 @@ def _goal_partials(c: GuidanceConfig, dt: float, x, u, goal, weight):
     gx[..., 1:] = -2 * w * d[..., 1:]
     gx[..., :-1] += 2 * (1 - c.clf_alpha) * w * d[..., :-1]
     return gx, None
+
+
+def _cbf_clf_pushes(u: torch.Tensor, probe: torch.Tensor, start: torch.Tensor, xq: torch.Tensor, uq: torch.Tensor,
+                    r2: torch.Tensor, present: torch.Tensor, goal: torch.Tensor, alpha: float, clf_alpha: float,
+                    safety_coef: float, goal_coef: float, dt: float, scale: float, shift: float,
+                    iterations: int, use_safety: bool, use_goal: bool, mask: bool) -> torch.Tensor:
+    """``iterations`` pushes ``u += scale·g``, ``probe += shift·g`` with ``g`` the closed-form
+    "dynamics" gradient of CBF (all present obstacles) + CLF at ``probe``, compiled with
+    TorchScript (one call per denoising step). ``xq [B, Q, 2, T]``, ``uq [B, Q, 2, T]``,
+    ``r2 [B, 1, T]`` (r²) and ``present [B, Q, T]`` (float) are the obstacle terms for the first
+    T steps. The same numbers as :meth:`Guidance.gradient` (``tests/test_guidance.py``)."""
+    for _ in range(iterations):
+        x = torch.cat([start[:, :, None], start[:, :, None] + torch.cumsum(probe * dt, dim=-1)], dim=-1)
+        xt = x[:, :, :-1]
+        gx = torch.zeros_like(probe)  # ∂S/∂x_t for t < T (x_T enters no reward)
+        gu = torch.zeros_like(probe)
+        if use_safety:
+            diff = xt[:, None] - xq  # [B, Q, 2, T]
+            h = diff.pow(2).sum(dim=2) - r2
+            value = 2 * (diff * (probe[:, None] - uq)).sum(dim=2) + alpha * h
+            w = present * (value < 0).to(probe.dtype) if mask else present
+            wd = (w[:, :, None] * diff).sum(dim=1)
+            gx = gx + safety_coef * (2 * (w.sum(dim=1)[:, None] * probe - (w[:, :, None] * uq).sum(dim=1)) + 2 * alpha * wd)
+            gu = gu + safety_coef * 2 * wd
+        if use_goal:
+            d = xt - goal[:, :, None]
+            value = -2 * (d * probe).sum(dim=1) - clf_alpha * d.pow(2).sum(dim=1)
+            w = ((value < 0).to(probe.dtype) if mask else torch.ones_like(value))[:, None]
+            gx = gx + goal_coef * w * (-2 * probe - 2 * clf_alpha * d)
+            gu = gu - goal_coef * 2 * w * d
+        # ∂S/∂u_s = gu_s + dt·Σ_{t=s+1}^{T-1} gx_t
+        tail = torch.cat([gx[..., 1:], torch.zeros_like(gx[..., :1])], dim=-1)
+        g = gu + dt * tail.flip([-1]).cumsum(-1).flip([-1])
+        u = u + scale * g
+        probe = probe + shift * g
+    return u
+
+
+_COMPILED: dict = {}
+
+
+def _compiled_pushes():
+    """:func:`_cbf_clf_pushes` scripted with TorchScript on first use (about 0.1 s)."""
+    if "pushes" not in _COMPILED:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # torch.jit.script's deprecation notice
+            _COMPILED["pushes"] = torch.jit.script(_cbf_clf_pushes)
+    return _COMPILED["pushes"]

@@ -69,12 +69,13 @@ class FastNetwork:
             return torch.jit.trace(forward, (u, states, *biases), check_trace=False)
 
 
-def _guide(guidance: Guidance, process: ForwardProcess, dynamics, i: int, u, probe, start, goal, obstacles, final: bool = False):
+def _guide(guidance: Guidance, process: ForwardProcess, dynamics, i: int, u, probe, start, goal, obstacles, final: bool = False,
+           pushes=None):
     """Algorithm 1 lines 6–11 at diffusion step ``i``: ``iterations`` reward-gradient pushes on
     ``u [B, 2, T]``; the rewards are evaluated on ``probe`` (``u`` itself, or the predicted
     clean controls), which moves as the clean controls do. ``final``: ``u`` is the finished,
     noise-free plan (after the last step); it and the probe are pushed by ``g`` unscaled.
-    Returns the pushed ``u``."""
+    ``pushes``: :meth:`Guidance.fused_pushes` where it applies. Returns the pushed ``u``."""
     c = guidance.config
     # u^i = √ᾱ_i·u^0 + noise: a push p on u^i moves the clean controls by p/√ᾱ_i.
     # noise_scaling: "none" pushes g (the paper), "signal" √ᾱ_i·g, "uncertainty" √ᾱ_i·√(1−ᾱ_i)·g.
@@ -84,6 +85,8 @@ def _guide(guidance: Guidance, process: ForwardProcess, dynamics, i: int, u, pro
     if final:
         scale, clean_push, probe = 1.0, 1.0, u
     probe_shift = scale if c.evaluate_on == "sample" else clean_push
+    if pushes is not None:  # the same loop, compiled (Guidance.fused_pushes)
+        return pushes(u, probe, start, goal, scale, probe_shift)
     for _ in range(c.iterations):
         # 6.–9. x^i from x_s and the probe; rewards; gradient masked where W_k >= 0
         g = guidance.gradient(dynamics.rollout, start, probe, goal, obstacles)
@@ -131,6 +134,7 @@ def guided_sample(
         biases = [b.reshape(K, B, *b.shape[1:]) for b in model.step_biases(steps_all, disp)]
     v = process.weights(start.new_zeros(1))
     guided = guidance is not None and guidance.active
+    pushes = guidance.fused_pushes(dynamics.rollout, obstacles) if guided else None
     # 1. observe start x_s and goal x_g (arguments)
     # 2. u^N ~ N(0, V)
     u = v * noise[:, 0].to(dtype=dtype, device=start.device)
@@ -144,7 +148,7 @@ def guided_sample(
         if k > 0:
             if guided:
                 probe = u if guidance.config.evaluate_on == "sample" else pred_x0
-                u = _guide(guidance, process, dynamics, i, u, probe, start, goal, obstacles)
+                u = _guide(guidance, process, dynamics, i, u, probe, start, goal, obstacles, pushes=pushes)
             # 12. x̂^i from x_s, û^i;  14. pin x̂_0, x̂_T to x_s, x_g
             x_hat = dynamics.rollout(start, u)
             x_hat = torch.cat([start[:, :, None], x_hat[:, :, 1:-1], goal[:, :, None]], dim=-1)
@@ -158,7 +162,7 @@ def guided_sample(
         u, pred_x0 = result.prev, result.pred_x0
     if guided and guidance.config.final_guidance:
         # the authors guide the output of the last step too, so the returned plan is the guided one
-        u = _guide(guidance, process, dynamics, 0, u, u, start, goal, obstacles, final=True)
+        u = _guide(guidance, process, dynamics, 0, u, u, start, goal, obstacles, final=True, pushes=pushes)
     return u
 
 
