@@ -107,6 +107,25 @@ def test_unet_shapes_and_condition_checks():
         net(torch.randn(3, 2, 15), torch.zeros(3, dtype=torch.long), torch.randn(3, 2, 16))
 
 
+@pytest.mark.parametrize("goal_embedding", [True, False])
+@pytest.mark.parametrize("fast_mish", [False, True])
+def test_inference_unet_gives_the_module_numbers(goal_embedding, fast_mish):
+    """InferenceUnet (fused step embeddings and condition convolutions, functional ops, either
+    Mish) returns the TemporalUnet's ε̂ within float32 rounding."""
+    from cobl.models.unet1d import InferenceUnet, exp_mish
+
+    torch.manual_seed(0)
+    net = TemporalUnet(channels=2, base_channels=8, channel_mults=(1, 2, 4), embed_dim=16, groups=4,
+                       goal_embedding=goal_embedding).eval()
+    x, steps, states = torch.randn(5, 2, 16), torch.tensor([0, 3, 9, 50, 99]), 3 * torch.randn(5, 2, 17)
+    fast = InferenceUnet(net)
+    biases = fast.step_biases(steps, states[:, :, -1] - states[:, :, 0])
+    with torch.no_grad():
+        torch.testing.assert_close(fast(x, states, biases, fast_mish=fast_mish), net(x, steps, states), rtol=1e-5, atol=1e-5)
+    z = torch.linspace(-60, 60, 2001)
+    torch.testing.assert_close(exp_mish(z), torch.nn.functional.mish(z), rtol=1e-6, atol=1e-6)
+
+
 def test_unet_uses_the_state_condition_at_every_level():
     torch.manual_seed(0)
     net = TemporalUnet(channels=2, base_channels=8, channel_mults=(1, 2, 2), embed_dim=16, groups=4, goal_embedding=False)

@@ -29,6 +29,16 @@ def sinusoidal_embedding(steps: torch.Tensor, dim: int) -> torch.Tensor:
     return torch.cat([angles.sin(), angles.cos()], dim=-1)
 
 
+def exp_mish(x: torch.Tensor) -> torch.Tensor:
+    """Mish ``x·tanh(softplus(x))`` written as ``x·n/(n + 2)`` with ``n = eˣ(eˣ + 2)`` (the same
+    function; within 1e-6 of ``torch.nn.functional.mish`` in float32; ``x`` is clamped at 20
+    inside the exponential, where ``n/(n + 2)`` is 1 in float32). A few simple element-wise
+    kernels, which on this CPU beat ATen's Mish kernel on large tensors."""
+    e = torch.exp(x.clamp(max=20.0))
+    n = e * (e + 2)
+    return x * n / (n + 2)
+
+
 class ConvBlock(nn.Sequential):
     """Conv1d -> GroupNorm -> Mish, length preserving."""
 
@@ -221,16 +231,21 @@ class InferenceUnet:
         return [p[:, :, None] for p in proj.split(self.embed_sizes, dim=1)]
 
     @staticmethod
-    def _conv_block(block: ConvBlock, x: torch.Tensor) -> torch.Tensor:
+    def _conv_block(block: ConvBlock, x: torch.Tensor, mish=nn.functional.mish) -> torch.Tensor:
         conv, norm = block[0], block[1]
         h = nn.functional.conv1d(x, conv.weight, conv.bias, padding=conv.padding)
-        return nn.functional.mish(nn.functional.group_norm(h, norm.num_groups, norm.weight, norm.bias, norm.eps))
+        return mish(nn.functional.group_norm(h, norm.num_groups, norm.weight, norm.bias, norm.eps))
 
-    def __call__(self, x: torch.Tensor, states: torch.Tensor, biases: list[torch.Tensor]) -> torch.Tensor:
-        """``x [B, C, T]``, ``states [B, 2, T+1]`` m, ``biases`` from :meth:`step_biases`."""
+    def __call__(self, x: torch.Tensor, states: torch.Tensor, biases: list[torch.Tensor], fast_mish: bool = False) -> torch.Tensor:
+        """``x [B, C, T]``, ``states [B, 2, T+1]`` m, ``biases`` from :meth:`step_biases`.
+        ``fast_mish``: Mish as :func:`exp_mish` (faster on large batches, slower on small ones)."""
         F = nn.functional
         m = self.model
-        conv = self._conv_block
+        act = exp_mish if fast_mish else F.mish
+
+        def conv(block, h):
+            return self._conv_block(block, h, act)
+
         scaled = states / self.position_scale
         feats = torch.cat([scaled[:, :, :-1], scaled[:, :, 1:]], dim=1)
         terms: list[torch.Tensor] = []  # per block: condition + step embedding, [B, c_out, L]

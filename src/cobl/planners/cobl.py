@@ -37,30 +37,35 @@ from cobl.types import Plan, Scenario
 SINGLE_THREAD_BELOW = 32
 
 NETWORKS = ("traced", "fused", "module")  # CoBLPlanner(network=...)
+# From this many samples per call the fast network computes Mish as unet1d.exp_mish (measured:
+# ATen's Mish kernel is the faster one on small tensors, the plain exp form on large ones).
+EXP_MISH_FROM = 32
 
 
 class FastNetwork:
     """The planner's denoiser for sampling: an :class:`~cobl.models.unet1d.InferenceUnet` of the
     model, its forward pass traced with TorchScript (``torch.jit.trace``, about 0.1 s, done
-    once per planner on first use; the traced graph holds for every batch size). Called as
+    once per planner on first use for small and once for large batches, see ``EXP_MISH_FROM``;
+    a traced graph holds for every batch size). Called as
     ``network(u, states, biases)`` with ``biases`` from :meth:`step_biases`."""
 
     def __init__(self, model, trace: bool = True) -> None:
         self.unet = InferenceUnet(model)
         self.step_biases = self.unet.step_biases
-        self._forward = None
+        self._forwards: dict[bool, object] = {}
         self._trace = trace
 
     def __call__(self, u: torch.Tensor, states: torch.Tensor, biases: list[torch.Tensor]) -> torch.Tensor:
-        if self._forward is None:
-            self._forward = self._build(u, states, biases)
-        return self._forward(u, states, *biases)
+        large = u.shape[0] >= EXP_MISH_FROM
+        if large not in self._forwards:
+            self._forwards[large] = self._build(u, states, biases, large)
+        return self._forwards[large](u, states, *biases)
 
-    def _build(self, u, states, biases):
+    def _build(self, u, states, biases, fast_mish: bool):
         unet = self.unet
 
         def forward(u_, states_, *biases_):
-            return unet(u_, states_, list(biases_))
+            return unet(u_, states_, list(biases_), fast_mish=fast_mish)
 
         if not self._trace:
             return forward
