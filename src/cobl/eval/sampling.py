@@ -146,7 +146,7 @@ def _comparison_settings(planner) -> list[tuple[str, str, dict]]:
 
 def timing_comparison(planner, batch_sizes: tuple[int, int] = (1, 200), repeats: int = 10, seed: int = 0,
                       scenario: Scenario | None = None, names: tuple[str, ...] | None = None,
-                      progress: bool | None = None) -> list[dict]:
+                      large_repeats: int = 3, progress: bool | None = None) -> list[dict]:
     """Rows ``{"name", "description", "sampler", "steps", "batch1_s", "batch200_s",
     "collision_rate", "invalid_rate", "goal_error", "smoothness", "speedup_batch1",
     "speedup_batch200"}`` (the batch keys follow ``batch_sizes``; speed-ups relative to
@@ -154,8 +154,9 @@ def timing_comparison(planner, batch_sizes: tuple[int, int] = (1, 200), repeats:
 
     Every setting is warmed up once at each batch size; then batch 1 is timed ``repeats``
     rounds, each round timing one plan of every setting in turn (so load changes hit all
-    settings alike), and the median is reported; the large batch is timed once per setting,
-    also in turn. Quality (single-agent metrics) is taken from the large batch. ``names``
+    settings alike), and the median is reported; the large batch likewise in
+    ``large_repeats`` rounds (same seed: the same plans each round). Quality (single-agent
+    metrics) is taken from the large batch. ``names``
     keeps only those settings (default: all).
     """
     scenario = scenario or single_agent_scenario()
@@ -163,8 +164,8 @@ def timing_comparison(planner, batch_sizes: tuple[int, int] = (1, 200), repeats:
     settings = [s for s in _comparison_settings(planner) if names is None or s[0] in names]
     variants = [(name, text, planner.variant(name=planner.name, **options)) for name, text, options in settings]
     times: dict[str, list[float]] = {name: [] for name, _, _ in variants}
-    large_times, plans = {}, {}
-    with progress_bar(total=len(variants) * (2 + repeats), desc=f"{planner.name} timing", unit="run", leave=False,
+    plans = {}
+    with progress_bar(total=len(variants) * (1 + repeats + large_repeats), desc=f"{planner.name} timing", unit="run", leave=False,
                       progress=progress) as bar:
         for name, _, v in variants:
             v.plan(scenario, small, seed)  # warm-up (and the traced network's first call)
@@ -176,18 +177,20 @@ def timing_comparison(planner, batch_sizes: tuple[int, int] = (1, 200), repeats:
                 v.plan(scenario, small, seed + r)
                 times[name].append((time.perf_counter() - t0) / small)
                 bar.update(1)
-        for name, _, v in variants:
-            t0 = time.perf_counter()
-            plans[name] = v.plan(scenario, large, seed)
-            large_times[name] = (time.perf_counter() - t0) / large
-            bar.update(1)
+        large_times = {name: [] for name, _, _ in variants}
+        for r in range(large_repeats):
+            for name, _, v in variants:
+                t0 = time.perf_counter()
+                plans[name] = v.plan(scenario, large, seed)
+                large_times[name].append((time.perf_counter() - t0) / large)
+                bar.update(1)
     rows = []
     for name, text, v in variants:
         metrics = aggregate(episode_metrics(plans[name], scenario))
         rows.append({"name": name, "description": text, "sampler": v.sampler_name,
                      "steps": len(v.sampler.timesteps),
                      "guidance_iterations": getattr(getattr(v, "guidance_config", None), "iterations", None),
-                     f"batch{small}_s": float(np.median(times[name])), f"batch{large}_s": large_times[name],
+                     f"batch{small}_s": float(np.median(times[name])), f"batch{large}_s": float(np.median(large_times[name])),
                      **{k: metrics[k] for k in ("collision_rate", "invalid_rate", "goal_error", "smoothness")}})
     base = next((r for r in rows if r["name"] == "previous-default"), rows[0])
     for r in rows:
