@@ -94,54 +94,57 @@ def _robot_endpoints(radius: float) -> tuple[np.ndarray, np.ndarray]:
     return np.array([0.0, -radius]), np.array([0.0, radius])
 
 
-def circle_crossing(n_people: int, rng: np.random.Generator, radius: float = CIRCLE_RADIUS,
-                    human_radius: float = 0.3, robot_radius: float = 0.3, name: str | None = None) -> Scene:
-    """CrowdNav's circle crossing (module docstring); ``rng`` draws everything."""
+def _place_people(n_people: int, draw, start: np.ndarray, goal: np.ndarray, human_radius: float,
+                  robot_radius: float, where: str) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Rejection-sample ``n_people`` (start, goal) pairs from ``draw() -> (p [2], g [2])`` m so that
+    people's starts and goals are pairwise ``2·human_radius + DISCOMFORT`` apart and clear of the
+    robot's start and goal by ``human_radius + robot_radius + DISCOMFORT``."""
     if n_people < 0:
         raise ConfigError(f"--people must be >= 0, got {n_people}")
-    start, goal = _robot_endpoints(radius)
     spacing = 2 * human_radius + DISCOMFORT
     robot_spacing = human_radius + robot_radius + DISCOMFORT
     starts: list[np.ndarray] = []
     goals: list[np.ndarray] = []
     for _ in range(n_people):
         for _draw in range(MAX_DRAWS):
-            angle = rng.uniform(0.0, 2.0 * np.pi)
-            jitter = rng.uniform(-JITTER, JITTER, size=2)
-            p = radius * np.array([np.cos(angle), np.sin(angle)]) + jitter
-            g = -p
+            p, g = draw()
             if (_far_enough(p, starts, spacing) and _far_enough(g, goals, spacing)
                     and _far_enough(p, [start, goal], robot_spacing) and _far_enough(g, [start, goal], robot_spacing)):
                 break
         else:
-            raise ConfigError(f"cannot place {n_people} people on a {radius:g} m circle {spacing:g} m apart")
+            raise ConfigError(f"cannot place {n_people} people {where} {spacing:g} m apart")
         starts.append(p)
         goals.append(g)
+    return starts, goals
+
+
+def circle_crossing(n_people: int, rng: np.random.Generator, radius: float = CIRCLE_RADIUS,
+                    human_radius: float = 0.3, robot_radius: float = 0.3, name: str | None = None) -> Scene:
+    """CrowdNav's circle crossing (module docstring); ``rng`` draws everything."""
+    start, goal = _robot_endpoints(radius)
+
+    def draw():
+        angle = rng.uniform(0.0, 2.0 * np.pi)
+        jitter = rng.uniform(-JITTER, JITTER, size=2)
+        p = radius * np.array([np.cos(angle), np.sin(angle)]) + jitter
+        return p, -p
+
+    starts, goals = _place_people(n_people, draw, start, goal, human_radius, robot_radius, f"on a {radius:g} m circle")
     return _generated(name or f"circle/{n_people}", start, goal, starts, goals, {"kind": "circle", "radius": radius})
 
 
 def square_crossing(n_people: int, rng: np.random.Generator, width: float = SQUARE_WIDTH,
                     human_radius: float = 0.3, robot_radius: float = 0.3, name: str | None = None) -> Scene:
     """CrowdNav's square crossing (module docstring); ``rng`` draws everything."""
-    if n_people < 0:
-        raise ConfigError(f"--people must be >= 0, got {n_people}")
     start, goal = _robot_endpoints(CIRCLE_RADIUS)
-    spacing = 2 * human_radius + DISCOMFORT
-    robot_spacing = human_radius + robot_radius + DISCOMFORT
-    starts: list[np.ndarray] = []
-    goals: list[np.ndarray] = []
-    for _ in range(n_people):
-        for _draw in range(MAX_DRAWS):
-            sign = 1.0 if rng.random() < 0.5 else -1.0
-            p = np.array([rng.random() * width * 0.5 * sign, (rng.random() - 0.5) * width])
-            g = np.array([rng.random() * width * 0.5 * -sign, (rng.random() - 0.5) * width])
-            if (_far_enough(p, starts, spacing) and _far_enough(g, goals, spacing)
-                    and _far_enough(p, [start, goal], robot_spacing) and _far_enough(g, [start, goal], robot_spacing)):
-                break
-        else:
-            raise ConfigError(f"cannot place {n_people} people in a {width:g} m square {spacing:g} m apart")
-        starts.append(p)
-        goals.append(g)
+
+    def draw():
+        sign = 1.0 if rng.random() < 0.5 else -1.0
+        p = np.array([rng.random() * width * 0.5 * sign, (rng.random() - 0.5) * width])
+        g = np.array([rng.random() * width * 0.5 * -sign, (rng.random() - 0.5) * width])
+        return p, g
+
+    starts, goals = _place_people(n_people, draw, start, goal, human_radius, robot_radius, f"in a {width:g} m square")
     return _generated(name or f"square/{n_people}", start, goal, starts, goals, {"kind": "square", "width": width})
 
 
