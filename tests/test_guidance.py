@@ -266,3 +266,9 @@ def test_fused_pushes_equal_the_gradient_loop(config):
     np.testing.assert_allclose(fused.numpy(), u.numpy(), rtol=1e-12, atol=1e-12)
     assert Guidance(dataclasses.replace(config, gradient="autograd"), DT).fused_pushes(ROLL, obstacles) is None
     assert Guidance(dataclasses.replace(config, obstacles="nearest"), DT).fused_pushes(ROLL, obstacles) is None
+
+
+@pytest.mark.parametrize("field,value", [("iterations", -1), ("safety_coef", -0.3), ("alpha", float("nan")), ("radius_growth", -1.0)])
+def test_guidance_rejects_out_of_range_values(field, value):
+    with pytest.raises(ValueError, match=f"guidance.{field} must be >="):
+        Guidance(GuidanceConfig(**{field: value}), DT)

@@ -96,8 +96,11 @@ class Guidance:
         ):
             if value not in allowed:
                 raise ValueError(f"guidance.{name} must be one of {allowed}, got {value!r}")
-        if not config.radius_growth >= 0:
-            raise ValueError(f"guidance.radius_growth must be >= 0 m/s, got {config.radius_growth}")
+        for name, low in (("radius_growth", 0.0), ("safety_coef", 0.0), ("goal_coef", 0.0), ("alpha", 0.0),
+                          ("clf_alpha", 0.0), ("iterations", 0)):
+            value = getattr(config, name)
+            if not value >= low:  # also rejects NaN
+                raise ValueError(f"guidance.{name} must be >= {low}, got {value}")
         if config.obstacles in ("k-nearest", "worst-k") and config.k_nearest < 1:
             raise ValueError(f"guidance.k_nearest must be >= 1, got {config.k_nearest}")
         self.config = config
