@@ -16,6 +16,7 @@ from cobl.checkpoints import shipped
 from cobl.cli import main
 from cobl.planners.base import BasePlanner
 from cobl.planners.registry import PLANNERS
+from test_benchmark_cli import _scenario_file
 
 
 def _cli(capsys, argv):
@@ -31,14 +32,6 @@ def _assert_user_error(rc, err, fragment):
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("cobl: error: "), err
 
-
-def _scenario_file(tmp_path, **changes):
-    data = {"start": [0, 0], "goal": [6, 0], "collision_radius": 0.7,
-            "obstacles": [{"position": [3, 3], "velocity": [0, -0.5]}]}
-    data.update(changes)
-    path = tmp_path / "scene.json"
-    path.write_text(json.dumps(data))
-    return path
 
 
 PLAN = ["plan", "--scenario", "single-agent", "--planner"]

@@ -201,6 +201,12 @@ class Guidance:
             g = g + coef * term
         return g
 
+    def _weight(self, value: torch.Tensor, select: torch.Tensor | None = None) -> torch.Tensor:
+        """Weights of the reward values ``value`` (held constant under differentiation): the
+        selection ``select`` (default all ones), zeroed where ``W >= 0`` when masking."""
+        keep = torch.ones_like(value) if select is None else select
+        return keep * (value.detach() < 0).to(value.dtype) if self.config.mask else keep
+
     def _direct(self, rollout, start, u, goal, obstacles, use_safety: bool, use_goal: bool) -> list:
         """``[(coef, ∇ [B, 2, T])]`` per reward from the closed-form direct gradients."""
         c = self.config
@@ -208,11 +214,11 @@ class Guidance:
         terms = []
         if use_safety:
             value, grad, select = self.safety_terms(x, u, obstacles)
-            weight = select * (value < 0).to(u.dtype) if c.mask else select
+            weight = self._weight(value, select)
             terms.append((c.safety_coef, (weight[:, :, None] * grad).sum(dim=1)))
         if use_goal:
             value, grad = self.goal_terms(x, u, goal)
-            weight = (value < 0).to(u.dtype) if c.mask else torch.ones_like(value)
+            weight = self._weight(value)
             terms.append((c.goal_coef, weight[:, None] * grad))
         return terms
 
@@ -225,12 +231,12 @@ class Guidance:
         terms = []
         if use_safety:
             value, _, select = self.safety_terms(x, u, obstacles)
-            weight = select * (value < 0).to(u.dtype) if c.mask else select
+            weight = self._weight(value, select)
             gx, gu = _safety_partials(c, self.dt, x, u, obstacles, weight)
             terms.append((c.safety_coef, closed_form_gradient(gx, gu, dt)))
         if use_goal:
             value, _ = self.goal_terms(x, u, goal)
-            weight = (value < 0).to(u.dtype) if c.mask else torch.ones_like(value)
+            weight = self._weight(value)
             gx, gu = _goal_partials(c, self.dt, x, u, goal, weight)
             terms.append((c.goal_coef, closed_form_gradient(gx, gu, dt)))
         if c.normalize == "none" and terms:
@@ -247,11 +253,11 @@ class Guidance:
             sums = []
             if use_safety:
                 value, _, select = self.safety_terms(x, u, obstacles)
-                weight = select * (value.detach() < 0).to(u.dtype) if c.mask else select
+                weight = self._weight(value, select)
                 sums.append((c.safety_coef, (weight * value).sum()))
             if use_goal:
                 value, _ = self.goal_terms(x, u, goal)
-                weight = (value.detach() < 0).to(u.dtype) if c.mask else torch.ones_like(value)
+                weight = self._weight(value)
                 sums.append((c.goal_coef, (weight * value).sum()))
             if c.normalize == "none" and sums:
                 sums = [(1.0, sum(coef * s for coef, s in sums))]

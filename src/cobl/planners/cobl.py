@@ -142,7 +142,8 @@ def guided_sample(
     pushes = guidance.fused_pushes(dynamics.rollout, obstacles) if guided else None
     # 1. observe start x_s and goal x_g (arguments)
     # 2. u^N ~ N(0, V)
-    u = v * noise[:, 0].to(dtype=dtype, device=start.device)
+    noise = noise.to(dtype=dtype, device=start.device)
+    u = v * noise[:, 0]
     # 3. x^N: a prior trajectory, else the straight line from x_s to x_g
     if initial_states is None:
         s = torch.linspace(0.0, 1.0, T + 1, dtype=dtype, device=start.device)
@@ -163,7 +164,7 @@ def guided_sample(
         else:
             steps = torch.full((B,), i, dtype=torch.long, device=start.device)
             eps = model(u, steps, x_hat)
-        result = sampler.step(eps, k, u, noise=noise[:, k + 1].to(dtype=dtype, device=start.device))
+        result = sampler.step(eps, k, u, noise=noise[:, k + 1])
         u, pred_x0 = result.prev, result.pred_x0
     if guided and guidance.config.final_guidance:
         # the authors guide the output of the last step too, so the returned plan is the guided one

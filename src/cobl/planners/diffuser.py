@@ -33,11 +33,12 @@ def inpainted_sample(model, sampler, goal: torch.Tensor, position_scale: float, 
     the last state before every network call and after the last step; ``noise``
     ``[B, K + 1, 4, T]`` standard normal (row 0 the initial sample, row k + 1 step k's)."""
     B = goal.shape[0]
-    x = noise[:, 0].to(dtype=goal.dtype, device=goal.device)
+    noise = noise.to(dtype=goal.dtype, device=goal.device)
+    x = noise[:, 0]
     for k, i in enumerate(sampler.timesteps):
         x = diffuser_inpaint(x, goal, position_scale)
         eps = model(x, torch.full((B,), i, dtype=torch.long, device=goal.device))
-        x = sampler.step(eps, k, x, noise=noise[:, k + 1].to(dtype=goal.dtype, device=goal.device)).prev
+        x = sampler.step(eps, k, x, noise=noise[:, k + 1]).prev
     return diffuser_inpaint(x, goal, position_scale)
 
 

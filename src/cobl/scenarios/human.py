@@ -36,11 +36,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cobl.data.cache import file_sha256
 from cobl.data.eth_ucy import SceneTracks, load_scene
-from cobl.data.paths import require_file, resolve_data_dir
 from cobl.data.windows import make_windows
-from cobl.scenarios.ucy import SCENE_JSON, DataChecksumError, load_scene_choice
+from cobl.scenarios.ucy import SCENE_JSON, load_scene_choice, verified_file
 from cobl.types import DT, HORIZON, Scenario
 
 DATA_FILE = "students003.txt"
@@ -60,16 +58,8 @@ def data_file(data_dir: str | Path | None = None) -> Path:
         DataNotFoundError: the data is missing.
         DataChecksumError: the file's sha256 differs from the recorded one.
     """
-    path = require_file(resolve_data_dir(data_dir), DATA_FILE)
-    expected = load_scene_choice().sha256
-    digest = file_sha256(path)
-    if digest != expected:
-        raise DataChecksumError(
-            f"{path} has sha256 {digest}, but the human suite is defined on the {DATA_FILE} with sha256 "
-            f"{expected} (recorded in {SCENE_JSON.name}). Point --data-dir / COBL_DATA_DIR at the standard "
-            f"distribution of the ETH/UCY files (the SHA256SUMS beside the data lists the checksums)."
-        )
-    return path
+    return verified_file(data_dir, load_scene_choice(),
+                         f"the human suite is defined on the {DATA_FILE} (recorded in {SCENE_JSON.name})")
 
 
 def candidate_windows(scene: SceneTracks, horizon: int = HORIZON, stride: int = STRIDE) -> dict[int, list[tuple[int, int]]]:

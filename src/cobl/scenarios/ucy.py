@@ -279,6 +279,25 @@ def write_scene_choice(choice: UCYSceneChoice, path: str | Path = SCENE_JSON) ->
     Path(path).write_text(json.dumps(choice.to_json(), indent=2) + "\n")
 
 
+def verified_file(data_dir: str | Path | None, choice: UCYSceneChoice, defined_on: str) -> Path:
+    """The path of ``choice.file`` in the data folder, checked against ``choice.sha256``;
+    ``defined_on`` says what was defined on that file (for the message).
+
+    Raises:
+        DataNotFoundError: the data is missing.
+        DataChecksumError: the file's sha256 differs from the recorded one.
+    """
+    path = require_file(resolve_data_dir(data_dir), choice.file)
+    digest = file_sha256(path)
+    if digest != choice.sha256:
+        raise DataChecksumError(
+            f"{path} has sha256 {digest}, but {defined_on} with sha256 {choice.sha256}. Point "
+            f"--data-dir / COBL_DATA_DIR at the standard distribution of the ETH/UCY files (the "
+            f"SHA256SUMS beside the data lists the checksums)."
+        )
+    return path
+
+
 def ucy_obstacle_trajectories(data_dir: str | Path | None = None, choice: UCYSceneChoice | None = None) -> np.ndarray:
     """``[8, 2, T+1]`` m the recorded pedestrians' trajectories in the WORLD frame.
 
@@ -288,14 +307,7 @@ def ucy_obstacle_trajectories(data_dir: str | Path | None = None, choice: UCYSce
         ValueError: a recorded pedestrian is not fully present in the recorded window.
     """
     choice = load_scene_choice() if choice is None else choice
-    path = require_file(resolve_data_dir(data_dir), choice.file)
-    digest = file_sha256(path)
-    if digest != choice.sha256:
-        raise DataChecksumError(
-            f"{path} has sha256 {digest}, but the UCY scene in {SCENE_JSON.name} was chosen on the "
-            f"file with sha256 {choice.sha256}. Point --data-dir / COBL_DATA_DIR at the standard "
-            f"distribution of the ETH/UCY files (the SHA256SUMS beside the data lists the checksums)."
-        )
+    path = verified_file(data_dir, choice, f"the UCY scene in {SCENE_JSON.name} was chosen on the file")
     scene = load_scene(path, dt=choice.dt)
     a, b = choice.start_column, choice.start_column + choice.horizon + 1
     window = scene.positions[:, :, a:b]
