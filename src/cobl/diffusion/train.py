@@ -34,7 +34,6 @@ import math
 import os
 import time
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 import torch
@@ -54,6 +53,7 @@ from cobl.diffusion.distributed import Distributed, session
 from cobl.diffusion.forward import cobl_losses, diffuser_losses
 from cobl.dynamics import SingleIntegrator
 from cobl.errors import ConfigError, OutputError
+from cobl.threads import torch_threads
 
 VAL_WINDOWS_MAX = 2048  # windows used per validation evaluation
 VAL_SEED = 12345  # fixed noise for comparable validation losses
@@ -147,19 +147,6 @@ def _device(name: str) -> torch.device:
     if device.type == "cuda" and not torch.cuda.is_available():
         raise ConfigError(f"train.device: {name!r}, but CUDA is not available here (use 'auto' or 'cpu')")
     return device
-
-
-@contextlib.contextmanager
-def _torch_threads(n: int) -> Iterator[None]:
-    """Use ``n`` torch CPU threads inside the block (0: leave the setting alone), then restore it."""
-    previous = torch.get_num_threads()
-    if n:
-        torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        if n:
-            torch.set_num_threads(previous)
 
 
 class Trainer:
@@ -352,7 +339,7 @@ class Trainer:
 
         if self.amp_dtype is None and t.precision != "fp32" and dist.is_main and self.step < t.steps:
             bar.write(f"train.precision {t.precision!r} applies on CUDA only: training in fp32 on {self.device}")
-        with _torch_threads(dist.threads(t.num_threads)), bar:
+        with torch_threads(dist.threads(t.num_threads)), bar:
             while self.step < t.steps:
                 for k, v in self._step().items():
                     running[k] = running[k] + v if k in running else v

@@ -7,7 +7,6 @@ start, goal and obstacles; :class:`CoBLPlanner` batches whole benchmark suites t
 
 from __future__ import annotations
 
-import contextlib
 import copy
 import dataclasses
 import warnings
@@ -27,6 +26,7 @@ from cobl.guidance import Guidance, ObstacleSet
 from cobl.models.unet1d import InferenceUnet
 from cobl.planners.base import BasePlanner, Progress
 from cobl.planners.diffusion_common import check_scenario, load_model, plans_in_chunks
+from cobl.threads import torch_threads
 from cobl.types import Plan, Scenario
 
 
@@ -172,18 +172,6 @@ def guided_sample(
     return u
 
 
-@contextlib.contextmanager
-def _cpu_threads(n: int | None):
-    """Temporarily use ``n`` torch CPU threads (``None``: leave the setting alone)."""
-    previous = torch.get_num_threads()
-    if n is not None:
-        torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(previous)
-
-
 class CoBLPlanner(BasePlanner):
     """Guided diffusion planner (CoBL and, through ``guidance``, its reward ablations).
 
@@ -313,7 +301,7 @@ class CoBLPlanner(BasePlanner):
         obstacles = ObstacleSet.from_arrays(positions, radius, scenarios[0].dt).to(self.device)
         noise = sample_noise(seed, [s.name for s in scenarios], indices, (len(self.sampler.timesteps) + 1, 2, T1 - 1))
         small = self.device.type == "cpu" and len(scenarios) < SINGLE_THREAD_BELOW
-        with _cpu_threads(1 if small else None):
+        with torch_threads(1 if small else None):
             u = guided_sample(
                 self._denoiser(),
                 self.process,
