@@ -1,6 +1,7 @@
 """Algorithm 1 and the CoBL planner with a tiny model trained for a few steps."""
 
 import dataclasses
+import types
 
 import numpy as np
 import pytest
@@ -273,3 +274,47 @@ def test_shipped_checkpoint_lookup():
     assert (folder / "weights.safetensors").is_file() and (folder / "config.yaml").is_file()
     with pytest.raises(FileNotFoundError, match=r"no shipped checkpoint 'nope' \(available: .*cobl.*configs/nope.yaml"):
         shipped("nope")
+
+
+def test_warm_start_noises_the_previous_plan_and_runs_only_the_last_steps():
+    """With ε̂ = 0, DDIM η = 0 and no guidance, each step maps u to √ᾱ_prev·u/√ᾱ_i, so the plan
+    is the first visited sample over √ᾱ there: warm + √((1−ᾱ)/ᾱ)·v⊙z0, after warm_steps calls."""
+    process = ForwardProcess(make_schedule("cosine", 10), temporal_weights(T, 0.5, 1.0))
+    sampler = make_sampler(process, "ddim", 5, eta=0.0)
+    start, goal = torch.zeros(2, 2), torch.tensor([[1.0, 0.0], [0.0, 2.0]])
+    warm = torch.randn(2, 2, T, generator=torch.Generator().manual_seed(1))
+    noise = torch.randn((2, 6, 2, T), generator=torch.Generator().manual_seed(2))
+    spy = Spy()
+    u = guided_sample(spy, process, sampler, SingleIntegrator(0.1), None, start, goal, None, noise, warm=warm, warm_steps=2)
+    assert len(spy.conditions) == 2
+    ab = float(process.schedule.alpha_bar[sampler.timesteps[3]])
+    expected = warm + ((1 - ab) / ab) ** 0.5 * process.v.float() * noise[:, 0]
+    torch.testing.assert_close(u, expected, atol=1e-5, rtol=1e-5)
+    # the first warm step is conditioned on the rollout of the noised plan, pinned to start and goal
+    rolled = SingleIntegrator(0.1).rollout(start, ab**0.5 * warm + (1 - ab) ** 0.5 * process.v.float() * noise[:, 0])
+    torch.testing.assert_close(spy.conditions[0][:, :, 1:-1], rolled[:, :, 1:-1], atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(spy.conditions[0][:, :, -1], goal)
+    with pytest.raises(ConfigError, match="warm-start steps"):
+        guided_sample(spy, process, sampler, SingleIntegrator(0.1), None, start, goal, None, noise, warm=warm, warm_steps=5)
+
+
+def test_planner_warm_start_uses_the_previous_plan_only_when_enabled(tiny_checkpoint):
+    sc = scenario()
+    cold = CoBLPlanner(tiny_checkpoint, steps=5)
+    previous = cold.plan(sc, n_samples=1, seed=0)
+    again = cold.plan(sc, n_samples=2, seed=1, previous_plan=previous)  # warm_start 0: ignored
+    np.testing.assert_array_equal(again.controls, cold.plan(sc, n_samples=2, seed=1).controls)
+    warm = cold.variant(warm_start=2)
+    assert warm.warm_start == 2 and cold.warm_start == 0
+    started = warm.plan(sc, n_samples=2, seed=1, previous_plan=previous)
+    assert started.controls.shape == (2, 2, T) and np.all(np.isfinite(started.controls))
+    assert not np.allclose(started.controls, again.controls)
+    np.testing.assert_array_equal(started.controls, warm.plan(sc, n_samples=2, seed=1, previous_plan=previous).controls)
+    # a non-finite previous plan (a failed replan) falls back to a cold start
+    broken = dataclasses.replace(previous, controls=np.full_like(previous.controls, np.nan))
+    np.testing.assert_array_equal(warm.plan(sc, 2, 1, previous_plan=broken).controls, again.controls)
+    with pytest.raises(ValueError, match="previous_plan controls"):
+        warm.plan(sc, 1, 0, previous_plan=types.SimpleNamespace(controls=np.zeros((1, 2, T + 1))))
+    for bad in (5, -1, 1.5, True):
+        with pytest.raises(ConfigError, match="warm_start"):
+            cold.variant(warm_start=bad)

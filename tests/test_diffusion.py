@@ -88,6 +88,27 @@ def test_samplers_recover_a_point_mass(name, steps):
     assert len(sampler.timesteps) == (steps or 20)
 
 
+def test_ddim_step_follows_song_et_al_eq_12():
+    """u_prev = √ᾱ_prev·x0 + √(1−ᾱ_prev−σ²)·v⊙ε̂ + σ·v⊙z, σ = η·√((1−ᾱ_prev)/(1−ᾱ)·(1−ᾱ/ᾱ_prev)),
+    x0 = (u − √(1−ᾱ)·v⊙ε̂)/√ᾱ, checked in float64 on hand-picked numbers."""
+    process = ForwardProcess(make_schedule("cosine", 10), torch.tensor([0.5, 1.0], dtype=torch.float64))
+    sampler = DDIMSampler(process, 3, eta=0.5)
+    assert sampler.timesteps == [9, 4, 0]
+    u = torch.tensor([[[1.0, -2.0], [0.5, 3.0]]], dtype=torch.float64)
+    eps = torch.tensor([[[0.2, 0.1], [-0.3, 0.4]]], dtype=torch.float64)
+    z = torch.tensor([[[1.0, 0.0], [0.0, -1.0]]], dtype=torch.float64)
+    ab, ab_prev = float(process.schedule.alpha_bar[4]), float(process.schedule.alpha_bar[0])
+    v = torch.tensor([0.5, 1.0], dtype=torch.float64)
+    x0 = (u - (1 - ab) ** 0.5 * v * eps) / ab**0.5
+    sigma = 0.5 * ((1 - ab_prev) / (1 - ab) * (1 - ab / ab_prev)) ** 0.5
+    expected = ab_prev**0.5 * x0 + (1 - ab_prev - sigma**2) ** 0.5 * v * eps + sigma * v * z
+    result = sampler.step(eps, 1, u, noise=z)
+    torch.testing.assert_close(result.pred_x0, x0)
+    torch.testing.assert_close(result.prev, expected)
+    # the last step returns the clean estimate (ᾱ_prev = 1, σ = 0)
+    torch.testing.assert_close(sampler.step(eps, 2, u, noise=z).prev, sampler.step(eps, 2, u, noise=z).pred_x0)
+
+
 def test_ddim_rejects_bad_step_counts_and_clips():
     process = ForwardProcess(make_schedule("cosine", 10), torch.ones(4, dtype=torch.float64))
     with pytest.raises(ValueError, match="DDIM steps"):

@@ -12,7 +12,7 @@ integration of the denoised controls û0 = (u^i − √(1−ᾱ_i)·v⊙ε̂)/�
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 
@@ -31,9 +31,14 @@ class ForwardProcess:
 
     schedule: Schedule
     v: torch.Tensor  # [L] standard-deviation weights (ones for the unweighted process)
+    _cast: dict = field(default_factory=dict, init=False, repr=False, compare=False)  # (device, dtype) -> v
 
     def weights(self, like: torch.Tensor) -> torch.Tensor:
-        return self.v.to(device=like.device, dtype=like.dtype)
+        """``v [L]`` on ``like``'s device and dtype (converted once per pair; do not modify it)."""
+        key = (like.device, like.dtype)
+        if key not in self._cast:
+            self._cast[key] = self.v.to(device=like.device, dtype=like.dtype)
+        return self._cast[key]
 
     def q_sample(self, u0: torch.Tensor, i: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
         """``u0 [B, C, L]``, ``i [B]`` step indices, ``noise [B, C, L]`` -> ``u^i [B, C, L]``."""

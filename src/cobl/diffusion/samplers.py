@@ -22,13 +22,26 @@ class StepResult:
     pred_x0: torch.Tensor  # [B, C, L] the predicted clean sample
 
 
-class DDPMSampler:
-    """Ancestral sampling through all N steps: u^{i-1} ~ N(μ(u^i, û0), β̃_i·V)."""
+@dataclass(frozen=True)
+class _StepCoefficients:
+    """Python floats of one visited step (computed once per sampler, in float64): the step's
+    ``x0 = (u − c_eps·v⊙ε̂) / c_x0``, then ``prev = a·x0 + b·u + d·v⊙ε̂ + σ·v⊙z``."""
 
-    def __init__(self, process: ForwardProcess, clip_x0: float | None = None) -> None:
-        self.process = process
-        self.clip_x0 = clip_x0
-        self.timesteps = list(range(process.schedule.n_steps - 1, -1, -1))
+    sqrt_ab: float  # √ᾱ_i
+    sqrt_one_minus_ab: float  # √(1 − ᾱ_i)
+    x0_coef: float  # a
+    sample_coef: float  # b
+    eps_coef: float  # d
+    sigma: float  # σ of the fresh noise z
+
+
+class _Sampler:
+    """Shared step of both samplers: the x0 prediction, optional clipping, the update."""
+
+    process: ForwardProcess
+    clip_x0: float | None
+    timesteps: list[int]
+    _coefficients: list[_StepCoefficients]
 
     def step(
         self, eps: torch.Tensor, k: int, sample: torch.Tensor, generator: torch.Generator | None = None,
@@ -36,22 +49,42 @@ class DDPMSampler:
     ) -> StepResult:
         """``k``: position in :attr:`timesteps`; ``eps``, ``sample``: ``[B, C, L]``; ``noise``:
         the standard normal draw ``[B, C, L]`` of this step (default: drawn from ``generator``)."""
-        i = self.timesteps[k]
-        s = self.process.schedule
-        idx = torch.full((sample.shape[0],), i, dtype=torch.long, device=sample.device)
-        x0 = self.process.predict_x0(sample, idx, eps)
+        c = self._coefficients[k]
+        v = self.process.weights(sample)
+        x0 = (sample - c.sqrt_one_minus_ab * v * eps) / c.sqrt_ab
         if self.clip_x0 is not None:
             x0 = x0.clamp(-self.clip_x0, self.clip_x0)
-        mean = float(s.posterior_coef_x0[i]) * x0 + float(s.posterior_coef_xt[i]) * sample
-        if i == 0:
-            return StepResult(mean, x0)
-        if noise is None:
-            noise = torch.randn(sample.shape, generator=generator, dtype=sample.dtype).to(sample.device)
-        std = float(s.posterior_variance[i]) ** 0.5
-        return StepResult(mean + std * self.process.weights(sample) * noise, x0)
+            eps = (sample - c.sqrt_ab * x0) / (c.sqrt_one_minus_ab * v)
+        prev = c.x0_coef * x0
+        if c.sample_coef:
+            prev = prev + c.sample_coef * sample
+        if c.eps_coef:
+            prev = prev + (c.eps_coef * v) * eps
+        if c.sigma > 0:
+            if noise is None:
+                noise = torch.randn(sample.shape, generator=generator, dtype=sample.dtype).to(sample.device)
+            prev = prev + (c.sigma * v) * noise
+        return StepResult(prev, x0)
 
 
-class DDIMSampler:
+class DDPMSampler(_Sampler):
+    """Ancestral sampling through all N steps: u^{i-1} ~ N(μ(u^i, û0), β̃_i·V)."""
+
+    def __init__(self, process: ForwardProcess, clip_x0: float | None = None) -> None:
+        self.process = process
+        self.clip_x0 = clip_x0
+        self.timesteps = list(range(process.schedule.n_steps - 1, -1, -1))
+        s = process.schedule
+        self._coefficients = [
+            _StepCoefficients(
+                sqrt_ab=float(s.alpha_bar[i]) ** 0.5, sqrt_one_minus_ab=(1 - float(s.alpha_bar[i])) ** 0.5,
+                x0_coef=float(s.posterior_coef_x0[i]), sample_coef=float(s.posterior_coef_xt[i]), eps_coef=0.0,
+                sigma=float(s.posterior_variance[i]) ** 0.5 if i > 0 else 0.0)
+            for i in self.timesteps
+        ]
+
+
+class DDIMSampler(_Sampler):
     """DDIM over ``n_steps`` evenly spaced steps of the trained schedule; ``eta`` = 0 is
     deterministic given u^N, ``eta`` = 1 matches DDPM's variance."""
 
@@ -64,29 +97,15 @@ class DDIMSampler:
         self.clip_x0 = clip_x0
         spaced = torch.linspace(N - 1, 0, n_steps).round().long().tolist()
         self.timesteps = list(dict.fromkeys(spaced))
-
-    def step(
-        self, eps: torch.Tensor, k: int, sample: torch.Tensor, generator: torch.Generator | None = None,
-        noise: torch.Tensor | None = None,
-    ) -> StepResult:
-        """As :meth:`DDPMSampler.step`."""
-        i = self.timesteps[k]
-        ab = self.process.schedule.alpha_bar
-        ab_i = float(ab[i])
-        ab_prev = float(ab[self.timesteps[k + 1]]) if k + 1 < len(self.timesteps) else 1.0
-        idx = torch.full((sample.shape[0],), i, dtype=torch.long, device=sample.device)
-        x0 = self.process.predict_x0(sample, idx, eps)
-        if self.clip_x0 is not None:
-            x0 = x0.clamp(-self.clip_x0, self.clip_x0)
-            eps = self.process.predict_eps(sample, idx, x0)
-        sigma = self.eta * ((1 - ab_prev) / (1 - ab_i) * (1 - ab_i / ab_prev)) ** 0.5
-        v = self.process.weights(sample)
-        prev = ab_prev**0.5 * x0 + max(1 - ab_prev - sigma**2, 0.0) ** 0.5 * v * eps
-        if sigma > 0:
-            if noise is None:
-                noise = torch.randn(sample.shape, generator=generator, dtype=sample.dtype).to(sample.device)
-            prev = prev + sigma * v * noise
-        return StepResult(prev, x0)
+        ab = process.schedule.alpha_bar
+        self._coefficients = []
+        for k, i in enumerate(self.timesteps):
+            ab_i = float(ab[i])
+            ab_prev = float(ab[self.timesteps[k + 1]]) if k + 1 < len(self.timesteps) else 1.0
+            sigma = eta * ((1 - ab_prev) / (1 - ab_i) * (1 - ab_i / ab_prev)) ** 0.5
+            self._coefficients.append(_StepCoefficients(
+                sqrt_ab=ab_i**0.5, sqrt_one_minus_ab=(1 - ab_i) ** 0.5, x0_coef=ab_prev**0.5, sample_coef=0.0,
+                eps_coef=max(1 - ab_prev - sigma**2, 0.0) ** 0.5, sigma=sigma))
 
 
 def make_sampler(process: ForwardProcess, name: str = "ddim", steps: int = 20, eta: float = 0.0, clip_x0: float | None = None):

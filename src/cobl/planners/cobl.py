@@ -113,6 +113,8 @@ def guided_sample(
     obstacles: ObstacleSet | None,
     noise: torch.Tensor,
     initial_states: torch.Tensor | None = None,
+    warm: torch.Tensor | None = None,
+    warm_steps: int = 0,
 ) -> torch.Tensor:
     """Algorithm 1 for a batch. Returns controls ``[B, 2, T]`` m/s.
 
@@ -125,18 +127,33 @@ def guided_sample(
         noise: ``[B, K + 1, 2, T]`` standard normal draws, K = ``len(sampler.timesteps)``: row
             0 is u^N, row k + 1 the noise of step k (see :mod:`cobl.diffusion.noise`).
         initial_states: ``[B, 2, T+1]`` m prior trajectory x^N; default the straight line.
+        warm, warm_steps: a warm start (receding-horizon replanning): ``warm [B, 2, T]`` m/s
+            clean controls (the previous plan, shifted) are noised to the visited step
+            ``warm_steps`` from the end, u^i = √ᾱ_i·warm + √(1−ᾱ_i)·v⊙(noise row 0), and only
+            the last ``warm_steps`` steps run, the first of them guided with ``warm`` as its
+            clean estimate. ``warm_steps`` = 0 or ``warm=None``: the full reverse process.
     """
     B, T = start.shape[0], process.v.shape[0]
     dtype = start.dtype
+    K = len(sampler.timesteps)
+    first_step = 0  # position in sampler.timesteps where sampling starts
+    if warm is not None and warm_steps > 0:
+        if not 1 <= warm_steps < K:
+            raise ConfigError(f"warm-start steps must be in [1, {K - 1}] for a {K}-step sampler, got {warm_steps}")
+        first_step = K - warm_steps
     fast = isinstance(model, FastNetwork)
     if fast:
         # the step embeddings of every visited step at once (the condition's x_T − x_0 is the
         # goal from step 1 on; step 0 sees the prior trajectory's)
-        K = len(sampler.timesteps)
-        steps_all = torch.tensor(sampler.timesteps, dtype=torch.long, device=start.device).repeat_interleave(B)
-        first = (initial_states[:, :, -1] - initial_states[:, :, 0]) if initial_states is not None else goal - start
-        disp = torch.cat([first, (goal - start).repeat(K - 1, 1)]) if K > 1 else first
-        biases = [b.reshape(K, B, *b.shape[1:]) for b in model.step_biases(steps_all, disp)]
+        visited = sampler.timesteps[first_step:]
+        steps_all = torch.tensor(visited, dtype=torch.long, device=start.device).repeat_interleave(B)
+        to_goal = goal - start
+        if first_step == 0:
+            prior = (initial_states[:, :, -1] - initial_states[:, :, 0]) if initial_states is not None else to_goal
+            disp = torch.cat([prior, to_goal.repeat(K - 1, 1)])
+        else:
+            disp = to_goal.repeat(len(visited), 1)
+        biases = [b.reshape(len(visited), B, *b.shape[1:]) for b in model.step_biases(steps_all, disp)]
     v = process.weights(start.new_zeros(1))
     guided = guidance is not None and guidance.active
     pushes = guidance.fused_pushes(dynamics.rollout, obstacles) if guided else None
@@ -150,7 +167,12 @@ def guided_sample(
         initial_states = start[:, :, None] + (goal - start)[:, :, None] * s
     x_hat = initial_states
     pred_x0 = u
-    for k, i in enumerate(sampler.timesteps):
+    if first_step:  # warm start: the previous plan noised to the first visited step
+        ab = float(process.schedule.alpha_bar[sampler.timesteps[first_step]])
+        pred_x0 = warm.to(dtype=dtype, device=start.device)
+        u = ab**0.5 * pred_x0 + (1 - ab) ** 0.5 * v * noise[:, 0]
+    for k in range(first_step, K):
+        i = sampler.timesteps[k]
         if k > 0:
             if guided:
                 probe = u if guidance.config.evaluate_on == "sample" else pred_x0
@@ -160,7 +182,7 @@ def guided_sample(
             x_hat = torch.cat([start[:, :, None], x_hat[:, :, 1:-1], goal[:, :, None]], dim=-1)
         # 4./16. u^{i-1} ~ N(μ_θ(û^i, x̂^i), V Σ^i)
         if fast:
-            eps = model(u, x_hat, [b[k] for b in biases])
+            eps = model(u, x_hat, [b[k - first_step] for b in biases])
         else:
             steps = torch.full((B,), i, dtype=torch.long, device=start.device)
             eps = model(u, steps, x_hat)
@@ -193,6 +215,10 @@ class CoBLPlanner(BasePlanner):
             (fused step embeddings and condition convolutions, TorchScript-traced), ``"fused"``
             the same untraced, ``"module"`` the :class:`~cobl.models.unet1d.TemporalUnet` module
             itself (the previous path). All three give the same plans up to float32 rounding.
+        warm_start: DDIM steps run when :meth:`plan` is given a ``previous_plan`` (receding
+            horizon replanning): the previous plan, shifted, is noised to that many steps from
+            the end and denoised from there (see :func:`guided_sample`). 0 (default): every
+            plan starts from pure noise. Must be below ``steps``.
         name: registry name reported in results.
     """
 
@@ -209,6 +235,7 @@ class CoBLPlanner(BasePlanner):
         guidance: GuidanceConfig | dict | None = None,
         batch_size: int = 1024,
         network: str = "traced",
+        warm_start: int = 0,
         device: str = "cpu",
         name: str = "cobl",
         shipped_checkpoint: str = "cobl",
@@ -219,29 +246,35 @@ class CoBLPlanner(BasePlanner):
             checkpoint, shipped_checkpoint, self.model_kind, name, device)
         self.batch_size = batch_size
         self._networks: dict[str, FastNetwork] = {}  # built on first use, shared with variants
-        self._configure(sampler, steps, eta, clip_controls, guidance, network)
+        self._configure(sampler, steps, eta, clip_controls, guidance, network, warm_start)
 
     def _configure(self, sampler: str, steps: int, eta: float, clip_controls: float | None, guidance,
-                   network: str = "traced") -> None:
+                   network: str = "traced", warm_start: int = 0) -> None:
         if network not in NETWORKS:
             raise ConfigError(f"network must be one of {NETWORKS}, got {network!r}")
         self.sampler_name, self.steps, self.eta, self.clip_controls = sampler, steps, eta, clip_controls
         self.network = network
         self.sampler = make_sampler(self.process, sampler, steps, eta, clip_controls)
+        K = len(self.sampler.timesteps)
+        if isinstance(warm_start, bool) or not isinstance(warm_start, (int, np.integer)) or not 0 <= warm_start < K:
+            raise ConfigError(f"warm_start must be an integer number of steps in [0, {K - 1}] "
+                              f"for {sampler} with {K} steps, got {warm_start!r}")
+        self.warm_start = int(warm_start)
         if isinstance(guidance, dict):
             guidance = dataclasses.replace(GuidanceConfig(), **guidance)
         self.guidance_config = guidance or GuidanceConfig()
 
     def variant(self, name: str | None = None, **options) -> "CoBLPlanner":
         """A planner sharing this one's network with some of ``sampler``, ``steps``, ``eta``,
-        ``clip_controls``, ``guidance``, ``network`` changed (no checkpoint reload)."""
-        unknown = set(options) - {"sampler", "steps", "eta", "clip_controls", "guidance", "network"}
+        ``clip_controls``, ``guidance``, ``network``, ``warm_start`` changed (no checkpoint reload)."""
+        unknown = set(options) - {"sampler", "steps", "eta", "clip_controls", "guidance", "network", "warm_start"}
         if unknown:
             raise ConfigError(f"unknown CoBL planner options {sorted(unknown)}")
         other = copy.copy(self)
         other.name = name or self.name
         current = {"sampler": self.sampler_name, "steps": self.steps, "eta": self.eta,
-                   "clip_controls": self.clip_controls, "guidance": self.guidance_config, "network": self.network}
+                   "clip_controls": self.clip_controls, "guidance": self.guidance_config, "network": self.network,
+                   "warm_start": self.warm_start}
         other._configure(**{**current, **options})
         return other
 
@@ -265,8 +298,25 @@ class CoBLPlanner(BasePlanner):
         known = scenario.metadata.get("known_index", scenario.horizon)
         return scenario.barrier_radius + config.radius_growth * scenario.dt * np.maximum(steps - known, 0)
 
-    def plan(self, scenario: Scenario, n_samples: int = 1, seed: int = 0) -> Plan:
-        return self.plan_many([scenario], n_samples, seed)[0]
+    def plan(self, scenario: Scenario, n_samples: int = 1, seed: int = 0, previous_plan: Plan | None = None) -> Plan:
+        """``n_samples`` plans of one scenario. ``previous_plan``: with :attr:`warm_start` > 0,
+        the plan to start from (controls ``[m, 2, T]`` m/s, already shifted to this scenario's
+        start time; sample j starts from row j mod m); ignored when ``warm_start`` is 0."""
+        if previous_plan is None or not self.warm_start:
+            return self.plan_many([scenario], n_samples, seed)[0]
+        check_scenario(self.train_config, scenario)
+        warm = np.asarray(previous_plan.controls, dtype=np.float64)
+        if warm.ndim != 3 or warm.shape[1:] != (2, scenario.horizon) or warm.shape[0] < 1:
+            raise ValueError(f"previous_plan controls must be [m, 2, {scenario.horizon}], got {warm.shape}")
+        if not np.all(np.isfinite(warm)):
+            return self.plan_many([scenario], n_samples, seed)[0]  # nothing to start from
+        guidance = self._guidance_for(scenario)
+
+        def sample(batch, indices):
+            start = torch.as_tensor(warm[np.asarray(indices) % warm.shape[0]], dtype=torch.float32)
+            return self._sample(batch, indices, guidance, seed, warm=start), {}
+
+        return plans_in_chunks(self.name, [scenario], n_samples, self.batch_size, sample, None)[0]
 
     def plan_many(self, scenarios: Sequence[Scenario], n_samples: int = 1, seed: int = 0,
                   progress: Progress | None = None) -> list[Plan]:
@@ -287,9 +337,11 @@ class CoBLPlanner(BasePlanner):
                 plans[j] = plan
         return plans
 
-    def _sample(self, scenarios: list[Scenario], indices: np.ndarray, guidance: Guidance, seed: int) -> np.ndarray:
+    def _sample(self, scenarios: list[Scenario], indices: np.ndarray, guidance: Guidance, seed: int,
+                warm: torch.Tensor | None = None) -> np.ndarray:
         """One batch; sample b is number ``indices[b]`` of ``scenarios[b]``, drawn in the frame
-        of its own start (start at the origin) from its own noise (:mod:`cobl.diffusion.noise`)."""
+        of its own start (start at the origin) from its own noise (:mod:`cobl.diffusion.noise`);
+        ``warm [B, 2, T]``: the controls to warm-start from (:attr:`warm_start` steps)."""
         starts = np.stack([s.start for s in scenarios])  # [B, 2]
         goals = np.stack([s.goal for s in scenarios]) - starts
         q = max(s.num_obstacles for s in scenarios)
@@ -312,5 +364,7 @@ class CoBLPlanner(BasePlanner):
                 torch.as_tensor(goals, dtype=torch.float32, device=self.device),
                 obstacles,
                 noise.to(self.device),
+                warm=None if warm is None else warm.to(self.device),
+                warm_steps=self.warm_start if warm is not None else 0,
             )
         return u.double().cpu().numpy()

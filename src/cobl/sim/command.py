@@ -51,6 +51,9 @@ def add_parser(sub) -> None:
     p.add_argument("--samples", type=_positive_int, default=1, help="plans per replan; the safest is executed (default 1)")
     p.add_argument("--checkpoint", type=Path, default=None, help="diffusion planners: checkpoint folder")
     p.add_argument("--steps", type=_positive_int, default=None, help="diffusion planners: DDIM steps")
+    p.add_argument("--warm-start", type=_non_negative_int, default=None,
+                   help="guided diffusion planners: DDIM steps run from the previous plan, shifted and re-noised, "
+                        "at each replan after the first (default 0: every replan starts from noise)")
     p.add_argument("--data-dir", default=None, help="ETH/UCY folder (default: $COBL_DATA_DIR, else the user cache)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
@@ -82,11 +85,14 @@ def _validate(args) -> tuple[str, str]:
 
 
 def _controllers(args) -> list:
-    from cobl.planners.registry import DIFFUSION_PLANNERS
+    from cobl.planners.registry import DIFFUSION_PLANNERS, GUIDED_PLANNERS
     from cobl.sim.controllers import make_controller
 
     if len(set(args.planners)) != len(args.planners):
         raise ConfigError(f"--planners lists a planner twice: {','.join(args.planners)}")
+    if args.warm_start and not set(args.planners) & set(GUIDED_PLANNERS):
+        raise ConfigError(f"--warm-start applies to the guided diffusion planners ({', '.join(GUIDED_PLANNERS)}), "
+                          f"not to {','.join(args.planners)}")
     controllers = []
     for name in args.planners:
         options = {}
@@ -95,6 +101,8 @@ def _controllers(args) -> list:
                 options["checkpoint"] = args.checkpoint
             if args.steps is not None:
                 options["steps"] = args.steps
+        if name in GUIDED_PLANNERS and args.warm_start:
+            options["warm_start"] = args.warm_start
         controllers.append(make_controller(name, options))
     return controllers
 
