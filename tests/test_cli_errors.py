@@ -10,6 +10,7 @@ import sys
 
 import numpy as np
 import pytest
+import torch
 
 import cobl.eval.benchmark
 from cobl.checkpoints import shipped
@@ -80,7 +81,19 @@ USER_ERRORS = [
     (PLAN + ["diffuser", "--checkpoint", str(shipped("cobl"))], "holds a 'cobl' model; diffuser needs 'diffuser'"),
     (["reproduce", "--planners", "straight"], "--planners: reproduce runs"),
     (["reproduce", "--planners", "vo", "--checkpoint", "x"], "--checkpoint applies to cobl, cob, dcobl, dcol in reproduce; got vo"),
-]
+    # --device / --precision (issue 9) and --warm-start
+    (PLAN + ["vo", "--device", "cpu"], f"--device applies to diffusion planners ({DIFFUSION}); got vo"),
+    (PLAN + ["cobl", "--device", "cpu", "--precision", "bf16"], "--precision bf16 applies on CUDA only"),
+    (BENCH + ["diffuser", "--device", "cpu", "--precision", "fp16"], "--precision fp16 applies on CUDA only"),
+    (["reproduce", "--device", "cpu", "--precision", "fp16"], "--precision fp16 applies on CUDA only"),
+    (PLAN + ["cobl", "--device", "gpu"], "argument --device: invalid choice"),
+    (["simulate", "--scene", "circle", "--planners", "vo", "--device", "cpu"], "--device applies to the diffusion planners"),
+    (["simulate", "--scene", "circle", "--planners", "vo", "--warm-start", "5"], "--warm-start applies to the guided"),
+    (["simulate", "--scene", "circle", "--planners", "cobl", "--warm-start", "20"], "warm_start must be an integer number of steps in [0, 19]"),
+] + ([] if torch.cuda.is_available() else [
+    (PLAN + ["cobl", "--device", "cuda"], "--device: 'cuda', but CUDA is not available here"),
+    (["simulate", "--scene", "circle", "--planners", "cobl", "--device", "cuda"], "CUDA is not available here"),
+])
 
 
 @pytest.mark.parametrize("argv, fragment", USER_ERRORS, ids=[" ".join(a[:6]) for a, _ in USER_ERRORS])

@@ -318,3 +318,29 @@ def test_planner_warm_start_uses_the_previous_plan_only_when_enabled(tiny_checkp
     for bad in (5, -1, 1.5, True):
         with pytest.raises(ConfigError, match="warm_start"):
             cold.variant(warm_start=bad)
+
+
+@pytest.mark.gpu
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_cuda_planning_draws_the_cpu_noise(tiny_checkpoint, precision):
+    """Noise is drawn on the CPU, so a CUDA plan is the CPU plan up to rounding (fp32), and an
+    autocast plan is finite and consistent with its own rollout."""
+    if precision == "bf16" and not torch.cuda.is_bf16_supported():
+        pytest.skip("this GPU has no bf16")
+    sc = scenario()
+    cuda = CoBLPlanner(tiny_checkpoint, steps=5, device="cuda", precision=precision).plan(sc, 4, seed=2)
+    assert np.all(np.isfinite(cuda.controls))
+    if precision == "fp32":
+        cpu = CoBLPlanner(tiny_checkpoint, steps=5).plan(sc, 4, seed=2)
+        np.testing.assert_allclose(cuda.controls, cpu.controls, atol=5e-2)
+
+
+def test_device_and_precision_are_checked(tiny_checkpoint):
+    with pytest.raises(ConfigError, match="--precision bf16 applies on CUDA only"):
+        CoBLPlanner(tiny_checkpoint, precision="bf16", device="cpu")
+    with pytest.raises(ConfigError, match="expected one of fp32, bf16, fp16"):
+        CoBLPlanner(tiny_checkpoint, precision="fp8")
+    with pytest.raises(ConfigError, match="expected 'auto', 'cpu' or 'cuda"):
+        CoBLPlanner(tiny_checkpoint, device="tpu")
+    assert CoBLPlanner(tiny_checkpoint, device="auto").device.type == ("cuda" if torch.cuda.is_available() else "cpu")

@@ -111,9 +111,21 @@ def _add_planner_options(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--sampler", choices=("ddim", "ddpm"), default=None, help="reverse process (default: ddim)")
     g.add_argument("--steps", type=_positive_int, default=None, help="DDIM steps (default: the planner's)")
     g.add_argument("--eta", type=_finite_float, default=None, help="DDIM stochasticity (default 1: fresh noise each step)")
+    _add_device_options(g)
     g.add_argument("--guidance", action="append", default=[], metavar="KEY=VALUE",
                    help="override a guidance setting (cobl.config.GuidanceConfig) of the guided planners ("
                    + ", ".join(GUIDED_PLANNERS) + "), e.g. --guidance gradient=direct; repeatable")
+
+
+def _add_device_options(group) -> None:
+    """--device and --precision of the diffusion planners (:mod:`cobl.devices`)."""
+    from cobl.devices import DEVICE_CHOICES, PRECISIONS
+
+    group.add_argument("--device", choices=DEVICE_CHOICES, default=None,
+                       help="where the network runs (default cpu; auto: CUDA when present); noise is drawn on the CPU "
+                            "either way, so devices differ only by rounding")
+    group.add_argument("--precision", choices=tuple(PRECISIONS), default=None,
+                       help="the network's forward pass under CUDA autocast (default fp32; bf16/fp16 need CUDA)")
 
 
 def _guidance_overrides(items: list[str]) -> dict:
@@ -156,15 +168,15 @@ def _guidance_overrides(items: list[str]) -> dict:
 
 
 def _planner_options(names: list[str], args) -> dict[str, dict]:
-    """``{name: make_planner options}``: --checkpoint/--sampler/--steps/--eta for the diffusion
-    planners, --guidance for the guided ones.
+    """``{name: make_planner options}``: --checkpoint/--sampler/--steps/--eta/--device/--precision
+    for the diffusion planners, --guidance for the guided ones.
 
     Raises:
         ConfigError: an option given while no planner of ``names`` takes it, or a bad --guidance.
     """
     from cobl.planners.registry import PLANNERS
 
-    given = {k: getattr(args, k, None) for k in ("checkpoint", "sampler", "steps", "eta")}
+    given = {k: getattr(args, k, None) for k in ("checkpoint", "sampler", "steps", "eta", "device", "precision")}
     given = {k: v for k, v in given.items() if v is not None}
     overrides = _guidance_overrides(getattr(args, "guidance", None) or [])
     if given and not any(n in DIFFUSION_PLANNERS for n in names):
@@ -459,6 +471,7 @@ def _add_reproduce_parser(sub) -> None:
     p.add_argument("--checkpoint", type=Path, default=None,
                    help=f"checkpoint folder replacing the shipped CoBL model for {', '.join(MAIN_MODEL_PLANNERS)} "
                    "(CoBL- and Diffuser keep their own)")
+    _add_device_options(p.add_argument_group("diffusion planners"))
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
     _add_data_dir(p)
 
@@ -469,7 +482,8 @@ def _run_reproduce(args) -> int:
     if args.checkpoint is not None and args.planners is not None and not set(args.planners) & set(MAIN_MODEL_PLANNERS):
         raise ConfigError(f"--checkpoint applies to {', '.join(MAIN_MODEL_PLANNERS)} in reproduce; got {', '.join(args.planners)}")
     result = reproduce(args.out, args.data_dir, quick=args.quick, seeds=_seeds(args), progress=_progress(args),
-                       planners=args.planners, checkpoint=args.checkpoint)
+                       planners=args.planners, checkpoint=args.checkpoint,
+                       device=args.device or "cpu", precision=args.precision or "fp32")
     for name in ("table1.md", "table2.md"):
         print((args.out / name).read_text())
     resumed = f"; reused {', '.join(result['resumed'])} from an earlier run" if result["resumed"] else ""

@@ -50,6 +50,7 @@ from cobl.diffusion.checkpoint import (
     save_checkpoint,
 )
 from cobl.diffusion.distributed import Distributed, session
+from cobl.devices import PRECISIONS, resolve_device
 from cobl.diffusion.forward import cobl_losses, diffuser_losses
 from cobl.dynamics import SingleIntegrator
 from cobl.errors import ConfigError, OutputError
@@ -59,7 +60,6 @@ VAL_WINDOWS_MAX = 2048  # windows used per validation evaluation
 VAL_SEED = 12345  # fixed noise for comparable validation losses
 # Train fields a resume may change: the length of the run and where it runs, not how it learns.
 RESUME_MAY_CHANGE = ("train.steps", "train.device", "train.num_threads")
-PRECISIONS = {"fp32": None, "bf16": torch.bfloat16, "fp16": torch.float16}  # train.precision -> autocast dtype on CUDA
 
 
 @dataclasses.dataclass(frozen=True)
@@ -138,15 +138,7 @@ def load_training_data(config: TrainRunConfig, data_dir: str | Path | None = Non
 
 def _device(name: str) -> torch.device:
     """``train.device`` as a torch device ("auto": CUDA when present, else the CPU)."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    try:
-        device = torch.device(name)
-    except RuntimeError:
-        raise ConfigError(f"train.device: expected 'auto', 'cpu' or 'cuda[:N]', got {name!r}") from None
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise ConfigError(f"train.device: {name!r}, but CUDA is not available here (use 'auto' or 'cpu')")
-    return device
+    return resolve_device(name, "train.device")
 
 
 class Trainer:

@@ -13,7 +13,8 @@ Output folder ``out_dir``:
 * one benchmark folder per suite (``single-agent``, ``ucy``, ``human``, ``knowledge/LEVEL``:
   :func:`cobl.eval.benchmark.save_benchmark`, or :func:`~cobl.eval.benchmark.save_seed_runs`
   for several seeds), each written atomically as soon as the suite is done, with a
-  ``settings.json`` (``{"seeds", "quick", "planners", "checkpoint", "episodes"}``);
+  ``settings.json`` (``{"seeds", "quick", "planners", "checkpoint", "episodes", "device",
+  "precision"}``);
 * at the end ``table1.md``, ``table2.md`` (cells "ours (paper)", mean ± std across seeds for
   several seeds), ``fig3.png`` (single-agent, one panel per planner), ``fig4.png`` (the UCY
   scene with CoBL's trajectories to all eight goals) and ``results.json`` (``{"quick", "seed"
@@ -48,7 +49,8 @@ from cobl.eval.benchmark import (
 from cobl.eval.metrics import episode_metrics
 from cobl.eval.output import MARKER, check_output_dir, mark_output, staged_output, write_json, write_text
 from cobl.eval.report import PAPER_TABLE1, PAPER_TABLE2, PAPER_KEYS, display_name, format_knowledge_table, ours_cell, paper_cell
-from cobl.planners.registry import MAIN_MODEL_PLANNERS, make_planner
+from cobl.devices import autocast_dtype, resolve_device
+from cobl.planners.registry import DIFFUSION_PLANNERS, MAIN_MODEL_PLANNERS, make_planner
 from cobl.scenarios import LEVELS, get_suite
 from cobl.types import Scenario
 
@@ -132,7 +134,7 @@ def _figures(out: Path, single: dict | None, single_scenarios, multi: dict | Non
 
 def reproduce(out_dir: str | Path, data_dir=None, quick: bool = False, seeds: Sequence[int] = (0,),
               progress: bool | None = None, planners: Sequence[str] | None = None,
-              checkpoint: str | Path | None = None) -> dict:
+              checkpoint: str | Path | None = None, device: str = "cpu", precision: str = "fp32") -> dict:
     """Run everything (module docstring) into ``out_dir``; returns the ``results.json`` content.
 
     Raises:
@@ -145,6 +147,7 @@ def reproduce(out_dir: str | Path, data_dir=None, quick: bool = False, seeds: Se
     unknown = [n for n in selected if n not in REPRODUCE_PLANNERS]
     if unknown:
         raise ConfigError(f"--planners: reproduce runs {', '.join(REPRODUCE_PLANNERS)}; got {', '.join(unknown)}")
+    autocast_dtype(precision, resolve_device(device))  # a bad device or precision fails before any work
     out = check_output_dir(out_dir)
     runs = [s for s in SUITES_RUN if any(n in selected for n in s.planners)]
     if any(s.needs_data for s in runs):
@@ -155,6 +158,9 @@ def reproduce(out_dir: str | Path, data_dir=None, quick: bool = False, seeds: Se
         (out / name).unlink(missing_ok=True)
     episodes = QUICK_EPISODES if quick else FULL_EPISODES
     options = {n: {"checkpoint": checkpoint} for n in MAIN_MODEL_PLANNERS} if checkpoint is not None else {}
+    if (device, precision) != ("cpu", "fp32"):
+        for n in DIFFUSION_PLANNERS:
+            options.setdefault(n, {}).update(device=device, precision=precision)
     built: dict[str, object] = {}
     missing: dict[str, str] = {}
 
@@ -179,7 +185,8 @@ def reproduce(out_dir: str | Path, data_dir=None, quick: bool = False, seeds: Se
             continue
         n = 1 if spec.episodes_key is None else episodes[spec.episodes_key]
         settings = {"seeds": seeds, "quick": quick, "planners": [p.name for p in objects],
-                    "checkpoint": None if checkpoint is None else str(Path(checkpoint).absolute()), "episodes": n}
+                    "checkpoint": None if checkpoint is None else str(Path(checkpoint).absolute()), "episodes": n,
+                    "device": device, "precision": precision}
         folder = out / spec.name
         scenarios[spec.name] = get_suite(spec.suite, data_dir, knowledge=spec.knowledge)
         if _complete(folder, settings):

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from cobl.config import GuidanceConfig
+from cobl.devices import AutocastNetwork, autocast_dtype, resolve_device
 from cobl.diffusion.forward import ForwardProcess
 from cobl.diffusion.noise import sample_noise
 from cobl.diffusion.samplers import make_sampler
@@ -47,13 +48,15 @@ class FastNetwork:
     model, its forward pass traced with TorchScript (``torch.jit.trace``, about 0.1 s, done
     once per planner on first use for small and once for large batches, see ``EXP_MISH_FROM``;
     a traced graph holds for every batch size). Called as
-    ``network(u, states, biases)`` with ``biases`` from :meth:`step_biases`."""
+    ``network(u, states, biases)`` with ``biases`` from :meth:`step_biases`. ``amp_dtype``:
+    the forward pass under CUDA autocast in that dtype (untraced), the output float32."""
 
-    def __init__(self, model, trace: bool = True) -> None:
+    def __init__(self, model, trace: bool = True, amp_dtype: torch.dtype | None = None) -> None:
         self.unet = InferenceUnet(model)
         self.step_biases = self.unet.step_biases
         self._forwards: dict[bool, object] = {}
-        self._trace = trace
+        self._trace = trace and amp_dtype is None
+        self._amp_dtype = amp_dtype
 
     def __call__(self, u: torch.Tensor, states: torch.Tensor, biases: list[torch.Tensor]) -> torch.Tensor:
         large = u.shape[0] >= EXP_MISH_FROM
@@ -67,6 +70,8 @@ class FastNetwork:
         def forward(u_, states_, *biases_):
             return unet(u_, states_, list(biases_), fast_mish=fast_mish)
 
+        if self._amp_dtype is not None:
+            return AutocastNetwork(forward, u.device, self._amp_dtype)
         if not self._trace:
             return forward
         with torch.no_grad(), warnings.catch_warnings():
@@ -219,6 +224,9 @@ class CoBLPlanner(BasePlanner):
             horizon replanning): the previous plan, shifted, is noised to that many steps from
             the end and denoised from there (see :func:`guided_sample`). 0 (default): every
             plan starts from pure noise. Must be below ``steps``.
+        device: ``"cpu"`` (default), ``"cuda[:N]"`` or ``"auto"`` (:func:`cobl.devices.resolve_device`).
+        precision: ``"fp32"`` (default), or ``"bf16"`` / ``"fp16"``: the network's forward pass
+            under CUDA autocast (CUDA only; :mod:`cobl.devices`).
         name: registry name reported in results.
     """
 
@@ -237,13 +245,16 @@ class CoBLPlanner(BasePlanner):
         network: str = "traced",
         warm_start: int = 0,
         device: str = "cpu",
+        precision: str = "fp32",
         name: str = "cobl",
         shipped_checkpoint: str = "cobl",
     ) -> None:
         self.name = name
-        self.device = torch.device(device)
+        self.device = resolve_device(device)
+        self.precision = precision
+        self.amp_dtype = autocast_dtype(precision, self.device)
         self.model, self.process, self.train_config, self.meta = load_model(
-            checkpoint, shipped_checkpoint, self.model_kind, name, device)
+            checkpoint, shipped_checkpoint, self.model_kind, name, str(self.device))
         self.batch_size = batch_size
         self._networks: dict[str, FastNetwork] = {}  # built on first use, shared with variants
         self._configure(sampler, steps, eta, clip_controls, guidance, network, warm_start)
@@ -281,9 +292,9 @@ class CoBLPlanner(BasePlanner):
     def _denoiser(self):
         """The network as :attr:`network` says (see the class docstring)."""
         if self.network == "module":
-            return self.model
+            return self.model if self.amp_dtype is None else AutocastNetwork(self.model, self.device, self.amp_dtype)
         if self.network not in self._networks:
-            self._networks[self.network] = FastNetwork(self.model, trace=self.network == "traced")
+            self._networks[self.network] = FastNetwork(self.model, trace=self.network == "traced", amp_dtype=self.amp_dtype)
         return self._networks[self.network]
 
     def _guidance_for(self, scenario: Scenario) -> Guidance:

@@ -17,6 +17,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
+from cobl.devices import AutocastNetwork, autocast_dtype, resolve_device
 from cobl.diffusion.forward import diffuser_inpaint
 from cobl.diffusion.noise import sample_noise
 from cobl.diffusion.samplers import make_sampler
@@ -53,6 +54,9 @@ class DiffuserPlanner(BasePlanner):
         safety_filter: ``True`` (the paper's setting) tracks the plan through the CBF-QP.
         filter_options: keyword options of :class:`CBFQPPlanner` (e.g. ``max_speed``).
         batch_size: samples per network call.
+        device: ``"cpu"`` (default), ``"cuda[:N]"`` or ``"auto"`` (:func:`cobl.devices.resolve_device`).
+        precision: ``"fp32"`` (default), or ``"bf16"`` / ``"fp16"``: the network's forward pass
+            under CUDA autocast (CUDA only; :mod:`cobl.devices`).
         name: registry name reported in results.
 
     ``Plan.info`` sums the filter's ``qp_infeasible_steps`` and ``speed_limited_steps`` over the
@@ -73,13 +77,16 @@ class DiffuserPlanner(BasePlanner):
         filter_options: dict | None = None,
         batch_size: int = 1024,
         device: str = "cpu",
+        precision: str = "fp32",
         name: str = "diffuser",
         shipped_checkpoint: str = "diffuser",
     ) -> None:
         self.name = name
-        self.device = torch.device(device)
+        self.device = resolve_device(device)
+        self.precision = precision
+        self.amp_dtype = autocast_dtype(precision, self.device)
         self.model, self.process, self.train_config, self.meta = load_model(
-            checkpoint, shipped_checkpoint, self.model_kind, name, device)
+            checkpoint, shipped_checkpoint, self.model_kind, name, str(self.device))
         self.batch_size = batch_size
         self.safety_filter = CBFQPPlanner(**(filter_options or {})) if safety_filter else None
         self._configure(sampler, steps, eta, clip_controls)
@@ -119,7 +126,8 @@ class DiffuserPlanner(BasePlanner):
         goals = torch.as_tensor(np.stack([s.goal for s in scenarios]) - starts, dtype=torch.float32, device=self.device)
         T = scenarios[0].horizon
         noise = sample_noise(seed, [s.name for s in scenarios], indices, (len(self.sampler.timesteps) + 1, 4, T))
-        sequence = inpainted_sample(self.model, self.sampler, goals, self.train_config.model.position_scale, noise)
+        network = self.model if self.amp_dtype is None else AutocastNetwork(self.model, self.device, self.amp_dtype)
+        sequence = inpainted_sample(network, self.sampler, goals, self.train_config.model.position_scale, noise)
         nominal = sequence[:, 2:].double().cpu().numpy()  # [B, 2, T] m/s planned velocities
         if self.safety_filter is None:
             return nominal, {}

@@ -13,6 +13,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from cobl.argtypes import names as _names, non_negative_int as _non_negative_int, positive_int as _positive_int
+from cobl.devices import DEVICE_CHOICES, PRECISIONS
 from cobl.errors import ConfigError
 
 DEFAULT_PLANNERS = ("vo", "cbf-qp", "orca", "cobl")
@@ -51,6 +52,10 @@ def add_parser(sub) -> None:
     p.add_argument("--samples", type=_positive_int, default=1, help="plans per replan; the safest is executed (default 1)")
     p.add_argument("--checkpoint", type=Path, default=None, help="diffusion planners: checkpoint folder")
     p.add_argument("--steps", type=_positive_int, default=None, help="diffusion planners: DDIM steps")
+    p.add_argument("--device", choices=DEVICE_CHOICES, default=None,
+                   help="diffusion planners: where the network runs (default cpu; auto: CUDA when present)")
+    p.add_argument("--precision", choices=tuple(PRECISIONS), default=None,
+                   help="diffusion planners: the network under CUDA autocast (default fp32)")
     p.add_argument("--warm-start", type=_non_negative_int, default=None,
                    help="guided diffusion planners: DDIM steps run from the previous plan, shifted and re-noised, "
                         "at each replan after the first (default 0: every replan starts from noise)")
@@ -90,6 +95,10 @@ def _controllers(args) -> list:
 
     if len(set(args.planners)) != len(args.planners):
         raise ConfigError(f"--planners lists a planner twice: {','.join(args.planners)}")
+    for key in ("checkpoint", "steps", "device", "precision"):
+        if getattr(args, key) is not None and not set(args.planners) & set(DIFFUSION_PLANNERS):
+            raise ConfigError(f"--{key} applies to the diffusion planners ({', '.join(DIFFUSION_PLANNERS)}), "
+                              f"not to {','.join(args.planners)}")
     if args.warm_start and not set(args.planners) & set(GUIDED_PLANNERS):
         raise ConfigError(f"--warm-start applies to the guided diffusion planners ({', '.join(GUIDED_PLANNERS)}), "
                           f"not to {','.join(args.planners)}")
@@ -101,6 +110,9 @@ def _controllers(args) -> list:
                 options["checkpoint"] = args.checkpoint
             if args.steps is not None:
                 options["steps"] = args.steps
+            for key in ("device", "precision"):
+                if getattr(args, key) is not None:
+                    options[key] = getattr(args, key)
         if name in GUIDED_PLANNERS and args.warm_start:
             options["warm_start"] = args.warm_start
         controllers.append(make_controller(name, options))
