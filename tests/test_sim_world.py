@@ -85,6 +85,23 @@ def test_collision_counted_between_ticks():
     assert ep.collision_time_s == pytest.approx(0.1)
 
 
+def test_a_person_appearing_inside_the_collision_distance_is_not_a_collision_until_apart():
+    """A recorded track that starts 0.4 m from the standing robot (it could not have been seen)
+    counts as an appearance overlap; once it has been 0.6 m away, coming back is a collision."""
+    tracks = np.full((1, 2, 400), np.nan)
+    x = np.concatenate([0.4 + 0.1 * np.arange(6), 0.9 - 0.1 * np.arange(1, 395)])  # out to 0.9 m, then back
+    tracks[0, 0, 5:], tracks[0, 1, 5:] = x[:395], 0.0
+    ep = run_episode(_scene([0, 0], [0, 5], tracks), _constant([0.0, 0.0]), "replay", SimConfig(timeout_s=2.0))
+    assert ep.appearance_overlaps == 1
+    assert ep.outcome == "collision"
+    # apart from tick 7 (0.6 m) on; back below 0.6 m in the tick ending at 1.4 s (0.9 → 0.5 → …)
+    assert ep.collision_time_s == pytest.approx(1.4)
+    away = tracks.copy()
+    away[0, 0, 5:] = 0.4 + 0.1 * np.arange(395)  # walks away and never returns
+    ep = run_episode(_scene([0, 0], [0, 5], away), _constant([0.0, 0.0]), "replay", SimConfig(timeout_s=2.0))
+    assert (ep.outcome, ep.appearance_overlaps, ep.collision_time_s) == ("timeout", 1, None)
+
+
 def test_segment_distance_with_people_absent_at_one_end():
     d = segment_min_distance(np.zeros(2), np.array([1.0, 0.0]), np.array([[np.nan, np.nan], [0.0, 1.0], [np.nan, np.nan]]),
                              np.array([[1.0, 2.0], [np.nan, np.nan], [np.nan, np.nan]]))

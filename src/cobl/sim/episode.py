@@ -56,6 +56,7 @@ def record_episode(world: World, controller, index: int, seed: int, wall_time_s:
         timeout_s=world.timeout_s,
         collision_time_s=world.collision_time_s,
         collision_ticks=world.collision_ticks,
+        appearance_overlaps=world.appearance_overlaps,
         replan_ticks=np.asarray(getattr(controller, "replan_ticks", []), dtype=np.int64),
         replan_times_s=np.asarray(getattr(controller, "replan_times_s", []), dtype=np.float64),
         plans=plans_array,

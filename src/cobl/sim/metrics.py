@@ -21,6 +21,9 @@ approach_backtrack      m      after the robot first comes within 1 m of the goa
                                (0: it closed in monotonically; > 0: it oscillated or backed off)
 approach_time           s      from first coming within 1 m of the goal to the end (successes)
 replan time             s      wall time of each replan (every tick for per-tick policies)
+appearance_overlaps     –      recorded people who appeared already inside the collision
+                               distance (not collisions, see :mod:`cobl.sim.world`; they do
+                               count in min_distance and intrusion)
 ======================  =====  =============================================================
 
 :func:`summarize` aggregates a planner's episodes (the ``results.json`` entry): rates in % of
@@ -149,6 +152,7 @@ def episode_metrics(ep: Episode) -> dict:
         "approach_time": _finite(approach_time(ep)),
         "replans": int(ep.replan_times_s.size),
         "planner_failures": int(ep.planner_failures),
+        "appearance_overlaps": int(ep.appearance_overlaps),
         "wall_time_s": _finite(ep.wall_time_s),
     }
 
@@ -205,6 +209,7 @@ def summarize(episodes: Sequence[Episode]) -> dict:
     wall = sum(ep.wall_time_s for ep in episodes)
     out["realtime_factor"] = _finite(sum(ep.duration_s for ep in episodes) / wall) if wall > 0 else None
     out["planner_failures"] = int(sum(ep.planner_failures for ep in episodes))
+    out["appearance_overlaps"] = int(sum(ep.appearance_overlaps for ep in episodes))
     messages = [ep.failure_message for ep in episodes if ep.failure_message]
     out["failure_message"] = messages[0] if messages else None
     out["per_episode"] = per

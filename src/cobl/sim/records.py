@@ -80,6 +80,8 @@ class Episode:
         robot_radius, human_radius, goal_tolerance, timeout_s: the settings it ran with.
         collision_time_s: s, end time of the first tick with a collision (None if none).
         collision_ticks: ticks with a collision (> 1 only with ``stop_on_collision=False``).
+        appearance_overlaps: recorded people who appeared already inside the collision
+            distance (not collisions; :mod:`cobl.sim.world`, stage 4).
         replan_ticks: ``[R]`` ticks at which the controller replanned; replan_times_s ``[R]``
             s wall time of each (for the per-tick ``orca`` policy: every tick).
         plans: ``[R, 2, T+1]`` m planned states of each replan (``[R, 2, 0]`` for policies
@@ -113,6 +115,7 @@ class Episode:
     plans: np.ndarray
     planner_failures: int = 0
     failure_message: str | None = None
+    appearance_overlaps: int = 0
     wall_time_s: float = 0.0
     predictions: list | None = None
     metadata: dict = field(default_factory=dict)

@@ -117,6 +117,11 @@ def table_markdown(results: dict) -> str:
             f"| {_cell(r['min_distance'])} | {_cell(r['intrusion'], 1)} | {_cell(r['jerk'], 1)} "
             f"| {'–' if backtrack is None else f'{backtrack:.3f}'} | {timing} | {rtf} |"
         )
+    overlaps = {name: r.get("appearance_overlaps", 0) for name, r in results["planners"].items()}
+    if any(overlaps.values()):
+        lines.append("")
+        lines.append("Recorded people who appeared inside the collision distance (not counted as collisions): "
+                     + ", ".join(f"{name} {n}" for name, n in overlaps.items()) + ".")
     return "\n".join(lines)
 
 

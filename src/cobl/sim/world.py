@@ -14,7 +14,10 @@ A tick k (time k·dt → (k+1)·dt):
    ``Dynamics`` object while the people take their own step seeing the robot's state at the
    tick's start (position and the velocity of the previous tick), simultaneously;
 4. collisions: the smallest centre distance during the tick (both moving linearly, closed
-   form) below ``robot_radius + human_radius``; the first one's time is the tick's end time;
+   form) below ``robot_radius + human_radius``; the first one's time is the tick's end time.
+   A recorded person who *appears* (absent at the tick's start) already inside that distance
+   cannot have been seen or avoided: it is counted in ``appearance_overlaps`` instead, and
+   collisions with that person count again once the two have been apart (at a tick's end);
 5. the episode ends with ``collision`` (if ``stop_on_collision``), else ``success`` when the
    robot is within ``goal_tolerance`` of the goal, else ``timeout`` once the time reaches the
    timeout.
@@ -105,6 +108,8 @@ class World:
         self.people_velocities = [people.velocities]
         self.collision_time_s: float | None = None
         self.collision_ticks = 0
+        self.appearance_overlaps = 0  # people who appeared inside the collision distance (docstring, 4.)
+        self._overlapping = np.zeros(len(people.positions), dtype=bool)  # such people not yet apart
         self.outcome: str | None = None
         self._observation: Observation | None = None
 
@@ -184,7 +189,7 @@ class World:
         after, velocities = self.people.step(c.dt, robot)
         distance = segment_min_distance(p0, p1, before, after)
         min_distance = float(distance.min()) if distance.size else float("inf")
-        collided = min_distance < c.collision_distance
+        collided = bool(np.any(distance[~self._appearance_overlaps(before, after, p1)] < c.collision_distance))
         self.state = next_state
         self.velocity = (p1 - p0) / c.dt
         self.tick += 1
@@ -203,6 +208,21 @@ class World:
         elif self.tick >= self.max_ticks:
             self.outcome = "collision" if self.collision_ticks else "timeout"
         return {"outcome": self.outcome, "min_distance": min_distance, "collided": collided, "control": u}
+
+    def _appearance_overlaps(self, before: np.ndarray, after: np.ndarray, robot_end: np.ndarray) -> np.ndarray:
+        """``[P]`` people whose distance this tick does not count as a collision: they appeared
+        in it (or earlier) inside the collision distance and have not been apart since
+        (module docstring, 4.); updates the counters for the next tick."""
+        present_before = np.all(np.isfinite(before), axis=1)
+        present_after = np.all(np.isfinite(after), axis=1)
+        end = np.full(len(after), np.inf)
+        end[present_after] = np.linalg.norm(after[present_after] - robot_end[None], axis=1)
+        inside = end < self.config.collision_distance
+        appeared = ~present_before & present_after & inside
+        self.appearance_overlaps += int(appeared.sum())
+        exempt = self._overlapping | appeared
+        self._overlapping = exempt & present_after & inside
+        return exempt
 
     # ------------------------------------------------------------------ records
     def trajectories(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
