@@ -37,8 +37,8 @@ def _assert_user_error(rc, err, fragment):
 
 PLAN = ["plan", "--scenario", "single-agent", "--planner"]
 BENCH = ["benchmark", "--suite", "single-agent", "--planners"]
-DIFFUSION = "cobl, cob, dcobl, dcol, cobl-minus, diffuser"
-GUIDED = "cobl, cob, dcobl, dcol, cobl-minus"
+DIFFUSION = "cobl, cob, dcobl, dcol, cobl-select, cobl-minus, diffuser"
+GUIDED = "cobl, cob, dcobl, dcol, cobl-select, cobl-minus"
 
 USER_ERRORS = [
     # --seed / --seeds: validated once by argparse, for every subcommand that takes them
@@ -80,7 +80,7 @@ USER_ERRORS = [
     (PLAN + ["cobl", "--checkpoint", str(shipped("diffuser"))], "holds a 'diffuser' model; cobl needs 'cobl'"),
     (PLAN + ["diffuser", "--checkpoint", str(shipped("cobl"))], "holds a 'cobl' model; diffuser needs 'diffuser'"),
     (["reproduce", "--planners", "straight"], "--planners: reproduce runs"),
-    (["reproduce", "--planners", "vo", "--checkpoint", "x"], "--checkpoint applies to cobl, cob, dcobl, dcol in reproduce; got vo"),
+    (["reproduce", "--planners", "vo", "--checkpoint", "x"], "--checkpoint applies to cobl, cob, dcobl, dcol, cobl-select in reproduce; got vo"),
     # --device / --precision (issue 9) and --warm-start
     (PLAN + ["vo", "--device", "cpu"], f"--device applies to diffusion planners ({DIFFUSION}); got vo"),
     (PLAN + ["cobl", "--device", "cpu", "--precision", "bf16"], "--precision bf16 applies on CUDA only"),

@@ -344,3 +344,20 @@ def test_device_and_precision_are_checked(tiny_checkpoint):
     with pytest.raises(ConfigError, match="expected 'auto', 'cpu' or 'cuda"):
         CoBLPlanner(tiny_checkpoint, device="tpu")
     assert CoBLPlanner(tiny_checkpoint, device="auto").device.type == ("cuda" if torch.cuda.is_available() else "cpu")
+
+
+def test_candidates_return_the_chosen_draw_of_each_sample(tiny_checkpoint):
+    """With K candidates, sample j is the chosen one of the plain planner's draws jK … jK+K−1."""
+    from cobl.planners.selection import select_sample
+
+    sc = scenario()
+    plain = CoBLPlanner(tiny_checkpoint, steps=5)
+    draws = plain.plan(sc, n_samples=6, seed=4)
+    chosen = plain.variant(candidates=3).plan(sc, n_samples=2, seed=4)
+    assert chosen.n_samples == 2
+    for j in range(2):
+        k = 3 * j + select_sample(draws.controls[3 * j:3 * j + 3], draws.states[3 * j:3 * j + 3], sc)
+        np.testing.assert_allclose(chosen.controls[j], draws.controls[k], atol=1e-5)
+    with pytest.raises(ConfigError, match="candidates must be a positive integer"):
+        plain.variant(candidates=0)
+    assert make_planner("cobl-select", checkpoint=tiny_checkpoint).candidates == 4

@@ -18,6 +18,7 @@ DISPLAY_NAMES: dict[str, str] = {
     "dcobl": "dCoBL",
     "dcol": "DCoL",
     "cobl-minus": "CoBL⁻",
+    "cobl-select": "CoBL, best of 4 (ours)",
     "cbf-qp": "CBF-QP",
     "vo": "VO",
     "diffuser": "Diffuser",

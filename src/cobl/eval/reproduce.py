@@ -3,10 +3,11 @@
 Runs (episodes per stochastic planner; deterministic planners plan once per scenario):
 
 * Table I, single-agent: CoBL, CoB, dCoBL, DCoL, CBF-QP, VO, Diffuser (50 samples; CoBL⁻ is
-  "--" in the paper and not run there);
+  "--" in the paper and not run there), and ours beyond the paper: ``cobl-select``, CoBL
+  returning the safest (then closest to the goal) of 4 samples;
 * Table I, multi-agent (``ucy``, full knowledge, 8 goals × 25 = 200): the same plus CoBL⁻, and the
   Human row from the ``human`` suite (200 recorded pedestrians);
-* Table II: CoBL under the four knowledge levels (200 episodes each).
+* Table II: CoBL and ``cobl-select`` under the four knowledge levels (200 episodes each).
 
 Output folder ``out_dir``:
 
@@ -54,9 +55,10 @@ from cobl.planners.registry import DIFFUSION_PLANNERS, MAIN_MODEL_PLANNERS, make
 from cobl.scenarios import LEVELS, get_suite
 from cobl.types import Scenario
 
-SINGLE_AGENT_PLANNERS = ("cobl", "cob", "dcobl", "dcol", "cbf-qp", "vo", "diffuser")
-MULTI_AGENT_PLANNERS = ("cobl", "cob", "dcobl", "dcol", "cobl-minus", "cbf-qp", "vo", "diffuser")
-TABLE2_PLANNER = "cobl"
+SINGLE_AGENT_PLANNERS = ("cobl", "cob", "dcobl", "dcol", "cbf-qp", "vo", "diffuser", "cobl-select")
+MULTI_AGENT_PLANNERS = ("cobl", "cob", "dcobl", "dcol", "cobl-minus", "cbf-qp", "vo", "diffuser", "cobl-select")
+TABLE2_PLANNERS = ("cobl", "cobl-select")  # the paper's row, then ours choosing among 4 samples
+FIGURE4_PLANNER = "cobl"
 REPRODUCE_PLANNERS = tuple(dict.fromkeys(MULTI_AGENT_PLANNERS + SINGLE_AGENT_PLANNERS + ("human",)))
 FULL_EPISODES = {"single-agent": 50, "ucy": 25}
 QUICK_EPISODES = {"single-agent": 4, "ucy": 2}
@@ -79,7 +81,7 @@ SUITES_RUN: tuple[_Suite, ...] = (
     _Suite("single-agent", "single-agent", SINGLE_AGENT_PLANNERS, "single-agent", needs_data=False),
     _Suite("ucy", "ucy", MULTI_AGENT_PLANNERS, "ucy"),
     _Suite("human", "human", ("human",), None),
-) + tuple(_Suite(f"knowledge/{level}", "knowledge", (TABLE2_PLANNER,), "ucy", knowledge=level) for level in LEVELS)
+) + tuple(_Suite(f"knowledge/{level}", "knowledge", TABLE2_PLANNERS, "ucy", knowledge=level) for level in LEVELS)
 
 
 def table1_markdown(single: dict, multi: dict) -> str:
@@ -126,7 +128,7 @@ def _figures(out: Path, single: dict | None, single_scenarios, multi: dict | Non
         collided = [episode_metrics(p, first)["collision"] for p in plans.values()]
         save_figure(plot_trajectories(plans, first, collided=collided, title="single-agent"), out / "fig3.png")
     if multi:
-        name = TABLE2_PLANNER if TABLE2_PLANNER in multi else next(iter(multi))
+        name = FIGURE4_PLANNER if FIGURE4_PLANNER in multi else next(iter(multi))
         plans = multi[name]
         collided = [episode_metrics(p, s)["collision"] for p, s in zip(plans, multi_scenarios)]
         save_figure(plot_scene(multi_scenarios, plans, collided=collided), out / "fig4.png")

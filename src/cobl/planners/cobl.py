@@ -27,7 +27,8 @@ from cobl.guidance import Guidance, ObstacleSet
 from cobl.models.unet1d import InferenceUnet
 from cobl.planners.base import BasePlanner, Progress
 from cobl.planners.diffusion_common import check_scenario, load_model, plans_in_chunks
-from cobl.threads import torch_threads
+from cobl.planners.selection import best_of
+from cobl.threads import onednn_convolutions, torch_threads
 from cobl.types import Plan, Scenario
 
 
@@ -36,6 +37,11 @@ from cobl.types import Plan, Scenario
 # 2-core reference machine: 0.14 s per plan with one thread, several times that with two
 # threads when anything else is running).
 SINGLE_THREAD_BELOW = 32
+# Up to this many samples per network call, CPU convolutions use ATen's im2col kernel instead
+# of oneDNN: oneDNN's per-call setup dominates such small convolutions (measured on the 2-core
+# reference machine, one thread: 4 samples per call 149 -> 125 ms per sampling run, 2 samples
+# 121 -> 71 ms); from 16 samples on oneDNN is several times faster.
+IM2COL_UP_TO = 8
 
 NETWORKS = ("traced", "fused", "module")  # CoBLPlanner(network=...)
 # From this many samples per call the fast network computes Mish as unet1d.exp_mish (measured:
@@ -199,6 +205,21 @@ def guided_sample(
     return u
 
 
+def _per_candidate(progress: Progress | None, candidates: int) -> Progress | None:
+    """``progress`` counting returned samples while the sampler reports candidates."""
+    if progress is None or candidates == 1:
+        return progress
+    drawn = 0
+
+    def report(k: int) -> None:
+        nonlocal drawn
+        before, drawn = drawn // candidates, drawn + k
+        if drawn // candidates > before:
+            progress(drawn // candidates - before)
+
+    return report
+
+
 class CoBLPlanner(BasePlanner):
     """Guided diffusion planner (CoBL and, through ``guidance``, its reward ablations).
 
@@ -224,6 +245,10 @@ class CoBLPlanner(BasePlanner):
             horizon replanning): the previous plan, shifted, is noised to that many steps from
             the end and denoised from there (see :func:`guided_sample`). 0 (default): every
             plan starts from pure noise. Must be below ``steps``.
+        candidates: samples drawn per returned sample; the one with the largest predicted
+            clearance from the known obstacles (capped at the barrier radius), then the
+            smallest goal error, is returned (:mod:`cobl.planners.selection`). 1 (default):
+            every sample is returned, as in the paper. Costs ``candidates`` × the samples.
         device: ``"cpu"`` (default), ``"cuda[:N]"`` or ``"auto"`` (:func:`cobl.devices.resolve_device`).
         precision: ``"fp32"`` (default), or ``"bf16"`` / ``"fp16"``: the network's forward pass
             under CUDA autocast (CUDA only; :mod:`cobl.devices`).
@@ -244,6 +269,7 @@ class CoBLPlanner(BasePlanner):
         batch_size: int = 1024,
         network: str = "traced",
         warm_start: int = 0,
+        candidates: int = 1,
         device: str = "cpu",
         precision: str = "fp32",
         name: str = "cobl",
@@ -257,10 +283,10 @@ class CoBLPlanner(BasePlanner):
             checkpoint, shipped_checkpoint, self.model_kind, name, str(self.device))
         self.batch_size = batch_size
         self._networks: dict[str, FastNetwork] = {}  # built on first use, shared with variants
-        self._configure(sampler, steps, eta, clip_controls, guidance, network, warm_start)
+        self._configure(sampler, steps, eta, clip_controls, guidance, network, warm_start, candidates)
 
     def _configure(self, sampler: str, steps: int, eta: float, clip_controls: float | None, guidance,
-                   network: str = "traced", warm_start: int = 0) -> None:
+                   network: str = "traced", warm_start: int = 0, candidates: int = 1) -> None:
         if network not in NETWORKS:
             raise ConfigError(f"network must be one of {NETWORKS}, got {network!r}")
         self.sampler_name, self.steps, self.eta, self.clip_controls = sampler, steps, eta, clip_controls
@@ -271,21 +297,26 @@ class CoBLPlanner(BasePlanner):
             raise ConfigError(f"warm_start must be an integer number of steps in [0, {K - 1}] "
                               f"for {sampler} with {K} steps, got {warm_start!r}")
         self.warm_start = int(warm_start)
+        if isinstance(candidates, bool) or not isinstance(candidates, (int, np.integer)) or candidates < 1:
+            raise ConfigError(f"candidates must be a positive integer, got {candidates!r}")
+        self.candidates = int(candidates)
         if isinstance(guidance, dict):
             guidance = dataclasses.replace(GuidanceConfig(), **guidance)
         self.guidance_config = guidance or GuidanceConfig()
 
     def variant(self, name: str | None = None, **options) -> "CoBLPlanner":
         """A planner sharing this one's network with some of ``sampler``, ``steps``, ``eta``,
-        ``clip_controls``, ``guidance``, ``network``, ``warm_start`` changed (no checkpoint reload)."""
-        unknown = set(options) - {"sampler", "steps", "eta", "clip_controls", "guidance", "network", "warm_start"}
+        ``clip_controls``, ``guidance``, ``network``, ``warm_start``, ``candidates`` changed (no
+        checkpoint reload)."""
+        unknown = set(options) - {"sampler", "steps", "eta", "clip_controls", "guidance", "network", "warm_start",
+                                  "candidates"}
         if unknown:
             raise ConfigError(f"unknown CoBL planner options {sorted(unknown)}")
         other = copy.copy(self)
         other.name = name or self.name
         current = {"sampler": self.sampler_name, "steps": self.steps, "eta": self.eta,
                    "clip_controls": self.clip_controls, "guidance": self.guidance_config, "network": self.network,
-                   "warm_start": self.warm_start}
+                   "warm_start": self.warm_start, "candidates": self.candidates}
         other._configure(**{**current, **options})
         return other
 
@@ -324,16 +355,19 @@ class CoBLPlanner(BasePlanner):
         guidance = self._guidance_for(scenario)
 
         def sample(batch, indices):
-            start = torch.as_tensor(warm[np.asarray(indices) % warm.shape[0]], dtype=torch.float32)
+            rows = (np.asarray(indices) // self.candidates) % warm.shape[0]
+            start = torch.as_tensor(warm[rows], dtype=torch.float32)
             return self._sample(batch, indices, guidance, seed, warm=start), {}
 
-        return plans_in_chunks(self.name, [scenario], n_samples, self.batch_size, sample, None)[0]
+        plan = plans_in_chunks(self.name, [scenario], n_samples * self.candidates, self.batch_size, sample, None)[0]
+        return best_of(plan, scenario, self.candidates) if self.candidates > 1 else plan
 
     def plan_many(self, scenarios: Sequence[Scenario], n_samples: int = 1, seed: int = 0,
                   progress: Progress | None = None) -> list[Plan]:
         """All ``n_samples × len(scenarios)`` plans, in chunks of ``batch_size`` that share one
         network call per step; scenarios sharing a guidance config are batched together.
-        Sample j of scenario s depends only on (seed, s.name, j) (:mod:`cobl.diffusion.noise`)."""
+        Sample j of scenario s depends only on (seed, s.name, j) (:mod:`cobl.diffusion.noise`;
+        with ``candidates`` K, its candidates are the draws j·K … j·K + K − 1)."""
         for s in scenarios:
             check_scenario(self.train_config, s)
         groups: dict[GuidanceConfig, list[int]] = {}
@@ -343,9 +377,11 @@ class CoBLPlanner(BasePlanner):
         for config, members in groups.items():
             guidance = Guidance(config, scenarios[members[0]].dt)
             sample = lambda batch, indices: (self._sample(batch, indices, guidance, seed), {})  # noqa: E731
-            group = plans_in_chunks(self.name, [scenarios[j] for j in members], n_samples, self.batch_size, sample, progress)
-            for j, plan in zip(members, group):
-                plans[j] = plan
+            members_scenarios = [scenarios[j] for j in members]
+            group = plans_in_chunks(self.name, members_scenarios, n_samples * self.candidates, self.batch_size, sample,
+                                    _per_candidate(progress, self.candidates))
+            for j, s, plan in zip(members, members_scenarios, group):
+                plans[j] = best_of(plan, s, self.candidates) if self.candidates > 1 else plan
         return plans
 
     def _sample(self, scenarios: list[Scenario], indices: np.ndarray, guidance: Guidance, seed: int,
@@ -364,7 +400,8 @@ class CoBLPlanner(BasePlanner):
         obstacles = ObstacleSet.from_arrays(positions, radius, scenarios[0].dt).to(self.device)
         noise = sample_noise(seed, [s.name for s in scenarios], indices, (len(self.sampler.timesteps) + 1, 2, T1 - 1))
         small = self.device.type == "cpu" and len(scenarios) < SINGLE_THREAD_BELOW
-        with torch_threads(1 if small else None):
+        tiny = self.device.type == "cpu" and len(scenarios) <= IM2COL_UP_TO
+        with torch_threads(1 if small else None), onednn_convolutions(not tiny):
             u = guided_sample(
                 self._denoiser(),
                 self.process,

@@ -22,6 +22,9 @@ PLANNERS: dict[str, tuple[str, str, dict]] = {
     "dcobl": (*_COBL, {"guidance": {"safety": "dcbf", "goal": "dclf"}}),
     # DCoL: distance reward + CLF
     "dcol": (*_COBL, {"guidance": {"safety": "dist", "goal": "clf"}}),
+    # CoBL choosing among 4 samples: the largest predicted clearance, then the smallest goal
+    # error (not in the paper; 4x the samples, cobl.planners.selection)
+    "cobl-select": (*_COBL, {"candidates": 4}),
     # CoBL⁻: CoBL sampled from a model trained without the temporal covariance weighting V
     "cobl-minus": (*_COBL, {"shipped_checkpoint": "cobl-minus"}),
     # Diffuser (joint states and controls, goal by inpainting) filtered by the CBF-QP

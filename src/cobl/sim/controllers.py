@@ -29,6 +29,7 @@ import time
 
 import numpy as np
 
+from cobl.planners.selection import select_sample
 from cobl.sim.config import SimConfig
 from cobl.sim.predictors import make_predictor
 from cobl.sim.records import Observation
@@ -60,25 +61,6 @@ def accepts_previous_plan(planner) -> bool:
 def replan_seed(seed: int, replan: int) -> int:
     """The planner seed of replan ``replan`` in an episode whose controller seed is ``seed``."""
     return int(np.random.SeedSequence([int(seed), int(replan)]).generate_state(1)[0] & 0x7FFFFFFF)
-
-
-def select_sample(controls: np.ndarray, states: np.ndarray, scenario: Scenario) -> int:
-    """Index of the sample to execute among ``controls [n, 2, T]``: the largest predicted
-    clearance (capped at the barrier radius, so every safe sample ties), then the smallest
-    distance between its end and the planning goal."""
-    n = controls.shape[0]
-    if n == 1:
-        return 0
-    obstacles = scenario.known_obstacles  # [Q, 2, T+1]
-    if obstacles.shape[0]:
-        diff = states[:, None] - obstacles[None]  # [n, Q, 2, T+1]
-        dist = np.sqrt(np.sum(diff * diff, axis=2))
-        dist = np.where(np.isfinite(dist), dist, np.inf).reshape(n, -1).min(axis=1)
-    else:
-        dist = np.full(n, np.inf)
-    clearance = np.minimum(dist, scenario.barrier_radius)
-    goal_error = np.linalg.norm(states[:, :, -1] - scenario.goal[None], axis=1)
-    return int(np.lexsort((goal_error, -clearance))[0])
 
 
 class _Stats:

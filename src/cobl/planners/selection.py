@@ -1,0 +1,49 @@
+"""Choosing among a stochastic planner's samples by what the planner knows.
+
+A plan's *predicted clearance* is its smallest centre distance to the scenario's
+``known_obstacles`` over the horizon, capped at the barrier radius (so every sample that keeps
+the barrier ties); among the safest, the one ending closest to the goal is chosen. Used by
+:class:`~cobl.planners.cobl.CoBLPlanner` (``candidates``) and by the closed loop's ``samples``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cobl.types import Plan, Scenario
+
+
+def select_sample(controls: np.ndarray, states: np.ndarray, scenario: Scenario) -> int:
+    """Index of the chosen sample among ``controls [n, 2, T]`` m/s with ``states [n, 2, T+1]``
+    m: the largest predicted clearance (module docstring), then the smallest distance between
+    its end and the goal."""
+    n = controls.shape[0]
+    if n == 1:
+        return 0
+    obstacles = scenario.known_obstacles  # [Q, 2, T+1]
+    if obstacles.shape[0]:
+        diff = states[:, None] - obstacles[None]  # [n, Q, 2, T+1]
+        dist = np.sqrt(np.sum(diff * diff, axis=2))
+        dist = np.where(np.isfinite(dist), dist, np.inf).reshape(n, -1).min(axis=1)
+    else:
+        dist = np.full(n, np.inf)
+    clearance = np.minimum(dist, scenario.barrier_radius)
+    clearance = np.where(np.all(np.isfinite(states), axis=(1, 2)), clearance, -np.inf)  # invalid samples last
+    goal_error = np.linalg.norm(states[:, :, -1] - scenario.goal[None], axis=1)
+    goal_error = np.where(np.isfinite(goal_error), goal_error, np.inf)
+    return int(np.lexsort((goal_error, -clearance))[0])
+
+
+def best_of(plan: Plan, scenario: Scenario, candidates: int) -> Plan:
+    """``plan`` holds ``n·candidates`` samples, candidate c of sample j at row ``j·candidates + c``;
+    returns the ``n``-sample plan of the chosen candidate of each (:func:`select_sample`), each
+    sample's time the sum of its candidates' times."""
+    total = plan.n_samples
+    if candidates < 1 or total % candidates:
+        raise ValueError(f"{total} samples are not a whole number of groups of {candidates} candidates")
+    n = total // candidates
+    rows = np.array([j * candidates + select_sample(plan.controls[j * candidates:(j + 1) * candidates],
+                                                    plan.states[j * candidates:(j + 1) * candidates], scenario)
+                     for j in range(n)], dtype=np.int64)
+    times = np.asarray(plan.plan_time_s).reshape(n, candidates).sum(axis=1)
+    return Plan(plan.planner, plan.controls[rows], plan.states[rows], times, dict(plan.info))

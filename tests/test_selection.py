@@ -1,0 +1,52 @@
+"""Choosing among samples by predicted clearance, then goal error (cobl.planners.selection)."""
+
+import numpy as np
+import pytest
+
+from cobl.planners.selection import best_of, select_sample
+from cobl.types import Plan, Scenario
+
+T = 4
+
+
+def _scenario():
+    obstacle = np.repeat(np.array([[2.0], [0.0]]), T + 1, axis=1)[None]  # standing at (2, 0)
+    return Scenario("sel", np.zeros(2), np.array([4.0, 0.0]), obstacle, horizon=T, barrier_radius=1.0, collision_radius=0.6)
+
+
+def _plan(ends_y, through=()):
+    """Straight lines from the origin to (4, y); rows in ``through`` pass the obstacle at 0.2 m."""
+    states = []
+    for k, y in enumerate(ends_y):
+        s = np.stack([np.linspace(0, 4, T + 1), np.linspace(0, y, T + 1)])
+        if k in through:
+            s[:, 2] = [2.0, 0.2]
+        states.append(s)
+    states = np.stack(states)
+    controls = np.diff(states, axis=-1) / 0.1
+    return Plan("p", controls, states, np.arange(1.0, len(ends_y) + 1))
+
+
+def test_the_safe_sample_closest_to_the_goal_is_chosen():
+    sc = _scenario()
+    # row 0 passes 0.2 m from the person; rows 1-3 keep >= 1 m (capped: a tie) and end 3, 2.2, 2.5 m off
+    plan = _plan([0.0, 3.0, 2.2, 2.5], through=(0,))
+    assert select_sample(plan.controls, plan.states, sc) == 2
+    # with nobody safe, the largest clearance wins over the goal error
+    plan = _plan([0.0, 0.5, 0.3], through=())  # clearances 0, 0.12·4 … : the line ending farthest off
+    d = [np.min(np.linalg.norm(s - sc.obstacles[0], axis=0)) for s in plan.states]
+    assert select_sample(plan.controls, plan.states, sc) == int(np.argmax(d))
+    # a non-finite sample is never chosen
+    bad = _plan([3.0, 2.2])
+    bad.states[1, 0, 3] = np.nan
+    assert select_sample(bad.controls, bad.states, sc) == 0
+
+
+def test_best_of_keeps_one_candidate_per_group_and_sums_their_times():
+    sc = _scenario()
+    plan = _plan([0.0, 3.0, 2.2, 3.0, 2.9, 2.5], through=(0,))  # groups (0,1,2) and (3,4,5)
+    best = best_of(plan, sc, 3)
+    np.testing.assert_array_equal(best.states, plan.states[[2, 5]])
+    np.testing.assert_allclose(best.plan_time_s, [1 + 2 + 3, 4 + 5 + 6])
+    with pytest.raises(ValueError, match="groups of 4"):
+        best_of(plan, sc, 4)
