@@ -173,6 +173,10 @@ def test_sampling_benchmarks_through_the_cli(tmp_path, tiny_checkpoint):
         ("default", 3, 3), ("previous-default", 3, 3), ("authors-style", 20, 10)]
     assert rows[1]["speedup_batch1"] == 1.0 and all(r["batch1_s"] > 0 and r["batch3_s"] > 0 for r in rows)
     assert len(timing_table(rows, (1, 3))) == 5
+    warm = timing_comparison(CoBLPlanner(tiny_checkpoint, steps=3), batch_sizes=(1, 2), repeats=1, scenario=scenario(),
+                             names=("warm-5", "select-4"))
+    assert [(r["name"], r["steps"]) for r in warm] == [("warm-5", 2), ("select-4", 3)]
+    assert all(r["batch1_s"] > 0 for r in warm)
 
 
 def test_network_paths_and_gradient_modes_give_the_same_plans(tiny_checkpoint):

@@ -141,6 +141,9 @@ def _comparison_settings(planner) -> list[tuple[str, str, dict]]:
         ("ddpm-100", "default path, DDPM (all steps)", {"sampler": "ddpm"}),
         ("ddim-50", "default path, DDIM 50", {"steps": min(50, n)}),
         ("ddim-10", "default path, DDIM 10", {"steps": 10}),
+        ("warm-5", "a replan warm-started from the previous plan: the last 5 of the default's steps",
+         {"warm_start": min(5, len(planner.sampler.timesteps) - 1)}),
+        ("select-4", "cobl-select: the default drawing 4 candidates per returned plan", {"candidates": 4}),
     ]
 
 
@@ -157,7 +160,9 @@ def timing_comparison(planner, batch_sizes: tuple[int, int] = (1, 200), repeats:
     settings alike), and the median is reported; the large batch likewise in
     ``large_repeats`` rounds (same seed: the same plans each round). Quality (single-agent
     metrics) is taken from the large batch. ``names``
-    keeps only those settings (default: all).
+    keeps only those settings (default: all). Warm-started settings are given, as their
+    ``previous_plan``, one plan of the default setting for the same scenario (a replan that
+    refines the previous plan; in the closed loop it is shifted by the ticks executed since).
     """
     scenario = scenario or single_agent_scenario()
     small, large = batch_sizes
@@ -165,30 +170,32 @@ def timing_comparison(planner, batch_sizes: tuple[int, int] = (1, 200), repeats:
     variants = [(name, text, planner.variant(name=planner.name, **options)) for name, text, options in settings]
     times: dict[str, list[float]] = {name: [] for name, _, _ in variants}
     plans = {}
+    previous = planner.plan(scenario, 1, seed)
+    extra = {name: ({"previous_plan": previous} if getattr(v, "warm_start", 0) else {}) for name, _, v in variants}
     with progress_bar(total=len(variants) * (1 + repeats + large_repeats), desc=f"{planner.name} timing", unit="run", leave=False,
                       progress=progress) as bar:
         for name, _, v in variants:
-            v.plan(scenario, small, seed)  # warm-up (and the traced network's first call)
-            v.plan(scenario, large, seed)
+            v.plan(scenario, small, seed, **extra[name])  # warm-up (and the traced network's first call)
+            v.plan(scenario, large, seed, **extra[name])
             bar.update(1)
         for r in range(repeats):
             for name, _, v in variants:
                 t0 = time.perf_counter()
-                v.plan(scenario, small, seed + r)
+                v.plan(scenario, small, seed + r, **extra[name])
                 times[name].append((time.perf_counter() - t0) / small)
                 bar.update(1)
         large_times = {name: [] for name, _, _ in variants}
         for r in range(large_repeats):
             for name, _, v in variants:
                 t0 = time.perf_counter()
-                plans[name] = v.plan(scenario, large, seed)
+                plans[name] = v.plan(scenario, large, seed, **extra[name])
                 large_times[name].append((time.perf_counter() - t0) / large)
                 bar.update(1)
     rows = []
     for name, text, v in variants:
         metrics = aggregate(episode_metrics(plans[name], scenario))
         rows.append({"name": name, "description": text, "sampler": v.sampler_name,
-                     "steps": len(v.sampler.timesteps),
+                     "steps": getattr(v, "warm_start", 0) or len(v.sampler.timesteps),  # steps run
                      "guidance_iterations": getattr(getattr(v, "guidance_config", None), "iterations", None),
                      f"batch{small}_s": float(np.median(times[name])), f"batch{large}_s": float(np.median(large_times[name])),
                      **{k: metrics[k] for k in ("collision_rate", "invalid_rate", "goal_error", "smoothness")}})
