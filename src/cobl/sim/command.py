@@ -16,7 +16,7 @@ from cobl.argtypes import names as _names, non_negative_int as _non_negative_int
 from cobl.devices import DEVICE_CHOICES, PRECISIONS
 from cobl.errors import ConfigError
 
-DEFAULT_PLANNERS = ("vo", "cbf-qp", "orca", "cobl")
+DEFAULT_PLANNERS = ("vo", "cbf-qp", "orca", "cobl", "cobl-select")
 GENERATED_SCENES = ("circle", "square")
 RECORDED_SCENES = ("ucy", "replay")
 DEFAULT_EPISODES = {"circle": 10, "square": 10, "ucy": 8, "replay": 10}
