@@ -27,9 +27,10 @@ def _plan(ends_y, through=()):
     return Plan("p", controls, states, np.arange(1.0, len(ends_y) + 1))
 
 
-def test_the_safe_sample_closest_to_the_goal_is_chosen():
+def test_the_safe_sample_with_the_least_deviation_is_chosen():
     sc = _scenario()
-    # row 0 passes 0.2 m from the person; rows 1-3 keep >= 1 m (capped: a tie) and end 3, 2.2, 2.5 m off
+    # row 0 passes 0.2 m from the person; rows 1-3 keep >= 1 m (capped: a tie) and end 3, 2.2, 2.5 m
+    # off, deviation = goal error + (√(16 + y²) − 4) = 4.0, 2.77, 3.22 m
     plan = _plan([0.0, 3.0, 2.2, 2.5], through=(0,))
     assert select_sample(plan.controls, plan.states, sc) == 2
     # with nobody safe, the largest clearance wins over the goal error
@@ -50,3 +51,17 @@ def test_best_of_keeps_one_candidate_per_group_and_sums_their_times():
     np.testing.assert_allclose(best.plan_time_s, [1 + 2 + 3, 4 + 5 + 6])
     with pytest.raises(ValueError, match="groups of 4"):
         best_of(plan, sc, 4)
+
+
+def test_goal_error_and_detour_count_alike():
+    """Far from anyone (a tie on clearance): ending 0.3 m short on a straight line (deviation
+    0.3 − 0.3 = 0) beats reaching the goal over a 1 m detour (0 + 1) and ending 0.5 m to the side
+    (0.5 + 0.03)."""
+    far = np.repeat(np.array([[2.0], [50.0]]), T + 1, axis=1)[None]
+    sc = Scenario("far", np.zeros(2), np.array([4.0, 0.0]), far, horizon=T, barrier_radius=1.0, collision_radius=0.6)
+    detour = np.stack([np.array([0, 1, 2, 3, 4.0]), np.array([0, 0.75, 1.5, 0.75, 0.0])])
+    short = np.stack([np.linspace(0, 3.7, T + 1), np.zeros(T + 1)])
+    side = np.stack([np.linspace(0, 4, T + 1), np.linspace(0, 0.5, T + 1)])
+    states = np.stack([detour, short, side])
+    assert select_sample(np.diff(states, axis=-1) / 0.1, states, sc) == 1
+    assert select_sample(np.diff(states[[0, 2]], axis=-1) / 0.1, states[[0, 2]], sc) == 1  # side: 0.53 < 1.0

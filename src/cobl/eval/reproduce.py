@@ -4,7 +4,7 @@ Runs (episodes per stochastic planner; deterministic planners plan once per scen
 
 * Table I, single-agent: CoBL, CoB, dCoBL, DCoL, CBF-QP, VO, Diffuser (50 samples; CoBL⁻ is
   "--" in the paper and not run there), and ours beyond the paper: ``cobl-select``, CoBL
-  returning the safest (then closest to the goal) of 4 samples;
+  returning the safest (then least deviating: goal error + extra path length) of 4 samples;
 * Table I, multi-agent (``ucy``, full knowledge, 8 goals × 25 = 200): the same plus CoBL⁻, and the
   Human row from the ``human`` suite (200 recorded pedestrians);
 * Table II: CoBL and ``cobl-select`` under the four knowledge levels (200 episodes each).

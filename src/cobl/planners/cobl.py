@@ -247,7 +247,7 @@ class CoBLPlanner(BasePlanner):
             plan starts from pure noise. Must be below ``steps``.
         candidates: samples drawn per returned sample; the one with the largest predicted
             clearance from the known obstacles (capped at the barrier radius), then the
-            smallest goal error, is returned (:mod:`cobl.planners.selection`). 1 (default):
+            smallest goal error + extra path length, is returned (:mod:`cobl.planners.selection`). 1 (default):
             every sample is returned, as in the paper. Costs ``candidates`` × the samples.
         device: ``"cpu"`` (default), ``"cuda[:N]"`` or ``"auto"`` (:func:`cobl.devices.resolve_device`).
         precision: ``"fp32"`` (default), or ``"bf16"`` / ``"fp16"``: the network's forward pass

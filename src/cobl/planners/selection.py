@@ -2,7 +2,9 @@
 
 A plan's *predicted clearance* is its smallest centre distance to the scenario's
 ``known_obstacles`` over the horizon, capped at the barrier radius (so every sample that keeps
-the barrier ties); among the safest, the one ending closest to the goal is chosen. Used by
+the barrier ties); among the safest, the one with the smallest *deviation* is chosen: its
+goal error plus its extra path length (path length − start–goal distance), both in metres, so
+neither a plan that stops short nor one that detours wins. Used by
 :class:`~cobl.planners.cobl.CoBLPlanner` (``candidates``) and by the closed loop's ``samples``.
 """
 
@@ -15,8 +17,8 @@ from cobl.types import Plan, Scenario
 
 def select_sample(controls: np.ndarray, states: np.ndarray, scenario: Scenario) -> int:
     """Index of the chosen sample among ``controls [n, 2, T]`` m/s with ``states [n, 2, T+1]``
-    m: the largest predicted clearance (module docstring), then the smallest distance between
-    its end and the goal."""
+    m: the largest predicted clearance, then the smallest goal error + extra path length (module
+    docstring)."""
     n = controls.shape[0]
     if n == 1:
         return 0
@@ -30,8 +32,10 @@ def select_sample(controls: np.ndarray, states: np.ndarray, scenario: Scenario) 
     clearance = np.minimum(dist, scenario.barrier_radius)
     clearance = np.where(np.all(np.isfinite(states), axis=(1, 2)), clearance, -np.inf)  # invalid samples last
     goal_error = np.linalg.norm(states[:, :, -1] - scenario.goal[None], axis=1)
-    goal_error = np.where(np.isfinite(goal_error), goal_error, np.inf)
-    return int(np.lexsort((goal_error, -clearance))[0])
+    length = np.sum(np.linalg.norm(np.diff(states, axis=-1), axis=1), axis=-1)
+    deviation = goal_error + length - float(np.linalg.norm(scenario.goal - scenario.start))
+    deviation = np.where(np.isfinite(deviation), deviation, np.inf)
+    return int(np.lexsort((deviation, -clearance))[0])
 
 
 def best_of(plan: Plan, scenario: Scenario, candidates: int) -> Plan:

@@ -41,7 +41,7 @@ class SimConfig:
     position_noise: float = 0.0  # m, σ of the Gaussian noise on each observed position coordinate
     stop_on_collision: bool = True  # end the episode at the first collision (CrowdNav); else keep going
     invisible: bool = False  # reactive people ignore the robot (it is not inserted into ORCA / social force)
-    samples: int = 1  # plans drawn per replan; with > 1 the safest (then closest to the goal) is executed
+    samples: int = 1  # plans drawn per replan; with > 1 the safest (then least deviating) is executed
     record_predictions: bool = False  # keep every replan's prediction in the Episode (for animations)
 
     def __post_init__(self) -> None:
