@@ -1,9 +1,11 @@
 """Quality regression of the SHIPPED checkpoint with the default guidance (issue 7).
 
 A small fixed set: the single-agent scene and the first six crossing scenes (no data needed),
-8 samples each, seed 0. The limits sit above what the defaults measured when they were chosen
-(README, "Guidance defaults"), so this fails when a change to the sampler, the guidance or the
-checkpoint makes plans collide more or miss the goal by more.
+8 samples each, seed 0, for ``cobl`` and ``cobl-select``. The limits sit above what the defaults
+measured when they were chosen (README, "Guidance defaults"; at 15833a9 this set measured
+cobl 0 % / 0.23 m / 0.25 and 0 % / 0.24 m / 0.29, cobl-select 0 % / 0.09 m / 0.17 and
+0 % / 0.17 m / 0.20), so this fails when a change to the sampler, the guidance, the choice rule
+or the checkpoint makes plans collide more or miss the goal by more.
 """
 
 from __future__ import annotations
@@ -17,24 +19,28 @@ from cobl.scenarios.crossing import crossing_scenarios
 from cobl.scenarios.single_agent import single_agent_scenario
 
 SAMPLES = 8
-# suite -> (max collision %, max mean goal error m, max mean smoothness m/s)
-LIMITS = {"single-agent": (0.0, 0.35, 0.45), "crossing": (2.5, 0.7, 0.45)}
+# (planner, suite) -> (max collision %, max mean goal error m, max mean smoothness m/s)
+LIMITS = {
+    ("cobl", "single-agent"): (0.0, 0.35, 0.45), ("cobl", "crossing"): (2.5, 0.7, 0.45),
+    ("cobl-select", "single-agent"): (0.0, 0.2, 0.3), ("cobl-select", "crossing"): (0.0, 0.3, 0.3),
+}
 
 
 @pytest.fixture(scope="module")
-def planner():
-    return make_planner("cobl")
+def planners():
+    main = make_planner("cobl")
+    return {"cobl": main, "cobl-select": main.variant(name="cobl-select", candidates=4)}
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("suite", sorted(LIMITS))
-def test_shipped_checkpoint_keeps_its_quality(planner, suite):
+@pytest.mark.parametrize("name, suite", sorted(LIMITS))
+def test_shipped_checkpoint_keeps_its_quality(planners, name, suite):
     scenarios = [single_agent_scenario()] if suite == "single-agent" else crossing_scenarios()[:6]
-    plans = planner.plan_many(scenarios, SAMPLES, seed=0)
+    plans = planners[name].plan_many(scenarios, SAMPLES, seed=0)
     m = concat_metrics([episode_metrics(p, s) for p, s in zip(plans, scenarios)])
     collision = 100 * np.mean(m["collision"])
     goal, smooth = float(np.mean(m["goal_error"])), float(np.mean(m["smoothness"]))
-    max_collision, max_goal, max_smooth = LIMITS[suite]
+    max_collision, max_goal, max_smooth = LIMITS[name, suite]
     assert np.isfinite(m["goal_error"]).all()
     assert collision <= max_collision, f"{suite}: {collision:.1f} % collisions > {max_collision} %"
     assert goal <= max_goal, f"{suite}: goal error {goal:.3f} m > {max_goal} m"
