@@ -65,3 +65,29 @@ def test_goal_error_and_detour_count_alike():
     states = np.stack([detour, short, side])
     assert select_sample(np.diff(states, axis=-1) / 0.1, states, sc) == 1
     assert select_sample(np.diff(states[[0, 2]], axis=-1) / 0.1, states[[0, 2]], sc) == 1  # side: 0.53 < 1.0
+
+
+def test_people_known_only_at_first_get_a_growing_margin():
+    """With ``known_index`` 0, a sample ending 1.05 m from an extrapolated person at step 4 has a
+    clearance of 1.05 − 0.2 m/s · 0.4 s = 0.97 m, below the barrier, so a sample keeping 1 m
+    wins even when it deviates more; without ``known_index`` both keep the barrier (a tie)."""
+    from cobl.planners.selection import UNCERTAINTY_GROWTH
+
+    assert UNCERTAINTY_GROWTH == 0.2
+    person = np.repeat(np.array([[4.0], [0.0]]), T + 1, axis=1)[None]
+    goal = np.array([4.0, 2.0])
+
+    def line_to(y_end):
+        return np.stack([np.linspace(0, 4, T + 1), np.linspace(0, y_end, T + 1)])
+
+    near, far = line_to(1.05), line_to(1.5)  # end 1.05 m / 1.5 m from the person
+    states = np.stack([near, far])
+    controls = np.diff(states, axis=-1) / 0.1
+    sc = Scenario("m", np.zeros(2), goal, person, horizon=T, barrier_radius=1.0, collision_radius=0.6,
+                  metadata={"known_index": 0})
+    assert select_sample(controls, states, sc) == 1
+    everything = Scenario("m", np.zeros(2), goal, person, horizon=T, barrier_radius=1.0, collision_radius=0.6)
+    assert select_sample(controls, states, everything) == 1  # a tie on clearance; far ends closer to the goal
+    states[1] = line_to(2.9)  # now far deviates more than near: 0.9 + 0.94 vs 0.95 + 0.14 m
+    assert select_sample(np.diff(states, axis=-1) / 0.1, states, everything) == 0
+    assert select_sample(np.diff(states, axis=-1) / 0.1, states, sc) == 1

@@ -1,8 +1,10 @@
 """Choosing among a stochastic planner's samples by what the planner knows.
 
 A plan's *predicted clearance* is its smallest centre distance to the scenario's
-``known_obstacles`` over the horizon, capped at the barrier radius (so every sample that keeps
-the barrier ties); among the safest, the one with the smallest *deviation* is chosen: its
+``known_obstacles`` over the horizon, less an uncertainty margin that grows at
+:data:`UNCERTAINTY_GROWTH` after the last step of true motion the planner was given
+(``metadata["known_index"]``; absent = all known, no margin), capped at the barrier radius (so
+every sample that keeps the barrier ties); among the safest, the one with the smallest *deviation* is chosen: its
 goal error plus its extra path length (path length − start–goal distance), both in metres, so
 neither a plan that stops short nor one that detours wins. Used by
 :class:`~cobl.planners.cobl.CoBLPlanner` (``candidates``) and by the closed loop's ``samples``.
@@ -13,6 +15,11 @@ from __future__ import annotations
 import numpy as np
 
 from cobl.types import Plan, Scenario
+
+# m/s: how fast the margin for extrapolated people grows (chosen on crowd-dev at init knowledge,
+# 4 draws, seeds 0 and 1: 0 / 0.1 / 0.2 / 0.4 m/s gave 4.2·3.3 / 3.5·2.0 / 1.4·1.0 / 1.8·1.4 %
+# collisions at goal error 0.15 / 0.19 / 0.23 / 0.26 m; it changes nothing at full knowledge).
+UNCERTAINTY_GROWTH = 0.2
 
 
 def select_sample(controls: np.ndarray, states: np.ndarray, scenario: Scenario) -> int:
@@ -25,7 +32,10 @@ def select_sample(controls: np.ndarray, states: np.ndarray, scenario: Scenario) 
     obstacles = scenario.known_obstacles  # [Q, 2, T+1]
     if obstacles.shape[0]:
         diff = states[:, None] - obstacles[None]  # [n, Q, 2, T+1]
-        dist = np.sqrt(np.sum(diff * diff, axis=2))
+        steps = np.arange(states.shape[-1])
+        known = scenario.metadata.get("known_index", states.shape[-1] - 1)
+        margin = UNCERTAINTY_GROWTH * scenario.dt * np.maximum(steps - known, 0)  # [T+1] m
+        dist = np.sqrt(np.sum(diff * diff, axis=2)) - margin
         dist = np.where(np.isfinite(dist), dist, np.inf).reshape(n, -1).min(axis=1)
     else:
         dist = np.full(n, np.inf)
