@@ -1,6 +1,6 @@
 """argparse value types shared by the ``cobl`` subcommands: each turns one option string into
 a checked value or raises ``argparse.ArgumentTypeError`` with the reason (argparse prefixes the
-option's name)."""
+option's name); and the option pair several subcommands share (:func:`add_device_options`)."""
 
 from __future__ import annotations
 
@@ -54,3 +54,15 @@ def seed(text: str) -> int:
     if not 0 <= value < SEED_LIMIT:
         raise argparse.ArgumentTypeError(f"expected an integer in [0, 2**32), got {text!r}")
     return value
+
+
+def add_device_options(group) -> None:
+    """``--device`` and ``--precision`` of the diffusion planners (:mod:`cobl.devices`) on an
+    argparse parser or group; both default to ``None`` (the planner's own default)."""
+    from cobl.devices import DEVICE_CHOICES, PRECISIONS
+
+    group.add_argument("--device", choices=DEVICE_CHOICES, default=None,
+                       help="where the network runs (default cpu; auto: CUDA when present); noise is drawn on the CPU "
+                            "either way, so devices differ only by rounding")
+    group.add_argument("--precision", choices=tuple(PRECISIONS), default=None,
+                       help="the network's forward pass under CUDA autocast (default fp32; bf16/fp16 need CUDA)")

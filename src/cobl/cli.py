@@ -36,7 +36,7 @@ from typing import Callable
 import numpy as np
 
 from cobl import __version__
-from cobl.argtypes import finite_float as _finite_float, positive_int as _positive_int, seed as _seed
+from cobl.argtypes import add_device_options, finite_float as _finite_float, positive_int as _positive_int, seed as _seed
 from cobl.errors import CoblError, ConfigError
 from cobl.planners.registry import DIFFUSION_PLANNERS, GUIDED_PLANNERS, MAIN_MODEL_PLANNERS
 from cobl.sim import command as simulate_command
@@ -111,21 +111,10 @@ def _add_planner_options(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--sampler", choices=("ddim", "ddpm"), default=None, help="reverse process (default: ddim)")
     g.add_argument("--steps", type=_positive_int, default=None, help="DDIM steps (default: the planner's)")
     g.add_argument("--eta", type=_finite_float, default=None, help="DDIM stochasticity (default 1: fresh noise each step)")
-    _add_device_options(g)
+    add_device_options(g)
     g.add_argument("--guidance", action="append", default=[], metavar="KEY=VALUE",
                    help="override a guidance setting (cobl.config.GuidanceConfig) of the guided planners ("
                    + ", ".join(GUIDED_PLANNERS) + "), e.g. --guidance gradient=direct; repeatable")
-
-
-def _add_device_options(group) -> None:
-    """--device and --precision of the diffusion planners (:mod:`cobl.devices`)."""
-    from cobl.devices import DEVICE_CHOICES, PRECISIONS
-
-    group.add_argument("--device", choices=DEVICE_CHOICES, default=None,
-                       help="where the network runs (default cpu; auto: CUDA when present); noise is drawn on the CPU "
-                            "either way, so devices differ only by rounding")
-    group.add_argument("--precision", choices=tuple(PRECISIONS), default=None,
-                       help="the network's forward pass under CUDA autocast (default fp32; bf16/fp16 need CUDA)")
 
 
 def _guidance_overrides(items: list[str]) -> dict:
@@ -471,7 +460,7 @@ def _add_reproduce_parser(sub) -> None:
     p.add_argument("--checkpoint", type=Path, default=None,
                    help=f"checkpoint folder replacing the shipped CoBL model for {', '.join(MAIN_MODEL_PLANNERS)} "
                    "(CoBL- and Diffuser keep their own)")
-    _add_device_options(p.add_argument_group("diffusion planners"))
+    add_device_options(p.add_argument_group("diffusion planners"))
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
     _add_data_dir(p)
 

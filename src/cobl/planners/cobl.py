@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from cobl.config import GuidanceConfig
-from cobl.devices import AutocastNetwork, autocast_dtype, resolve_device
+from cobl.devices import AutocastNetwork
 from cobl.diffusion.forward import ForwardProcess
 from cobl.diffusion.noise import sample_noise
 from cobl.diffusion.samplers import make_sampler
@@ -25,8 +25,8 @@ from cobl.dynamics import SingleIntegrator
 from cobl.errors import ConfigError
 from cobl.guidance import Guidance, ObstacleSet
 from cobl.models.unet1d import InferenceUnet
-from cobl.planners.base import BasePlanner, Progress
-from cobl.planners.diffusion_common import check_scenario, load_model, plans_in_chunks
+from cobl.planners.base import Progress
+from cobl.planners.diffusion_common import CheckpointPlanner, check_scenario, plans_in_chunks
 from cobl.planners.selection import best_of
 from cobl.threads import onednn_convolutions, torch_threads
 from cobl.types import Plan, Scenario
@@ -220,7 +220,7 @@ def _per_candidate(progress: Progress | None, candidates: int) -> Progress | Non
     return report
 
 
-class CoBLPlanner(BasePlanner):
+class CoBLPlanner(CheckpointPlanner):
     """Guided diffusion planner (CoBL and, through ``guidance``, its reward ablations).
 
     Args:
@@ -275,12 +275,7 @@ class CoBLPlanner(BasePlanner):
         name: str = "cobl",
         shipped_checkpoint: str = "cobl",
     ) -> None:
-        self.name = name
-        self.device = resolve_device(device)
-        self.precision = precision
-        self.amp_dtype = autocast_dtype(precision, self.device)
-        self.model, self.process, self.train_config, self.meta = load_model(
-            checkpoint, shipped_checkpoint, self.model_kind, name, str(self.device))
+        self._load(checkpoint, shipped_checkpoint, name, device, precision)
         self.batch_size = batch_size
         self._networks: dict[str, FastNetwork] = {}  # built on first use, shared with variants
         self._configure(sampler, steps, eta, clip_controls, guidance, network, warm_start, candidates)
@@ -323,7 +318,7 @@ class CoBLPlanner(BasePlanner):
     def _denoiser(self):
         """The network as :attr:`network` says (see the class docstring)."""
         if self.network == "module":
-            return self.model if self.amp_dtype is None else AutocastNetwork(self.model, self.device, self.amp_dtype)
+            return self._autocast(self.model)
         if self.network not in self._networks:
             self._networks[self.network] = FastNetwork(self.model, trace=self.network == "traced", amp_dtype=self.amp_dtype)
         return self._networks[self.network]
@@ -359,8 +354,7 @@ class CoBLPlanner(BasePlanner):
             start = torch.as_tensor(warm[rows], dtype=torch.float32)
             return self._sample(batch, indices, guidance, seed, warm=start), {}
 
-        plan = plans_in_chunks(self.name, [scenario], n_samples * self.candidates, self.batch_size, sample, None)[0]
-        return best_of(plan, scenario, self.candidates) if self.candidates > 1 else plan
+        return self._draw([scenario], n_samples, sample)[0]
 
     def plan_many(self, scenarios: Sequence[Scenario], n_samples: int = 1, seed: int = 0,
                   progress: Progress | None = None) -> list[Plan]:
@@ -377,12 +371,19 @@ class CoBLPlanner(BasePlanner):
         for config, members in groups.items():
             guidance = Guidance(config, scenarios[members[0]].dt)
             sample = lambda batch, indices: (self._sample(batch, indices, guidance, seed), {})  # noqa: E731
-            members_scenarios = [scenarios[j] for j in members]
-            group = plans_in_chunks(self.name, members_scenarios, n_samples * self.candidates, self.batch_size, sample,
-                                    _per_candidate(progress, self.candidates))
-            for j, s, plan in zip(members, members_scenarios, group):
-                plans[j] = best_of(plan, s, self.candidates) if self.candidates > 1 else plan
+            for j, plan in zip(members, self._draw([scenarios[j] for j in members], n_samples, sample, progress)):
+                plans[j] = plan
         return plans
+
+    def _draw(self, scenarios: list[Scenario], n_samples: int, sample, progress: Progress | None = None) -> list[Plan]:
+        """``n_samples`` plans of every scenario from ``sample`` (a chunk sampler, see
+        :func:`~cobl.planners.diffusion_common.plans_in_chunks`), each the chosen one of
+        :attr:`candidates` draws (:func:`~cobl.planners.selection.best_of`)."""
+        drawn = plans_in_chunks(self.name, scenarios, n_samples * self.candidates, self.batch_size, sample,
+                                _per_candidate(progress, self.candidates))
+        if self.candidates == 1:
+            return drawn
+        return [best_of(plan, s, self.candidates) for plan, s in zip(drawn, scenarios)]
 
     def _sample(self, scenarios: list[Scenario], indices: np.ndarray, guidance: Guidance, seed: int,
                 warm: torch.Tensor | None = None) -> np.ndarray:

@@ -17,14 +17,13 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from cobl.devices import AutocastNetwork, autocast_dtype, resolve_device
 from cobl.diffusion.forward import diffuser_inpaint
 from cobl.diffusion.noise import sample_noise
 from cobl.diffusion.samplers import make_sampler
 from cobl.errors import ConfigError
-from cobl.planners.base import BasePlanner, Progress
+from cobl.planners.base import Progress
 from cobl.planners.cbf_qp import CBFQPPlanner
-from cobl.planners.diffusion_common import check_scenario, load_model, plans_in_chunks
+from cobl.planners.diffusion_common import CheckpointPlanner, check_scenario, plans_in_chunks
 from cobl.types import Plan, Scenario
 
 
@@ -43,7 +42,7 @@ def inpainted_sample(model, sampler, goal: torch.Tensor, position_scale: float, 
     return diffuser_inpaint(x, goal, position_scale)
 
 
-class DiffuserPlanner(BasePlanner):
+class DiffuserPlanner(CheckpointPlanner):
     """Diffuser + CBF-QP filter.
 
     Args:
@@ -81,12 +80,7 @@ class DiffuserPlanner(BasePlanner):
         name: str = "diffuser",
         shipped_checkpoint: str = "diffuser",
     ) -> None:
-        self.name = name
-        self.device = resolve_device(device)
-        self.precision = precision
-        self.amp_dtype = autocast_dtype(precision, self.device)
-        self.model, self.process, self.train_config, self.meta = load_model(
-            checkpoint, shipped_checkpoint, self.model_kind, name, str(self.device))
+        self._load(checkpoint, shipped_checkpoint, name, device, precision)
         self.batch_size = batch_size
         self.safety_filter = CBFQPPlanner(**(filter_options or {})) if safety_filter else None
         self._configure(sampler, steps, eta, clip_controls)
@@ -126,8 +120,7 @@ class DiffuserPlanner(BasePlanner):
         goals = torch.as_tensor(np.stack([s.goal for s in scenarios]) - starts, dtype=torch.float32, device=self.device)
         T = scenarios[0].horizon
         noise = sample_noise(seed, [s.name for s in scenarios], indices, (len(self.sampler.timesteps) + 1, 4, T))
-        network = self.model if self.amp_dtype is None else AutocastNetwork(self.model, self.device, self.amp_dtype)
-        sequence = inpainted_sample(network, self.sampler, goals, self.train_config.model.position_scale, noise)
+        sequence = inpainted_sample(self._autocast(self.model), self.sampler, goals, self.train_config.model.position_scale, noise)
         nominal = sequence[:, 2:].double().cpu().numpy()  # [B, 2, T] m/s planned velocities
         if self.safety_filter is None:
             return nominal, {}

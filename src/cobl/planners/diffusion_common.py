@@ -1,5 +1,5 @@
 """Plumbing shared by the planners that sample from a diffusion checkpoint: loading the model
-and sampling many scenarios in fixed-size chunks."""
+onto its device (:class:`CheckpointPlanner`) and sampling many scenarios in fixed-size chunks."""
 
 from __future__ import annotations
 
@@ -10,9 +10,10 @@ from typing import Callable, Sequence
 import numpy as np
 
 from cobl.checkpoints import shipped
+from cobl.devices import AutocastNetwork, autocast_dtype, resolve_device
 from cobl.diffusion.checkpoint import CheckpointError, load_checkpoint
 from cobl.errors import ConfigError
-from cobl.planners.base import Progress, rollout_np
+from cobl.planners.base import BasePlanner, Progress, rollout_np
 from cobl.types import Plan, Scenario
 
 # ``sample(batch, indices) -> (controls [B, 2, T] m/s, counts {key: [B] int})`` for a batch of
@@ -33,6 +34,27 @@ def load_model(checkpoint: str | Path | None, shipped_name: str, kind: str, plan
     if config.model.kind != kind:
         raise CheckpointError(f"checkpoint {folder} holds a {config.model.kind!r} model; {planner} needs {kind!r}")
     return model, process, config, meta
+
+
+class CheckpointPlanner(BasePlanner):
+    """Base of the diffusion planners: the checkpoint on its device, the network's precision."""
+
+    model_kind: str  # the checkpoint's model.kind the planner samples from
+
+    def _load(self, checkpoint: str | Path | None, shipped_checkpoint: str, name: str, device: str,
+              precision: str) -> None:
+        """Sets ``name``, ``device`` (:func:`~cobl.devices.resolve_device`), ``precision``,
+        ``amp_dtype`` and ``model``, ``process``, ``train_config``, ``meta`` (:func:`load_model`)."""
+        self.name = name
+        self.device = resolve_device(device)
+        self.precision = precision
+        self.amp_dtype = autocast_dtype(precision, self.device)
+        self.model, self.process, self.train_config, self.meta = load_model(
+            checkpoint, shipped_checkpoint, self.model_kind, name, str(self.device))
+
+    def _autocast(self, network):
+        """``network`` under CUDA autocast at :attr:`precision` (itself for fp32)."""
+        return network if self.amp_dtype is None else AutocastNetwork(network, self.device, self.amp_dtype)
 
 
 def check_scenario(config, scenario: Scenario) -> None:

@@ -12,8 +12,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cobl.argtypes import names as _names, non_negative_int as _non_negative_int, positive_int as _positive_int
-from cobl.devices import DEVICE_CHOICES, PRECISIONS
+from cobl.argtypes import add_device_options, names as _names, non_negative_int as _non_negative_int, positive_int as _positive_int
 from cobl.errors import ConfigError
 
 DEFAULT_PLANNERS = ("vo", "cbf-qp", "orca", "cobl", "cobl-select")
@@ -52,10 +51,7 @@ def add_parser(sub) -> None:
     p.add_argument("--samples", type=_positive_int, default=1, help="plans per replan; the safest is executed (default 1)")
     p.add_argument("--checkpoint", type=Path, default=None, help="diffusion planners: checkpoint folder")
     p.add_argument("--steps", type=_positive_int, default=None, help="diffusion planners: DDIM steps")
-    p.add_argument("--device", choices=DEVICE_CHOICES, default=None,
-                   help="diffusion planners: where the network runs (default cpu; auto: CUDA when present)")
-    p.add_argument("--precision", choices=tuple(PRECISIONS), default=None,
-                   help="diffusion planners: the network under CUDA autocast (default fp32)")
+    add_device_options(p)
     p.add_argument("--warm-start", type=_non_negative_int, default=None,
                    help="guided diffusion planners: DDIM steps run from the previous plan, shifted and re-noised, "
                         "at each replan after the first (default 0: every replan starts from noise)")

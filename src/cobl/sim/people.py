@@ -122,6 +122,16 @@ class ReplayPeople:
         return out
 
 
+def _set_walkers(people, starts, goals, speeds, radius: float, visible: bool) -> None:
+    """The inputs every reactive crowd keeps: ``starts``, ``goals`` ``[P, 2]`` m, ``speeds``
+    ``[P]`` m/s (float64), ``radius`` m and ``visible``."""
+    people.starts = np.asarray(starts, dtype=np.float64).reshape(-1, 2)
+    people.goals = np.asarray(goals, dtype=np.float64).reshape(-1, 2)
+    people.speeds = np.asarray(speeds, dtype=np.float64).reshape(-1)
+    people.radius = float(radius)
+    people.visible = bool(visible)
+
+
 class ORCAPeople:
     """People driven by ORCA (module docstring).
 
@@ -138,11 +148,7 @@ class ORCAPeople:
     def __init__(self, starts, goals, speeds, dt: float, radius: float = 0.3, visible: bool = True) -> None:
         import pyrvo
 
-        self.starts = np.asarray(starts, dtype=np.float64).reshape(-1, 2)
-        self.goals = np.asarray(goals, dtype=np.float64).reshape(-1, 2)
-        self.speeds = np.asarray(speeds, dtype=np.float64).reshape(-1)
-        self.radius = float(radius)
-        self.visible = bool(visible)
+        _set_walkers(self, starts, goals, speeds, radius, visible)
         P = self.starts.shape[0]
         self.sim = pyrvo.RVOSimulator(float(dt), ORCA_NEIGHBOR_DIST, ORCA_MAX_NEIGHBORS, ORCA_TIME_HORIZON,
                                       ORCA_TIME_HORIZON_OBST, self.radius + ORCA_RADIUS_MARGIN, 1.0)
@@ -241,11 +247,7 @@ class SocialForcePeople:
     def __init__(self, starts, goals, speeds, dt: float, radius: float = 0.3, visible: bool = True,
                  robot_start=None, robot_goal=None) -> None:
         psf = import_pysocialforce()
-        self.starts = np.asarray(starts, dtype=np.float64).reshape(-1, 2)
-        self.goals = np.asarray(goals, dtype=np.float64).reshape(-1, 2)
-        self.speeds = np.asarray(speeds, dtype=np.float64).reshape(-1)
-        self.radius = float(radius)
-        self.visible = bool(visible)
+        _set_walkers(self, starts, goals, speeds, radius, visible)
         P = self.starts.shape[0]
         delta = self.goals - self.starts
         distance = np.linalg.norm(delta, axis=1, keepdims=True)
