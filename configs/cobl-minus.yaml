@@ -1,4 +1,5 @@
-# CoBL⁻ (paper §V-C): the CoBL model trained WITHOUT the temporal covariance weighting V
+# CoBL⁻ (paper §V-C): the 1.07 M-parameter CoBL model (configs/cobl-1m.yaml) trained WITHOUT the
+# temporal covariance weighting V
 # (src/cobl/checkpoints/cobl-minus/), trained with
 #   cobl train --config configs/cobl-minus.yaml --data-dir $COBL_DATA_DIR --out runs/cobl-minus
 # Sized for a 2-core CPU (about an hour); see README "Shipped checkpoint".

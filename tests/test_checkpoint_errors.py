@@ -128,7 +128,7 @@ def test_missing_files(plain, tmp_path):
         load_checkpoint(tmp_path / "nowhere")
 
 
-@pytest.mark.parametrize("name", ["cobl", "cobl-minus", "diffuser"])
+@pytest.mark.parametrize("name", ["cobl", "cobl-1m", "cobl-minus", "diffuser"])
 def test_shipped_checkpoints_still_load(name):
     if not (SHIPPED / name / "weights.safetensors").is_file():
         pytest.skip(f"{name} is not shipped")

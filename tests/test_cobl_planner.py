@@ -1,6 +1,7 @@
 """Algorithm 1 and the CoBL planner with a tiny model trained for a few steps."""
 
 import dataclasses
+import json
 import types
 
 import numpy as np
@@ -138,7 +139,6 @@ def test_train_and_plan_through_the_cli(tmp_path):
     rc = main(["plan", "--scenario", str(scenario_file), "--planner", "cobl", "--checkpoint", str(ckpt),
                "--steps", "3", "--samples", "3", "--out", str(out)])
     assert rc == 0
-    import json
 
     summary = json.loads((out / "metrics.json").read_text())
     assert summary["planner"] == "cobl" and summary["overall"]["episodes"] == 3
@@ -147,7 +147,6 @@ def test_train_and_plan_through_the_cli(tmp_path):
 
 
 def test_sampling_benchmarks_through_the_cli(tmp_path, tiny_checkpoint):
-    import json
 
     from cobl.cli import main
     from cobl.eval.sampling import speed_statistics, timing
@@ -177,6 +176,24 @@ def test_sampling_benchmarks_through_the_cli(tmp_path, tiny_checkpoint):
                              names=("warm-5", "select-4"))
     assert [(r["name"], r["steps"]) for r in warm] == [("warm-5", 2), ("select-4", 3)]
     assert all(r["batch1_s"] > 0 for r in warm)
+
+
+def test_timing_rows_can_run_on_another_shipped_model(tiny_checkpoint):
+    """The timing suite's rows of the previous default run on the shipped model named by
+    ``"model"``, loaded once, with the planner's sampler settings."""
+    from cobl.eval.sampling import _setting_planner
+    from cobl.checkpoints import shipped
+
+    planner = CoBLPlanner(tiny_checkpoint, steps=3, guidance={"iterations": 2})
+    others: dict = {}
+    a = _setting_planner(planner, {"model": "cobl-1m", "network": "module"}, others)
+    b = _setting_planner(planner, {"model": "cobl-1m", "steps": 4}, others)
+    own = _setting_planner(planner, {"steps": 4}, others)
+    shipped_size = json.loads((shipped("cobl-1m") / "checkpoint.json").read_text())["parameters"]
+    assert sum(p.numel() for p in a.model.parameters()) == shipped_size
+    assert a.model is b.model and list(others) == ["cobl-1m"] and own.model is planner.model
+    assert (a.steps, a.network, a.guidance_config.iterations, b.steps, b.network) == (3, "module", 2, 4, "traced")
+    assert a.shipped_checkpoint == "cobl-1m" and planner.shipped_checkpoint is None
 
 
 def test_network_paths_and_gradient_modes_give_the_same_plans(tiny_checkpoint):

@@ -250,9 +250,14 @@ def test_closed_form_gradient_is_the_reverse_cumulative_sum():
 
 @pytest.mark.parametrize("config", [GuidanceConfig(), GuidanceConfig(goal="none"), GuidanceConfig(safety="none"),
                                     GuidanceConfig(mask=False, iterations=2)])
-def test_fused_pushes_equal_the_gradient_loop(config):
-    """Guidance.fused_pushes (the compiled loop used for the default shape of config) gives the
-    numbers of ``iterations`` calls of Guidance.gradient."""
+@pytest.mark.parametrize("numpy_up_to", [8, 0])
+def test_fused_pushes_equal_the_gradient_loop(config, numpy_up_to, monkeypatch):
+    """Guidance.fused_pushes (the loop used for the default shape of config, in NumPy for small
+    batches and TorchScript otherwise) gives the numbers of ``iterations`` calls of
+    Guidance.gradient."""
+    import cobl.guidance.compose as compose
+
+    monkeypatch.setattr(compose, "NUMPY_PUSHES_UP_TO", numpy_up_to)
     u, start, xq, uq, goal_pos = random_problem(2)
     present = torch.rand(xq.shape[:2] + xq.shape[-1:], generator=torch.Generator().manual_seed(4)) > 0.2
     obstacles = ObstacleSet(xq, uq, present, 0.5 + torch.rand(3, 7, dtype=torch.float64, generator=torch.Generator().manual_seed(5)))

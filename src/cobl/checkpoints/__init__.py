@@ -12,7 +12,7 @@ CHECKPOINT_DIR = Path(__file__).resolve().parent
 
 
 def shipped(name: str) -> Path:
-    """The folder of the shipped checkpoint ``name`` (``cobl``, ``cobl-minus``, ``diffuser``)."""
+    """The folder of the shipped checkpoint ``name`` (``cobl``, ``cobl-1m``, ``cobl-minus``, ``diffuser``)."""
     folder = CHECKPOINT_DIR / name
     if not (folder / "checkpoint.json").is_file():
         available = sorted(p.name for p in CHECKPOINT_DIR.iterdir() if (p / "checkpoint.json").is_file())

@@ -17,6 +17,7 @@ DISPLAY_NAMES: dict[str, str] = {
     "cob": "CoB",
     "dcobl": "dCoBL",
     "dcol": "DCoL",
+    "cobl-1m": "CoBL, 1.07 M model",
     "cobl-minus": "CoBL⁻",
     "cobl-select": "CoBL, best of 4 (ours)",
     "cbf-qp": "CBF-QP",

@@ -56,7 +56,7 @@ from cobl.scenarios import LEVELS, get_suite
 from cobl.types import Scenario
 
 SINGLE_AGENT_PLANNERS = ("cobl", "cob", "dcobl", "dcol", "cbf-qp", "vo", "diffuser", "cobl-select")
-MULTI_AGENT_PLANNERS = ("cobl", "cob", "dcobl", "dcol", "cobl-minus", "cbf-qp", "vo", "diffuser", "cobl-select")
+MULTI_AGENT_PLANNERS = ("cobl", "cob", "dcobl", "dcol", "cobl-1m", "cobl-minus", "cbf-qp", "vo", "diffuser", "cobl-select")
 TABLE2_PLANNERS = ("cobl", "cobl-select")  # the paper's row, then ours choosing among 4 samples
 FIGURE4_PLANNER = "cobl"
 REPRODUCE_PLANNERS = tuple(dict.fromkeys(MULTI_AGENT_PLANNERS + SINGLE_AGENT_PLANNERS + ("human",)))

@@ -27,6 +27,7 @@ from cobl.diffusion.train import load_training_data
 from cobl.eval.benchmark import progress_bar
 from cobl.eval.metrics import aggregate, episode_metrics
 from cobl.planners.base import plan_many_with_progress
+from cobl.planners.cobl import DEFAULT_CHECKPOINT
 from cobl.scenarios.single_agent import single_agent_scenario
 from cobl.types import Scenario
 
@@ -123,7 +124,13 @@ def timing(planner, batch_sizes: tuple[int, ...] = (1, 200), repeats: int = 10, 
 
 
 
-# (name, what it is, planner.variant options as a function of the planner) of --suite timing
+# The shipped model the timing suite's previous-default and authors-style rows run on when the
+# planner samples the default model: the 1.07 M-parameter model that was the default before.
+PREVIOUS_CHECKPOINT = "cobl-1m"
+
+
+# (name, what it is, options) of --suite timing: planner.variant options, and "model": the
+# shipped checkpoint to run them on instead of the planner's own
 def _comparison_settings(planner) -> list[tuple[str, str, dict]]:
     if not hasattr(planner, "guidance_config"):  # an unguided diffusion planner (Diffuser)
         n = planner.process.schedule.n_steps
@@ -131,13 +138,18 @@ def _comparison_settings(planner) -> list[tuple[str, str, dict]]:
                 for s, k in TIMING_SETTINGS]
     g = planner.guidance_config
     n = planner.process.schedule.n_steps
-    previous = {"network": "module", "guidance": dataclasses.replace(g, gradient="autograd")}
-    return [
-        ("default", "the default: DDIM 20, closed-form guidance gradient, traced fused network", {}),
-        ("previous-default", "the previous default: DDIM 20, autograd guidance gradient, network module",
-         {**previous}),
+    on_default = planner.shipped_checkpoint == DEFAULT_CHECKPOINT and DEFAULT_CHECKPOINT != PREVIOUS_CHECKPOINT
+    old = {"model": PREVIOUS_CHECKPOINT} if on_default else {}
+    previous = {**old, "network": "module", "guidance": dataclasses.replace(g, gradient="autograd")}
+    rows = [("default", "the default: DDIM 20, closed-form guidance gradient, traced fused network", {})]
+    if on_default:
+        rows.append((f"{PREVIOUS_CHECKPOINT}-model", f"the shipped {PREVIOUS_CHECKPOINT!r} model (the default before "
+                     f"{DEFAULT_CHECKPOINT!r}) on the default path", dict(old)))
+    return rows + [
+        ("previous-default", "the previous default: DDIM 20, autograd guidance gradient, network module"
+         + (f", the {PREVIOUS_CHECKPOINT!r} model" if on_default else ""), previous),
         ("authors-style", "reference: DDIM 50, 10 guidance iterations, previous path",
-         {"steps": min(50, n), "network": "module", "guidance": dataclasses.replace(g, gradient="autograd", iterations=10)}),
+         {**previous, "steps": min(50, n), "guidance": dataclasses.replace(g, gradient="autograd", iterations=10)}),
         ("ddpm-100", "default path, DDPM (all steps)", {"sampler": "ddpm"}),
         ("ddim-50", "default path, DDIM 50", {"steps": min(50, n)}),
         ("ddim-10", "default path, DDIM 10", {"steps": 10}),
@@ -145,6 +157,21 @@ def _comparison_settings(planner) -> list[tuple[str, str, dict]]:
          {"warm_start": min(5, len(planner.sampler.timesteps) - 1)}),
         ("select-4", "cobl-select: the default drawing 4 candidates per returned plan", {"candidates": 4}),
     ]
+
+
+def _setting_planner(planner, options: dict, others: dict):
+    """``planner.variant(**options)``, on the shipped checkpoint ``options["model"]`` if given
+    (loaded once into ``others`` with ``planner``'s sampler and guidance)."""
+    options = dict(options)
+    model = options.pop("model", None)
+    if model is not None:
+        if model not in others:
+            others[model] = type(planner)(
+                shipped_checkpoint=model, sampler=planner.sampler_name, steps=planner.steps, eta=planner.eta,
+                clip_controls=planner.clip_controls, guidance=planner.guidance_config, batch_size=planner.batch_size,
+                device=str(planner.device), precision=planner.precision, name=planner.name)
+        planner = others[model]
+    return planner.variant(name=planner.name, **options)
 
 
 def timing_comparison(planner, batch_sizes: tuple[int, int] = (1, 200), repeats: int = 10, seed: int = 0,
@@ -167,7 +194,8 @@ def timing_comparison(planner, batch_sizes: tuple[int, int] = (1, 200), repeats:
     scenario = scenario or single_agent_scenario()
     small, large = batch_sizes
     settings = [s for s in _comparison_settings(planner) if names is None or s[0] in names]
-    variants = [(name, text, planner.variant(name=planner.name, **options)) for name, text, options in settings]
+    others: dict = {}
+    variants = [(name, text, _setting_planner(planner, options, others)) for name, text, options in settings]
     times: dict[str, list[float]] = {name: [] for name, _, _ in variants}
     plans = {}
     previous = planner.plan(scenario, 1, seed)
@@ -195,6 +223,7 @@ def timing_comparison(planner, batch_sizes: tuple[int, int] = (1, 200), repeats:
     for name, text, v in variants:
         metrics = aggregate(episode_metrics(plans[name], scenario))
         rows.append({"name": name, "description": text, "sampler": v.sampler_name,
+                     "parameters": sum(p.numel() for p in v.model.parameters()),
                      "steps": getattr(v, "warm_start", 0) or len(v.sampler.timesteps),  # steps run
                      "guidance_iterations": getattr(getattr(v, "guidance_config", None), "iterations", None),
                      f"batch{small}_s": float(np.median(times[name])), f"batch{large}_s": float(np.median(large_times[name])),
@@ -211,13 +240,13 @@ def timing_table(rows: list[dict], batch_sizes: tuple[int, int] = (1, 200)) -> l
     from cobl.eval.report import ours_cell
 
     small, large = batch_sizes
-    lines = [f"| Setting | Sampler | Steps | Guidance iterations | ms/plan, batch {small} | × vs previous | "
+    lines = [f"| Setting | Parameters (M) | Sampler | Steps | Guidance iterations | ms/plan, batch {small} | × vs previous | "
              f"ms/plan, batch {large} | × vs previous | Collision (%) | Invalid (%) | Goal error (m) | Smoothness |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         cells = [ours_cell(r, k) for k in ("collision_rate", "invalid_rate", "goal_error", "smoothness")]
         it = "–" if r["guidance_iterations"] is None else str(r["guidance_iterations"])
-        lines.append(f"| {r['name']} | {r['sampler']} | {r['steps']} | {it} | {1e3 * r[f'batch{small}_s']:.1f} | "
+        lines.append(f"| {r['name']} | {r['parameters'] / 1e6:.2f} | {r['sampler']} | {r['steps']} | {it} | {1e3 * r[f'batch{small}_s']:.1f} | "
                      f"{r[f'speedup_batch{small}']:.2f} | {1e3 * r[f'batch{large}_s']:.2f} | {r[f'speedup_batch{large}']:.2f} | "
                      + " | ".join(cells) + " |")
     return lines

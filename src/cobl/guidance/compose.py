@@ -32,6 +32,11 @@ from cobl.guidance.clf import clf_reward, dclf_reward
 from cobl.guidance.distance import distance_reward
 
 FAR = 1.0e4  # m, where absent obstacles are parked (their rewards are masked out anyway)
+# Up to this many samples on the CPU the fused pushes run in NumPy (:func:`_cbf_clf_pushes_np`):
+# for such small arrays its per-operation cost is about a third of TorchScript's (measured on
+# the 2-core reference machine, 3 pushes, 8 obstacles: 1 sample 584 -> 220 us, 4 samples
+# 377 -> 226 us; at 16 samples 562 vs 489 us, at 64 TorchScript is the faster).
+NUMPY_PUSHES_UP_TO = 8
 
 SAFETY = ("cbf", "dcbf", "dist", "none")
 GOAL = ("clf", "dclf", "none")
@@ -170,11 +175,19 @@ class Guidance:
         else:
             xq = uq = present = r2 = torch.zeros(0)
         dt = float(integrator.dt)
+        coefs = (float(c.alpha), float(c.clf_alpha), float(c.safety_coef), float(c.goal_coef), dt)
+        flags = (int(c.iterations), use_safety, c.goal != "none", bool(c.mask))
+        arrays: dict = {}  # the obstacle terms as NumPy arrays, made on the first NumPy call
 
         def pushes(u, probe, start, goal, scale: float, shift: float):
+            if u.device.type == "cpu" and u.shape[0] <= NUMPY_PUSHES_UP_TO:
+                if not arrays:
+                    arrays["q"] = [t.to(u.dtype).numpy() for t in (xq, uq, r2, present)]
+                out = _cbf_clf_pushes_np(u.detach().numpy(), probe.detach().numpy(), start.detach().numpy(), *arrays["q"],
+                                         goal.detach().numpy(), *coefs, float(scale), float(shift), *flags)
+                return torch.from_numpy(out)
             return _compiled_pushes()(u, probe, start, xq.to(u.dtype), uq.to(u.dtype), r2.to(u.dtype), present.to(u.dtype),
-                                   goal, float(c.alpha), float(c.clf_alpha), float(c.safety_coef), float(c.goal_coef),
-                                   dt, float(scale), float(shift), int(c.iterations), use_safety, c.goal != "none", bool(c.mask))
+                                   goal, *coefs, float(scale), float(shift), *flags)
 
         return pushes
 
@@ -351,6 +364,39 @@ def _cbf_clf_pushes(u: torch.Tensor, probe: torch.Tensor, start: torch.Tensor, x
         u = u + scale * g
         probe = probe + shift * g
     return u
+
+
+def _cbf_clf_pushes_np(u: np.ndarray, probe: np.ndarray, start: np.ndarray, xq: np.ndarray, uq: np.ndarray,
+                       r2: np.ndarray, present: np.ndarray, goal: np.ndarray, alpha: float, clf_alpha: float,
+                       safety_coef: float, goal_coef: float, dt: float, scale: float, shift: float,
+                       iterations: int, use_safety: bool, use_goal: bool, mask: bool) -> np.ndarray:
+    """:func:`_cbf_clf_pushes` in NumPy, line for line (arguments and shapes alike, as arrays),
+    for small batches on the CPU (``NUMPY_PUSHES_UP_TO``); the same numbers up to float32
+    rounding (``tests/test_guidance.py``)."""
+    for _ in range(iterations):
+        x = np.concatenate([start[:, :, None], start[:, :, None] + np.cumsum(probe * dt, axis=-1)], axis=-1)
+        xt = x[:, :, :-1]
+        gx = np.zeros_like(probe)
+        gu = np.zeros_like(probe)
+        if use_safety:
+            diff = xt[:, None] - xq
+            h = (diff * diff).sum(axis=2) - r2
+            value = 2 * (diff * (probe[:, None] - uq)).sum(axis=2) + alpha * h
+            w = present * (value < 0) if mask else present
+            wd = (w[:, :, None] * diff).sum(axis=1)
+            gx = gx + safety_coef * (2 * (w.sum(axis=1)[:, None] * probe - (w[:, :, None] * uq).sum(axis=1)) + 2 * alpha * wd)
+            gu = gu + safety_coef * 2 * wd
+        if use_goal:
+            d = xt - goal[:, :, None]
+            value = -2 * (d * probe).sum(axis=1) - clf_alpha * (d * d).sum(axis=1)
+            w = ((value < 0).astype(probe.dtype) if mask else np.ones_like(value))[:, None]
+            gx = gx + goal_coef * w * (-2 * probe - 2 * clf_alpha * d)
+            gu = gu - goal_coef * 2 * w * d
+        tail = np.concatenate([gx[..., 1:], np.zeros_like(gx[..., :1])], axis=-1)
+        g = gu + dt * np.cumsum(tail[..., ::-1], axis=-1)[..., ::-1]
+        u = u + scale * g
+        probe = probe + shift * g
+    return np.ascontiguousarray(u)
 
 
 _COMPILED: dict = {}

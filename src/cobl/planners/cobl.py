@@ -42,6 +42,8 @@ SINGLE_THREAD_BELOW = 32
 # reference machine, one thread: 4 samples per call 149 -> 125 ms per sampling run, 2 samples
 # 121 -> 71 ms); from 16 samples on oneDNN is several times faster.
 IM2COL_UP_TO = 8
+# The shipped checkpoint a CoBLPlanner samples unless told otherwise (cobl.checkpoints).
+DEFAULT_CHECKPOINT = "cobl"
 
 NETWORKS = ("traced", "fused", "module")  # CoBLPlanner(network=...)
 # From this many samples per call the fast network computes Mish as unet1d.exp_mish (measured:
@@ -225,7 +227,8 @@ class CoBLPlanner(CheckpointPlanner):
 
     Args:
         checkpoint: folder written by ``cobl train``; default: the shipped checkpoint named
-            ``shipped_checkpoint`` (``cobl``; the ``cobl-minus`` preset uses ``cobl-minus``).
+            ``shipped_checkpoint`` (``cobl``, 0.30 M parameters; the ``cobl-1m`` and ``cobl-minus``
+            presets use the 1.07 M-parameter ``cobl-1m`` and ``cobl-minus``).
         sampler: ``"ddim"`` (default) or ``"ddpm"`` (ancestral, all N steps, as in the paper).
         steps: DDIM steps.
         eta: DDIM stochasticity: 1 (default) draws fresh noise like DDPM on the strided
@@ -273,7 +276,7 @@ class CoBLPlanner(CheckpointPlanner):
         device: str = "cpu",
         precision: str = "fp32",
         name: str = "cobl",
-        shipped_checkpoint: str = "cobl",
+        shipped_checkpoint: str = DEFAULT_CHECKPOINT,
     ) -> None:
         self._load(checkpoint, shipped_checkpoint, name, device, precision)
         self.batch_size = batch_size

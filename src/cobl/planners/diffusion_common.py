@@ -44,8 +44,10 @@ class CheckpointPlanner(BasePlanner):
     def _load(self, checkpoint: str | Path | None, shipped_checkpoint: str, name: str, device: str,
               precision: str) -> None:
         """Sets ``name``, ``device`` (:func:`~cobl.devices.resolve_device`), ``precision``,
-        ``amp_dtype`` and ``model``, ``process``, ``train_config``, ``meta`` (:func:`load_model`)."""
+        ``amp_dtype``, ``model``, ``process``, ``train_config``, ``meta`` (:func:`load_model`) and
+        ``shipped_checkpoint`` (the shipped checkpoint's name, ``None`` for a ``checkpoint`` folder)."""
         self.name = name
+        self.shipped_checkpoint = None if checkpoint else shipped_checkpoint
         self.device = resolve_device(device)
         self.precision = precision
         self.amp_dtype = autocast_dtype(precision, self.device)

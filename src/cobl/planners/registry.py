@@ -25,6 +25,8 @@ PLANNERS: dict[str, tuple[str, str, dict]] = {
     # CoBL choosing among 4 samples: the largest predicted clearance, then the smallest goal
     # error (not in the paper; 4x the samples, cobl.planners.selection)
     "cobl-select": (*_COBL, {"candidates": 4}),
+    # CoBL on the 1.07 M-parameter model (the default model before the 0.30 M one; CoBL⁻'s size)
+    "cobl-1m": (*_COBL, {"shipped_checkpoint": "cobl-1m"}),
     # CoBL⁻: CoBL sampled from a model trained without the temporal covariance weighting V
     "cobl-minus": (*_COBL, {"shipped_checkpoint": "cobl-minus"}),
     # Diffuser (joint states and controls, goal by inpainting) filtered by the CBF-QP

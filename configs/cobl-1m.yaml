@@ -1,18 +1,18 @@
-# The small, fast CoBL-Diffusion model (src/cobl/checkpoints/cobl-small/): half the channels of
-# configs/cobl.yaml (0.30 M parameters instead of 1.07 M), trained with
-#   cobl train --config configs/cobl-small.yaml --data-dir $COBL_DATA_DIR --out runs/cobl-small
-# About 40 min on the 2-core CPU; see README "Shipped checkpoints".
+# The 1.07 M-parameter CoBL-Diffusion model (src/cobl/checkpoints/cobl-1m/; the default model
+# until the half-width configs/cobl.yaml replaced it), trained with
+#   cobl train --config configs/cobl-1m.yaml --data-dir $COBL_DATA_DIR --out runs/cobl-1m
+# Sized for a 2-core CPU (about an hour); see README "Shipped checkpoints".
 data:
   source: eth_ucy
   holdout: [students003.txt]   # the `ucy` evaluation scene is never trained on
-  stride: 2                    # 0.2 s between window starts (more distinct windows at no cost per step)
+  stride: 5                    # 0.5 s between window starts
   rotate: true
   dt: 0.1
   interpolation: cubic         # spline through the 2.5 Hz annotations (continuous velocity)
   horizon: 80
 model:
   kind: cobl
-  base_channels: 16            # half the width of cobl.yaml: about a quarter of the FLOPs per call (issue 9)
+  base_channels: 32
   channel_mults: [1, 2, 4]     # 80 -> 40 -> 20 steps
   kernel_size: 5
   embed_dim: 64
@@ -28,7 +28,7 @@ diffusion:
   traj_loss_weight: 1.0
   traj_loss_snr_weighting: true
 train:
-  steps: 20000                 # twice cobl.yaml: each step is about 3x cheaper
+  steps: 10000
   batch_size: 128
   lr: 0.0002                   # 10x the paper's 2e-5: a CPU budget of 10k steps instead of the paper's long GPU run
   betas: [0.9, 0.999]
