@@ -37,8 +37,8 @@ def _assert_user_error(rc, err, fragment):
 
 PLAN = ["plan", "--scenario", "single-agent", "--planner"]
 BENCH = ["benchmark", "--suite", "single-agent", "--planners"]
-DIFFUSION = "cobl, cob, dcobl, dcol, cobl-select, cobl-minus, diffuser"
-GUIDED = "cobl, cob, dcobl, dcol, cobl-select, cobl-minus"
+DIFFUSION = "cobl, cob, dcobl, dcol, cobl-select, cobl-1m, cobl-minus, diffuser"
+GUIDED = "cobl, cob, dcobl, dcol, cobl-select, cobl-1m, cobl-minus"
 
 USER_ERRORS = [
     # --seed / --seeds: validated once by argparse, for every subcommand that takes them
