@@ -2,7 +2,7 @@
 # configs/cobl-1m.yaml (0.30 M parameters instead of 1.07 M, for real-time planning on a small
 # CPU), trained with
 #   cobl train --config configs/cobl.yaml --data-dir $COBL_DATA_DIR --out runs/cobl
-# About 38 min on the 2-core CPU; see README "Shipped checkpoints".
+# About 55 min on the 2-core CPU; see README "Shipped checkpoints".
 data:
   source: eth_ucy
   holdout: [students003.txt]   # the `ucy` evaluation scene is never trained on
@@ -29,7 +29,7 @@ diffusion:
   traj_loss_weight: 1.0
   traj_loss_snr_weighting: true
 train:
-  steps: 20000                 # twice cobl-1m.yaml: each step is about 3x cheaper
+  steps: 30000                 # three times cobl-1m.yaml: each step is about 3x cheaper
   batch_size: 128
   lr: 0.0002                   # 10x the paper's 2e-5: a CPU budget of 10k steps instead of the paper's long GPU run
   betas: [0.9, 0.999]
