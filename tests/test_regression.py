@@ -4,9 +4,9 @@ A small fixed set: the single-agent scene and the first six crossing scenes (no 
 8 samples each, seed 0, for ``cobl`` and ``cobl-select``. The limits sit above what the defaults
 measured when they were chosen (README, "Guidance defaults"; at 15833a9, with the 1.07 M model
 then shipped, this set measured cobl 0 % / 0.23 m / 0.25 and 0 % / 0.24 m / 0.29, cobl-select
-0 % / 0.09 m / 0.17 and 0 % / 0.17 m / 0.20; with the 0.30 M model shipped since: cobl
-0 % / 0.24 m / 0.24 and 0 % / 0.33 m / 0.31, cobl-select 0 % / 0.16 m / 0.19 and
-0 % / 0.23 m / 0.25), so this fails when a change to the sampler, the guidance, the choice rule
+0 % / 0.09 m / 0.17 and 0 % / 0.17 m / 0.20; with the 0.30 M model shipped since eee7e9c:
+cobl 0 % / 0.21 m / 0.27 and 0 % / 0.27 m / 0.30, cobl-select 0 % / 0.12 m / 0.20 and
+0 % / 0.20 m / 0.26), so this fails when a change to the sampler, the guidance, the choice rule
 or the checkpoint makes plans collide more or miss the goal by more.
 """
 
