@@ -147,7 +147,6 @@ def test_train_and_plan_through_the_cli(tmp_path):
 
 
 def test_sampling_benchmarks_through_the_cli(tmp_path, tiny_checkpoint):
-
     from cobl.cli import main
     from cobl.eval.sampling import speed_statistics, timing
 

@@ -138,7 +138,7 @@ def _comparison_settings(planner) -> list[tuple[str, str, dict]]:
                 for s, k in TIMING_SETTINGS]
     g = planner.guidance_config
     n = planner.process.schedule.n_steps
-    on_default = planner.shipped_checkpoint == DEFAULT_CHECKPOINT and DEFAULT_CHECKPOINT != PREVIOUS_CHECKPOINT
+    on_default = planner.shipped_checkpoint == DEFAULT_CHECKPOINT
     old = {"model": PREVIOUS_CHECKPOINT} if on_default else {}
     previous = {**old, "network": "module", "guidance": dataclasses.replace(g, gradient="autograd")}
     rows = [("default", "the default: DDIM 20, closed-form guidance gradient, traced fused network", {})]
@@ -177,7 +177,7 @@ def _setting_planner(planner, options: dict, others: dict):
 def timing_comparison(planner, batch_sizes: tuple[int, int] = (1, 200), repeats: int = 10, seed: int = 0,
                       scenario: Scenario | None = None, names: tuple[str, ...] | None = None,
                       large_repeats: int = 3, progress: bool | None = None) -> list[dict]:
-    """Rows ``{"name", "description", "sampler", "steps", "batch1_s", "batch200_s",
+    """Rows ``{"name", "description", "sampler", "parameters", "steps", "batch1_s", "batch200_s",
     "collision_rate", "invalid_rate", "goal_error", "smoothness", "speedup_batch1",
     "speedup_batch200"}`` (the batch keys follow ``batch_sizes``; speed-ups relative to
     ``previous-default`` where present, else to the first row).

@@ -22,8 +22,8 @@ PLANNERS: dict[str, tuple[str, str, dict]] = {
     "dcobl": (*_COBL, {"guidance": {"safety": "dcbf", "goal": "dclf"}}),
     # DCoL: distance reward + CLF
     "dcol": (*_COBL, {"guidance": {"safety": "dist", "goal": "clf"}}),
-    # CoBL choosing among 4 samples: the largest predicted clearance, then the smallest goal
-    # error (not in the paper; 4x the samples, cobl.planners.selection)
+    # CoBL choosing among 4 samples: the largest predicted clearance, then the least deviation
+    # (goal error + extra path length) (not in the paper; 4x the samples, cobl.planners.selection)
     "cobl-select": (*_COBL, {"candidates": 4}),
     # CoBL on the 1.07 M-parameter model (the default model before the 0.30 M one; CoBL⁻'s size)
     "cobl-1m": (*_COBL, {"shipped_checkpoint": "cobl-1m"}),
