@@ -19,6 +19,9 @@ crowd-dev      96 dense windows × goals of the TRAINING files (zara,      train
                defaults were chosen (:mod:`cobl.scenarios.crowd_dev`)
 crowd-dev-     crowd-dev at every knowledge level (full, 4s, 2s, init)    training files
 knowledge
+crowd-dense-   the (window, goal) pairs of the training files where at    training files
+dev-knowledge  least 80 % of simple detours collide, at every knowledge
+               level: where the partial-knowledge remedies were chosen
 ============== ========================================================== ==============
 
 A new suite is one more entry: ``SUITE_REGISTRY["name"] = SuiteSpec(factory, default_episodes,
@@ -34,7 +37,7 @@ from typing import Callable
 
 from cobl.errors import ConfigError
 from cobl.scenarios.crossing import crossing_scenarios
-from cobl.scenarios.crowd_dev import crowd_dev_scenarios
+from cobl.scenarios.crowd_dev import crowd_dev_scenarios, dense_crowd_dev_scenarios
 from cobl.scenarios.human import human_scenarios
 from cobl.scenarios.io import ScenarioFormatError, load_scenario, save_scenario
 from cobl.scenarios.knowledge import LEVELS, with_knowledge
@@ -80,6 +83,10 @@ SUITE_REGISTRY: dict[str, SuiteSpec] = {
                            "dense windows of the training files, where the crowd defaults were chosen"),
     "crowd-dev-knowledge": SuiteSpec(crowd_dev_scenarios, 4, True, "crowd-dev at every knowledge level",
                                      by_knowledge_level=True),
+    "crowd-dense-dev-knowledge": SuiteSpec(
+        dense_crowd_dev_scenarios, 8, True,
+        "training-file scenes where most detours collide, at every knowledge level (partial-knowledge defaults)",
+        by_knowledge_level=True),
 }
 SUITES: tuple[str, ...] = tuple(SUITE_REGISTRY)
 
