@@ -48,3 +48,41 @@ def test_windows_are_crowded_feasible_and_hard(scenarios):
     for columns in per_file.values():
         assert len(columns) <= WINDOWS_PER_FILE
         assert min(np.diff(sorted(columns)), default=81) >= 80  # no two windows of a file overlap
+
+
+def test_detours_run_from_start_to_goal_through_both_sides():
+    from cobl.scenarios.crowd_dev import DETOUR_OFFSETS, DETOUR_TIMINGS, detour_paths
+
+    paths = detour_paths(np.array([1.0, 1.0]), np.array([5.0, 1.0]))
+    assert paths.shape == (len(DETOUR_OFFSETS) * len(DETOUR_TIMINGS), 2, 81)
+    np.testing.assert_allclose(paths[:, :, 0], np.broadcast_to([1.0, 1.0], (68, 2)))
+    np.testing.assert_allclose(paths[:, :, -1], np.broadcast_to([5.0, 1.0], (68, 2)))
+    # a quadratic Bézier's apex lies halfway to its control point: offsets ±4 m reach y = 1 ± 2 m
+    np.testing.assert_allclose([paths[:, 1].min(), paths[:, 1].max()], [-1.0, 3.0])
+
+
+def test_blocked_fraction_counts_the_detours_that_meet_someone():
+    from cobl.scenarios.crowd_dev import blocked_fraction
+    from cobl.types import Scenario
+
+    def scene(obstacle_xy):
+        obstacles = np.repeat(np.asarray(obstacle_xy, dtype=float)[:, None], 81, axis=1)[None]
+        return Scenario("b", np.zeros(2), np.array([6.0, 0.0]), obstacles, collision_radius=0.7)
+
+    assert blocked_fraction(scene([50.0, 50.0])) == 0.0  # nobody near
+    assert blocked_fraction(scene([0.0, 0.0])) == 1.0  # standing on the start
+    # standing on the straight line: only the detours that bend more than 0.7 m at x = 3 miss it
+    from cobl.scenarios.crowd_dev import DETOUR_OFFSETS
+
+    expected = np.mean(np.abs(DETOUR_OFFSETS) / 2 < 0.7)  # apex offset is half the control offset
+    assert blocked_fraction(scene([3.0, 0.0])) == pytest.approx(expected)
+
+
+def test_the_dense_suite_keeps_only_blocked_scenes_of_the_training_files(data_dir):
+    from cobl.scenarios.crowd_dev import DENSE_FRACTION, DENSE_SUITE, blocked_fraction, dense_crowd_dev_scenarios
+
+    scenes = dense_crowd_dev_scenarios(data_dir)
+    assert len(scenes) >= 40
+    assert {s.metadata["file"] for s in scenes} <= set(FILES)
+    assert all(s.name.startswith(DENSE_SUITE + "/") and blocked_fraction(s) >= DENSE_FRACTION for s in scenes)
+    assert len({s.name for s in scenes}) == len(scenes)

@@ -67,10 +67,11 @@ def test_goal_error_and_detour_count_alike():
     assert select_sample(np.diff(states[[0, 2]], axis=-1) / 0.1, states[[0, 2]], sc) == 1  # side: 0.53 < 1.0
 
 
-def test_people_known_only_at_first_get_a_growing_margin():
-    """With ``known_index`` 0, a sample ending 1.05 m from an extrapolated person at step 4 has a
-    clearance of 1.05 − 0.2 m/s · 0.4 s = 0.97 m, below the barrier, so a sample keeping 1 m
-    wins even when it deviates more; without ``known_index`` both keep the barrier (a tie)."""
+def test_without_a_deviation_model_people_known_only_at_first_get_a_growing_margin():
+    """At dt = 0.25 s (the deviation model is fitted at 0.1 s) with ``known_index`` 0, a sample
+    ending 1.05 m from an extrapolated person at step 4 has a clearance of
+    1.05 − 0.2 m/s · 1 s = 0.85 m, below the barrier, so a sample keeping 1 m wins even when it
+    deviates more; without ``known_index`` both keep the barrier (a tie)."""
     from cobl.planners.selection import UNCERTAINTY_GROWTH
 
     assert UNCERTAINTY_GROWTH == 0.2
@@ -82,12 +83,40 @@ def test_people_known_only_at_first_get_a_growing_margin():
 
     near, far = line_to(1.05), line_to(1.5)  # end 1.05 m / 1.5 m from the person
     states = np.stack([near, far])
-    controls = np.diff(states, axis=-1) / 0.1
-    sc = Scenario("m", np.zeros(2), goal, person, horizon=T, barrier_radius=1.0, collision_radius=0.6,
+    controls = np.diff(states, axis=-1) / 0.25
+    sc = Scenario("m", np.zeros(2), goal, person, dt=0.25, horizon=T, barrier_radius=1.0, collision_radius=0.6,
                   metadata={"known_index": 0})
     assert select_sample(controls, states, sc) == 1
-    everything = Scenario("m", np.zeros(2), goal, person, horizon=T, barrier_radius=1.0, collision_radius=0.6)
+    everything = Scenario("m", np.zeros(2), goal, person, dt=0.25, horizon=T, barrier_radius=1.0,
+                          collision_radius=0.6)
     assert select_sample(controls, states, everything) == 1  # a tie on clearance; far ends closer to the goal
     states[1] = line_to(2.9)  # now far deviates more than near: 0.9 + 0.94 vs 0.95 + 0.14 m
-    assert select_sample(np.diff(states, axis=-1) / 0.1, states, everything) == 0
-    assert select_sample(np.diff(states, axis=-1) / 0.1, states, sc) == 1
+    assert select_sample(np.diff(states, axis=-1) / 0.25, states, everything) == 0
+    assert select_sample(np.diff(states, axis=-1) / 0.25, states, sc) == 1
+
+
+def test_extrapolated_people_are_scored_by_the_chance_of_entering_their_barrier():
+    """A person known only at first walks +x at 1 m/s along y = 3 from x = 0. A plan from
+    (1.8, 0) straight up to (1.8, 6) crosses y = 3 at 4 s, 2.2 m behind the constant-velocity
+    point: at least 1.32 m from that line at every step (a tie with any other safe
+    plan if the line were the truth), but real walkers slow down and turn, so under the shipped
+    deviation model it enters the barrier with positive probability. A 6 m detour to the left
+    never does and is chosen, although it deviates more."""
+    from cobl.data.deviations import collision_probability, shipped_deviations
+
+    H = 80
+    t = np.arange(H + 1) * 0.1
+    person = np.stack([t * 1.0, np.full(H + 1, 3.0)])[None]  # [1, 2, 81] the cv line
+    start, goal = np.array([1.8, 0.0]), np.array([1.8, 6.0])
+    near = np.stack([np.full(H + 1, 1.8), t / 8.0 * 6.0])
+    far = np.stack([1.8 - 6.0 * np.sin(np.pi * t / 8.0), t / 8.0 * 6.0])
+    states = np.stack([near, far])
+    controls = np.diff(states, axis=-1) / 0.1
+    assert np.min(np.linalg.norm(states - person, axis=1)) > 1.0  # both clear the cv line at every step
+    risk = collision_probability(states, shipped_deviations().hypotheses(person, 0, 0.1), 1.0)
+    assert risk[0] > 0.1 and risk[1] == 0.0  # 0.30 with the shipped fit
+    told = Scenario("r", start, goal, person, horizon=H, barrier_radius=1.0, collision_radius=0.7,
+                    metadata={"known_index": 0})
+    assert select_sample(controls, states, told) == 1
+    everything = Scenario("r", start, goal, person, horizon=H, barrier_radius=1.0, collision_radius=0.7)
+    assert select_sample(controls, states, everything) == 0  # told the truth: a tie, near deviates less

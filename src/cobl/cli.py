@@ -483,15 +483,40 @@ def _run_reproduce(args) -> int:
 # ---------------------------------------------------------------------------- data
 def _add_data_parser(sub) -> None:
     p = sub.add_parser("data", help="ETH/UCY data utilities")
-    data_sub = p.add_subparsers(dest="data_command", metavar="{check}", required=True)
+    data_sub = p.add_subparsers(dest="data_command", metavar="{check,fit-deviations}", required=True)
     check = data_sub.add_parser("check", help="validate every recognised ETH/UCY file in the data folder")
     _add_data_dir(check)
+    fit = data_sub.add_parser(
+        "fit-deviations",
+        help="fit how pedestrians depart from constant velocity (the model the planners score "
+             "partial-knowledge plans with; shipped in cobl/checkpoints/deviations)")
+    _add_data_dir(fit)
+    fit.add_argument("--out", required=True, help="output folder (deviations.json, deviations.npz)")
 
 
 def _run_data(args) -> int:
     if args.data_command == "check":
         return _data_check(args.data_dir)
+    if args.data_command == "fit-deviations":
+        return _fit_deviations(args.data_dir, args.out)
     raise ConfigError(f"unknown data command {args.data_command!r}")
+
+
+def _fit_deviations(data_dir, out) -> int:
+    from cobl.data.deviations import fit_deviations
+
+    model = fit_deviations(data_dir)
+    folder = model.save(out)
+    print(f"fitted on {model.metadata['samples']} track windows of {', '.join(model.metadata['files'])}")
+    edges = [0.0, *model.speed_edges.tolist(), float("inf")]
+    print(f"{'initial speed m/s':<18} {'windows':>8} {'mean at 8 s (along, across) m':>30} {'sd at 8 s m':>12}")
+    for b, count in enumerate(model.counts):
+        sd = np.sqrt(np.sum(model.components[b, :, :, -1] ** 2, axis=0))  # [2] along, across
+        band = f"{edges[b]:.1f}-{edges[b + 1]:.1f}"
+        mean = f"({model.mean[b, 0, -1]:+.2f}, {model.mean[b, 1, -1]:+.2f})"
+        print(f"{band:<18} {count:>8} {mean:>30} {f'{sd[0]:.2f}, {sd[1]:.2f}':>12}")
+    print(f"wrote {folder}")
+    return 0
 
 
 def _data_check(data_dir) -> int:

@@ -1,24 +1,37 @@
 """Choosing among a stochastic planner's samples by what the planner knows.
 
-A plan's *predicted clearance* is its smallest centre distance to the scenario's
-``known_obstacles`` over the horizon, less an uncertainty margin that grows at
-:data:`UNCERTAINTY_GROWTH` after the last step of true motion the planner was given
-(``metadata["known_index"]``; absent = all known, no margin), capped at the barrier radius (so
-every sample that keeps the barrier ties); among the safest, the one with the smallest *deviation* is chosen: its
-goal error plus its extra path length (path length − start–goal distance), both in metres, so
-neither a plan that stops short nor one that detours wins. Used by
-:class:`~cobl.planners.cobl.CoBLPlanner` (``candidates``) and by the closed loop's ``samples``.
+*Everything known* (no ``metadata["known_index"]``, or it is the last step): a plan's *predicted
+clearance* is its smallest centre distance to the scenario's ``known_obstacles`` over the
+horizon, capped at the barrier radius (so every sample that keeps the barrier ties).
+
+*Extrapolated futures* (``known_index`` k before the last step: the obstacles are true up to k,
+constant velocity after it): the people will not walk straight, so a plan is scored by its
+*intrusion probability* under :class:`~cobl.data.deviations.DeviationModel` (how pedestrians in
+the training files departed from their constant-velocity lines): the chance that it comes
+within the barrier radius of someone, over :data:`~cobl.data.deviations.HYPOTHESES` futures per
+person; clearance is ``-probability``. (The barrier radius, not the collision radius: on
+crowd-dense-dev at init knowledge, 4 candidates, draws of seeds 0 and 1, it gave 1.2 / 1.4 %
+collisions against 1.8 / 2.0 % with the collision radius and 4.2 / 3.9 % with the margin rule
+below; at 2 s knowledge 2.4 / 2.3 % against 3.1 / 2.6 % and 2.4 / 1.8 %.) Where the model does not cover the scenario (another
+dt, a longer horizon) the clearance is the first case's less a margin growing at
+:data:`UNCERTAINTY_GROWTH` after k.
+
+Among the safest, the one with the smallest *deviation* is chosen: its goal error plus its extra
+path length (path length − start–goal distance), both in metres, so neither a plan that stops
+short nor one that detours wins. Used by :class:`~cobl.planners.cobl.CoBLPlanner`
+(``candidates``) and by the closed loop's ``samples``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from cobl.data.deviations import collision_probability, shipped_deviations
 from cobl.types import Plan, Scenario
 
-# m/s: how fast the margin for extrapolated people grows (chosen on crowd-dev at init knowledge,
-# 4 draws, seeds 0 and 1: 0 / 0.1 / 0.2 / 0.4 m/s gave 4.2·3.3 / 3.5·2.0 / 1.4·1.0 / 1.8·1.4 %
-# collisions at goal error 0.15 / 0.19 / 0.23 / 0.26 m; it changes nothing at full knowledge).
+# m/s: how fast the margin for extrapolated people grows where the deviation model does not
+# apply (chosen on crowd-dev at init knowledge, 4 draws, seeds 0 and 1: 0 / 0.1 / 0.2 / 0.4 m/s
+# gave 4.2·3.3 / 3.5·2.0 / 1.4·1.0 / 1.8·1.4 % collisions at goal error 0.15 / 0.19 / 0.23 / 0.26 m).
 UNCERTAINTY_GROWTH = 0.2
 
 
@@ -29,23 +42,32 @@ def select_sample(controls: np.ndarray, states: np.ndarray, scenario: Scenario) 
     n = controls.shape[0]
     if n == 1:
         return 0
-    obstacles = scenario.known_obstacles  # [Q, 2, T+1]
-    if obstacles.shape[0]:
-        diff = states[:, None] - obstacles[None]  # [n, Q, 2, T+1]
-        steps = np.arange(states.shape[-1])
-        known = scenario.metadata.get("known_index", states.shape[-1] - 1)
-        margin = UNCERTAINTY_GROWTH * scenario.dt * np.maximum(steps - known, 0)  # [T+1] m
-        dist = np.sqrt(np.sum(diff * diff, axis=2)) - margin
-        dist = np.where(np.isfinite(dist), dist, np.inf).reshape(n, -1).min(axis=1)
-    else:
-        dist = np.full(n, np.inf)
-    clearance = np.minimum(dist, scenario.barrier_radius)
+    clearance = predicted_clearance(states, scenario)
     clearance = np.where(np.all(np.isfinite(states), axis=(1, 2)), clearance, -np.inf)  # invalid samples last
     goal_error = np.linalg.norm(states[:, :, -1] - scenario.goal[None], axis=1)
     length = np.sum(np.linalg.norm(np.diff(states, axis=-1), axis=1), axis=-1)
     deviation = goal_error + length - float(np.linalg.norm(scenario.goal - scenario.start))
     deviation = np.where(np.isfinite(deviation), deviation, np.inf)
     return int(np.lexsort((deviation, -clearance))[0])
+
+
+def predicted_clearance(states: np.ndarray, scenario: Scenario) -> np.ndarray:
+    """``states [n, 2, T+1]`` m -> ``[n]``, larger is safer: the capped clearance in metres when
+    everything is known, else minus the intrusion probability (module docstring)."""
+    n, T1 = states.shape[0], states.shape[-1]
+    obstacles = scenario.known_obstacles  # [Q, 2, T+1]
+    if not obstacles.shape[0]:
+        return np.full(n, float(scenario.barrier_radius))
+    known = int(scenario.metadata.get("known_index", T1 - 1))
+    model = shipped_deviations()
+    if known < T1 - 1 and model.covers(scenario.dt, T1 - 1 - known):
+        futures = model.hypotheses(obstacles, known, scenario.dt)  # [Q, H, 2, T+1]
+        return -collision_probability(states, futures, scenario.barrier_radius)
+    diff = states[:, None] - obstacles[None]  # [n, Q, 2, T+1]
+    margin = UNCERTAINTY_GROWTH * scenario.dt * np.maximum(np.arange(T1) - known, 0)  # [T+1] m
+    dist = np.sqrt(np.sum(diff * diff, axis=2)) - margin
+    dist = np.where(np.isfinite(dist), dist, np.inf).reshape(n, -1).min(axis=1)
+    return np.minimum(dist, scenario.barrier_radius)
 
 
 def best_of(plan: Plan, scenario: Scenario, candidates: int) -> Plan:
