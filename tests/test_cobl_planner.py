@@ -381,3 +381,29 @@ def test_candidates_return_the_chosen_draw_of_each_sample(tiny_checkpoint):
     with pytest.raises(ConfigError, match="candidates must be a positive integer"):
         plain.variant(candidates=0)
     assert make_planner("cobl-select", checkpoint=tiny_checkpoint).candidates == 4
+
+
+def test_extrapolated_scenarios_choose_among_more_draws(tiny_checkpoint):
+    """``extrapolated_candidates`` applies where the obstacles are extrapolated (``known_index``
+    before the horizon), ``candidates`` elsewhere; both kinds planned in one call give what they
+    give planned alone."""
+    import dataclasses
+
+    from cobl.planners.selection import select_sample
+    from cobl.scenarios.knowledge import with_knowledge
+
+    full = scenario()
+    init = dataclasses.replace(with_knowledge(full, "init"), name="init-copy")
+    plain = CoBLPlanner(tiny_checkpoint, steps=5)
+    planner = plain.variant(candidates=2, extrapolated_candidates=3)
+    assert (planner.candidates_for(full), planner.candidates_for(init)) == (2, 3)
+    draws = plain.plan(init, n_samples=6, seed=4)
+    both = planner.plan_many([full, init], n_samples=2, seed=4)
+    for j in range(2):
+        k = 3 * j + select_sample(draws.controls[3 * j:3 * j + 3], draws.states[3 * j:3 * j + 3], init)
+        np.testing.assert_allclose(both[1].controls[j], draws.controls[k], atol=1e-5)
+    np.testing.assert_allclose(both[0].controls, planner.plan(full, n_samples=2, seed=4).controls, atol=1e-5)
+    with pytest.raises(ConfigError, match="extrapolated_candidates must be a positive integer"):
+        plain.variant(extrapolated_candidates=0)
+    select = make_planner("cobl-select", checkpoint=tiny_checkpoint)
+    assert (select.candidates, select.extrapolated_candidates) == (4, 8)

@@ -252,6 +252,9 @@ class CoBLPlanner(CheckpointPlanner):
             clearance from the known obstacles (capped at the barrier radius), then the
             smallest goal error + extra path length, is returned (:mod:`cobl.planners.selection`). 1 (default):
             every sample is returned, as in the paper. Costs ``candidates`` × the samples.
+        extrapolated_candidates: candidates for a scenario whose obstacles are extrapolated after
+            ``metadata["known_index"]`` (partial knowledge), where choosing among more draws
+            pays most (see the ``cobl-select`` preset); ``None`` (default): ``candidates``.
         device: ``"cpu"`` (default), ``"cuda[:N]"`` or ``"auto"`` (:func:`cobl.devices.resolve_device`).
         precision: ``"fp32"`` (default), or ``"bf16"`` / ``"fp16"``: the network's forward pass
             under CUDA autocast (CUDA only; :mod:`cobl.devices`).
@@ -273,6 +276,7 @@ class CoBLPlanner(CheckpointPlanner):
         network: str = "traced",
         warm_start: int = 0,
         candidates: int = 1,
+        extrapolated_candidates: int | None = None,
         device: str = "cpu",
         precision: str = "fp32",
         name: str = "cobl",
@@ -281,10 +285,12 @@ class CoBLPlanner(CheckpointPlanner):
         self._load(checkpoint, shipped_checkpoint, name, device, precision)
         self.batch_size = batch_size
         self._networks: dict[str, FastNetwork] = {}  # built on first use, shared with variants
-        self._configure(sampler, steps, eta, clip_controls, guidance, network, warm_start, candidates)
+        self._configure(sampler, steps, eta, clip_controls, guidance, network, warm_start, candidates,
+                        extrapolated_candidates)
 
     def _configure(self, sampler: str, steps: int, eta: float, clip_controls: float | None, guidance,
-                   network: str = "traced", warm_start: int = 0, candidates: int = 1) -> None:
+                   network: str = "traced", warm_start: int = 0, candidates: int = 1,
+                   extrapolated_candidates: int | None = None) -> None:
         if network not in NETWORKS:
             raise ConfigError(f"network must be one of {NETWORKS}, got {network!r}")
         self.sampler_name, self.steps, self.eta, self.clip_controls = sampler, steps, eta, clip_controls
@@ -295,26 +301,31 @@ class CoBLPlanner(CheckpointPlanner):
             raise ConfigError(f"warm_start must be an integer number of steps in [0, {K - 1}] "
                               f"for {sampler} with {K} steps, got {warm_start!r}")
         self.warm_start = int(warm_start)
-        if isinstance(candidates, bool) or not isinstance(candidates, (int, np.integer)) or candidates < 1:
-            raise ConfigError(f"candidates must be a positive integer, got {candidates!r}")
+        for name, value in (("candidates", candidates), ("extrapolated_candidates", extrapolated_candidates)):
+            if value is None and name == "extrapolated_candidates":
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ConfigError(f"{name} must be a positive integer, got {value!r}")
         self.candidates = int(candidates)
+        self.extrapolated_candidates = None if extrapolated_candidates is None else int(extrapolated_candidates)
         if isinstance(guidance, dict):
             guidance = dataclasses.replace(GuidanceConfig(), **guidance)
         self.guidance_config = guidance or GuidanceConfig()
 
     def variant(self, name: str | None = None, **options) -> "CoBLPlanner":
         """A planner sharing this one's network with some of ``sampler``, ``steps``, ``eta``,
-        ``clip_controls``, ``guidance``, ``network``, ``warm_start``, ``candidates`` changed (no
-        checkpoint reload)."""
+        ``clip_controls``, ``guidance``, ``network``, ``warm_start``, ``candidates``,
+        ``extrapolated_candidates`` changed (no checkpoint reload)."""
         unknown = set(options) - {"sampler", "steps", "eta", "clip_controls", "guidance", "network", "warm_start",
-                                  "candidates"}
+                                  "candidates", "extrapolated_candidates"}
         if unknown:
             raise ConfigError(f"unknown CoBL planner options {sorted(unknown)}")
         other = copy.copy(self)
         other.name = name or self.name
         current = {"sampler": self.sampler_name, "steps": self.steps, "eta": self.eta,
                    "clip_controls": self.clip_controls, "guidance": self.guidance_config, "network": self.network,
-                   "warm_start": self.warm_start, "candidates": self.candidates}
+                   "warm_start": self.warm_start, "candidates": self.candidates,
+                   "extrapolated_candidates": self.extrapolated_candidates}
         other._configure(**{**current, **options})
         return other
 
@@ -338,6 +349,13 @@ class CoBLPlanner(CheckpointPlanner):
         known = scenario.metadata.get("known_index", scenario.horizon)
         return scenario.barrier_radius + config.radius_growth * scenario.dt * np.maximum(steps - known, 0)
 
+    def candidates_for(self, scenario: Scenario) -> int:
+        """Draws per returned sample of ``scenario``: :attr:`extrapolated_candidates` when its
+        obstacles are extrapolated after ``metadata["known_index"]``, else :attr:`candidates`."""
+        if self.extrapolated_candidates is not None and scenario.metadata.get("known_index", scenario.horizon) < scenario.horizon:
+            return self.extrapolated_candidates
+        return self.candidates
+
     def plan(self, scenario: Scenario, n_samples: int = 1, seed: int = 0, previous_plan: Plan | None = None) -> Plan:
         """``n_samples`` plans of one scenario. ``previous_plan``: with :attr:`warm_start` > 0,
         the plan to start from (controls ``[m, 2, T]`` m/s, already shifted to this scenario's
@@ -351,42 +369,46 @@ class CoBLPlanner(CheckpointPlanner):
         if not np.all(np.isfinite(warm)):
             return self.plan_many([scenario], n_samples, seed)[0]  # nothing to start from
         guidance = self._guidance_for(scenario)
+        candidates = self.candidates_for(scenario)
 
         def sample(batch, indices):
-            rows = (np.asarray(indices) // self.candidates) % warm.shape[0]
+            rows = (np.asarray(indices) // candidates) % warm.shape[0]
             start = torch.as_tensor(warm[rows], dtype=torch.float32)
             return self._sample(batch, indices, guidance, seed, warm=start), {}
 
-        return self._draw([scenario], n_samples, sample)[0]
+        return self._draw([scenario], n_samples, sample, candidates)[0]
 
     def plan_many(self, scenarios: Sequence[Scenario], n_samples: int = 1, seed: int = 0,
                   progress: Progress | None = None) -> list[Plan]:
         """All ``n_samples × len(scenarios)`` plans, in chunks of ``batch_size`` that share one
-        network call per step; scenarios sharing a guidance config are batched together.
-        Sample j of scenario s depends only on (seed, s.name, j) (:mod:`cobl.diffusion.noise`;
-        with ``candidates`` K, its candidates are the draws j·K … j·K + K − 1)."""
+        network call per step; scenarios sharing a guidance config and a candidate count
+        (:meth:`candidates_for`) are batched together. Sample j of scenario s depends only on
+        (seed, s.name, j) (:mod:`cobl.diffusion.noise`; with K candidates, its candidates are the
+        draws j·K … j·K + K − 1)."""
         for s in scenarios:
             check_scenario(self.train_config, s)
-        groups: dict[GuidanceConfig, list[int]] = {}
+        groups: dict[tuple[GuidanceConfig, int], list[int]] = {}
         for j, s in enumerate(scenarios):
-            groups.setdefault(self._guidance_for(s).config, []).append(j)
+            groups.setdefault((self._guidance_for(s).config, self.candidates_for(s)), []).append(j)
         plans: list[Plan | None] = [None] * len(scenarios)
-        for config, members in groups.items():
+        for (config, candidates), members in groups.items():
             guidance = Guidance(config, scenarios[members[0]].dt)
             sample = lambda batch, indices: (self._sample(batch, indices, guidance, seed), {})  # noqa: E731
-            for j, plan in zip(members, self._draw([scenarios[j] for j in members], n_samples, sample, progress)):
+            drawn = self._draw([scenarios[j] for j in members], n_samples, sample, candidates, progress)
+            for j, plan in zip(members, drawn):
                 plans[j] = plan
         return plans
 
-    def _draw(self, scenarios: list[Scenario], n_samples: int, sample, progress: Progress | None = None) -> list[Plan]:
+    def _draw(self, scenarios: list[Scenario], n_samples: int, sample, candidates: int,
+              progress: Progress | None = None) -> list[Plan]:
         """``n_samples`` plans of every scenario from ``sample`` (a chunk sampler, see
         :func:`~cobl.planners.diffusion_common.plans_in_chunks`), each the chosen one of
-        :attr:`candidates` draws (:func:`~cobl.planners.selection.best_of`)."""
-        drawn = plans_in_chunks(self.name, scenarios, n_samples * self.candidates, self.batch_size, sample,
-                                _per_candidate(progress, self.candidates))
-        if self.candidates == 1:
+        ``candidates`` draws (:func:`~cobl.planners.selection.best_of`)."""
+        drawn = plans_in_chunks(self.name, scenarios, n_samples * candidates, self.batch_size, sample,
+                                _per_candidate(progress, candidates))
+        if candidates == 1:
             return drawn
-        return [best_of(plan, s, self.candidates) for plan, s in zip(drawn, scenarios)]
+        return [best_of(plan, s, candidates) for plan, s in zip(drawn, scenarios)]
 
     def _sample(self, scenarios: list[Scenario], indices: np.ndarray, guidance: Guidance, seed: int,
                 warm: torch.Tensor | None = None) -> np.ndarray:

@@ -9,10 +9,12 @@ constant velocity after it): the people will not walk straight, so a plan is sco
 *intrusion probability* under :class:`~cobl.data.deviations.DeviationModel` (how pedestrians in
 the training files departed from their constant-velocity lines): the chance that it comes
 within the barrier radius of someone, over :data:`~cobl.data.deviations.HYPOTHESES` futures per
-person; clearance is ``-probability``. (The barrier radius, not the collision radius: on
-crowd-dense-dev at init knowledge, 4 candidates, draws of seeds 0 and 1, it gave 1.2 / 1.4 %
-collisions against 1.8 / 2.0 % with the collision radius and 4.2 / 3.9 % with the margin rule
-below; at 2 s knowledge 2.4 / 2.3 % against 3.1 / 2.6 % and 2.4 / 1.8 %.) Where the model does not cover the scenario (another
+person; clearance is ``-max(probability, ACCEPTABLE_RISK)``, so every sample at or below
+:data:`ACCEPTABLE_RISK` ties, as the cap does when everything is known. (The barrier radius, not the collision radius:
+the same 64 draws per crowd-dense-dev scene, re-chosen in groups of 4 by each rule, seeds 0 · 1:
+init 2.3 · 2.0 % collisions against 2.3 · 2.7 % with the collision radius and 5.8 · 6.0 % with
+the margin rule below; 2 s knowledge 2.2 · 2.3 % against 2.4 · 2.3 % and 1.8 · 1.8 %.)
+Where the model does not cover the scenario (another
 dt, a longer horizon) the clearance is the first case's less a margin growing at
 :data:`UNCERTAINTY_GROWTH` after k.
 
@@ -33,6 +35,12 @@ from cobl.types import Plan, Scenario
 # apply (chosen on crowd-dev at init knowledge, 4 draws, seeds 0 and 1: 0 / 0.1 / 0.2 / 0.4 m/s
 # gave 4.2·3.3 / 3.5·2.0 / 1.4·1.0 / 1.8·1.4 % collisions at goal error 0.15 / 0.19 / 0.23 / 0.26 m).
 UNCERTAINTY_GROWTH = 0.2
+# Intrusion probabilities up to this count as equally safe (64 futures resolve about 0.016 per
+# person). Chosen on crowd-dense-dev (the same draws as in the module docstring): 0 / 0.02 / 0.05
+# / 0.1 gave init 2.3·2.0 / 2.3·2.0 / 2.3·2.0 / 2.4·2.4 % collisions at goal error 0.55·0.52 /
+# 0.55·0.52 / 0.54·0.51 / 0.53·0.49 m, at 2 s knowledge 2.2·2.3 / 2.3·2.3 / 2.3·2.3 / 2.3·2.3 %
+# at 0.47·0.46 / 0.46·0.45 / 0.42·0.41 / 0.39·0.37 m.
+ACCEPTABLE_RISK = 0.05
 
 
 def select_sample(controls: np.ndarray, states: np.ndarray, scenario: Scenario) -> int:
@@ -53,7 +61,8 @@ def select_sample(controls: np.ndarray, states: np.ndarray, scenario: Scenario) 
 
 def predicted_clearance(states: np.ndarray, scenario: Scenario) -> np.ndarray:
     """``states [n, 2, T+1]`` m -> ``[n]``, larger is safer: the capped clearance in metres when
-    everything is known, else minus the intrusion probability (module docstring)."""
+    everything is known, else minus the intrusion probability floored at :data:`ACCEPTABLE_RISK`
+    (module docstring)."""
     n, T1 = states.shape[0], states.shape[-1]
     obstacles = scenario.known_obstacles  # [Q, 2, T+1]
     if not obstacles.shape[0]:
@@ -62,7 +71,7 @@ def predicted_clearance(states: np.ndarray, scenario: Scenario) -> np.ndarray:
     model = shipped_deviations()
     if known < T1 - 1 and model.covers(scenario.dt, T1 - 1 - known):
         futures = model.hypotheses(obstacles, known, scenario.dt)  # [Q, H, 2, T+1]
-        return -collision_probability(states, futures, scenario.barrier_radius)
+        return -np.maximum(collision_probability(states, futures, scenario.barrier_radius), ACCEPTABLE_RISK)
     diff = states[:, None] - obstacles[None]  # [n, Q, 2, T+1]
     margin = UNCERTAINTY_GROWTH * scenario.dt * np.maximum(np.arange(T1) - known, 0)  # [T+1] m
     dist = np.sqrt(np.sum(diff * diff, axis=2)) - margin
