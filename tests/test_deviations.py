@@ -134,3 +134,23 @@ def test_fitting_without_training_files_is_a_clear_error(tmp_path, capsys):
     (tmp_path / "students003.txt").write_text("0 1 0.0 0.0\n")  # only the held-out file
     assert main(["data", "fit-deviations", "--data-dir", str(tmp_path), "--out", str(tmp_path / "out")]) == 2
     assert "none of the training files" in capsys.readouterr().err
+
+
+def test_calibration_table_rows():
+    from cobl.eval.calibration import calibration_table
+
+    row = {"brier": 0.05, "mean_probability": 0.5, "collision_rate": 0.45, "safe_paths": 10, "safe_but_collide": 0.1}
+    lines = calibration_table({"init": {"deviations": row, "cv": {**row, "safe_paths": 0, "safe_but_collide": None}}})
+    assert lines[2] == "| init | deviations | 0.0500 | 0.500 | 0.450 | 10 | 10.0 |"
+    assert lines[3].endswith("| 0 | – |")
+
+
+@pytest.mark.data
+def test_held_out_deviations_predict_collisions_better_than_the_told_line(data_dir):
+    from cobl.eval.calibration import PREDICTORS, deviation_calibration
+
+    result = deviation_calibration(data_dir, levels=("init",))["init"]
+    assert set(result) == set(PREDICTORS)
+    assert result["deviations"]["brier"] < result["cv"]["brier"] < result["cv + margin"]["brier"]
+    assert result["deviations"]["safe_but_collide"] < 0.01 < result["cv"]["safe_but_collide"]
+    assert abs(result["deviations"]["mean_probability"] - result["deviations"]["collision_rate"]) < 0.05

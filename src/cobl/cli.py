@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import json
 import math
 import os
 import sys
@@ -492,17 +493,21 @@ def _add_data_parser(sub) -> None:
              "partial-knowledge plans with; shipped in cobl/checkpoints/deviations)")
     _add_data_dir(fit)
     fit.add_argument("--out", required=True, help="output folder (deviations.json, deviations.npz)")
+    fit.add_argument("--calibrate", action="store_true",
+                     help="also check, leaving each training file out in turn, how well the model predicts "
+                          "which simple paths through the crowd-dev scenes collide (calibration.md, .json)")
+    fit.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
 def _run_data(args) -> int:
     if args.data_command == "check":
         return _data_check(args.data_dir)
     if args.data_command == "fit-deviations":
-        return _fit_deviations(args.data_dir, args.out)
+        return _fit_deviations(args.data_dir, args.out, args.calibrate, _progress(args))
     raise ConfigError(f"unknown data command {args.data_command!r}")
 
 
-def _fit_deviations(data_dir, out) -> int:
+def _fit_deviations(data_dir, out, calibrate: bool = False, progress: bool | None = None) -> int:
     from cobl.data.deviations import fit_deviations
 
     model = fit_deviations(data_dir)
@@ -515,6 +520,18 @@ def _fit_deviations(data_dir, out) -> int:
         band = f"{edges[b]:.1f}-{edges[b + 1]:.1f}"
         mean = f"({model.mean[b, 0, -1]:+.2f}, {model.mean[b, 1, -1]:+.2f})"
         print(f"{band:<18} {count:>8} {mean:>30} {f'{sd[0]:.2f}, {sd[1]:.2f}':>12}")
+    if calibrate:
+        from cobl.eval.benchmark import progress_bar
+        from cobl.eval.calibration import LEVELS, calibration_table, deviation_calibration
+        from cobl.scenarios.crowd_dev import crowd_dev_scenarios
+
+        with progress_bar(total=len(LEVELS) * len(crowd_dev_scenarios(data_dir)), progress=progress,
+                          desc="calibrate", unit="scene") as bar:
+            results = deviation_calibration(data_dir, progress=bar.update)
+        table = calibration_table(results)
+        (folder / "calibration.md").write_text("\n".join(table) + "\n")
+        (folder / "calibration.json").write_text(json.dumps(results, indent=2) + "\n")
+        print("\n".join(table))
     print(f"wrote {folder}")
     return 0
 

@@ -1,0 +1,108 @@
+"""How well the planner's beliefs about people's futures predict collisions: a check of
+:class:`~cobl.data.deviations.DeviationModel` that involves no planner.
+
+For every ``crowd-dev`` scene at a partial knowledge level and every path of
+:func:`~cobl.scenarios.crowd_dev.detour_paths` (68 simple ways from the start to the goal), each
+*predictor* gives the probability that the path comes within the collision radius of a person,
+and the truth says whether it does. Predictors:
+
+* ``cv``: the constant-velocity line the planner is told (probability 0 or 1);
+* ``cv + margin``: that line with the selection's old margin, growing at
+  :data:`~cobl.planners.selection.UNCERTAINTY_GROWTH` after the known index (0 or 1);
+* ``deviations``: the deviation model fitted on every training file but the scene's own
+  (leave one file out), :data:`~cobl.data.deviations.HYPOTHESES` futures per person.
+
+Reported per level: the Brier score (mean squared error of the probability; lower is better),
+the mean predicted probability against the observed collision rate, and the share of the paths
+a predictor calls safe (probability below :data:`SAFE_BELOW`) that collide.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from cobl.data.deviations import (
+    DeviationModel, collision_probability, fit_gaussians, walking_frame_deviations, SPEED_EDGES,
+)
+from cobl.data.eth_ucy import load_scene
+from cobl.data.paths import require_file, resolve_data_dir
+from cobl.planners.selection import UNCERTAINTY_GROWTH
+from cobl.scenarios.crowd_dev import FILES, crowd_dev_scenarios, detour_paths
+from cobl.scenarios.knowledge import with_knowledge
+
+LEVELS = ("init", "2s", "4s")
+PREDICTORS = ("cv", "cv + margin", "deviations")
+SAFE_BELOW = 0.05
+
+
+def _min_distance(paths: np.ndarray, obstacles: np.ndarray, margin: np.ndarray | float = 0.0) -> np.ndarray:
+    """``paths [M, 2, T+1]``, ``obstacles [Q, 2, T+1]`` -> ``[M]`` smallest centre distance less ``margin``."""
+    dist = np.sqrt(np.sum((paths[:, None] - obstacles[None]) ** 2, axis=2)) - margin
+    return np.where(np.isfinite(dist), dist, np.inf).min(axis=(1, 2))
+
+
+def deviation_calibration(data_dir: str | Path | None = None, levels=LEVELS, progress=None) -> dict:
+    """``{level: {predictor: {"brier", "mean_probability", "collision_rate", "safe_paths",
+    "safe_but_collide"}}}`` over the crowd-dev scenes (module docstring). ``progress(k)`` is
+    called once per scene and level.
+
+    Raises:
+        DataNotFoundError: the data folder or a training file is missing.
+    """
+    folder = resolve_data_dir(data_dir)
+    samples = {f: walking_frame_deviations(load_scene(require_file(folder, f)).positions, 0.1, 80) for f in FILES}
+    models: dict[str, DeviationModel] = {}
+
+    def held_out(name: str) -> DeviationModel:
+        if name not in models:
+            others = [f for f in FILES if f != name]
+            speeds = np.concatenate([samples[f][0] for f in others])
+            deviations = np.concatenate([samples[f][1] for f in others])
+            mean, comps, counts = fit_gaussians(speeds, deviations)
+            models[name] = DeviationModel(np.asarray(SPEED_EDGES), mean, comps, counts, 0.1, {})
+        return models[name]
+
+    scenes = crowd_dev_scenarios(folder)
+    out = {}
+    for level in levels:
+        scored: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {p: [] for p in PREDICTORS}
+        for base in scenes:
+            s = with_knowledge(base, level)
+            k = s.metadata["known_index"]
+            paths = detour_paths(s.start, s.goal, s.horizon)
+            truth = (_min_distance(paths, s.obstacles) < s.collision_radius).astype(float)
+            margin = UNCERTAINTY_GROWTH * s.dt * np.maximum(np.arange(s.horizon + 1) - k, 0)
+            scored["cv"].append(((_min_distance(paths, s.known_obstacles) < s.collision_radius) * 1.0, truth))
+            scored["cv + margin"].append(((_min_distance(paths, s.known_obstacles, margin) < s.collision_radius) * 1.0,
+                                          truth))
+            futures = held_out(s.metadata["file"]).hypotheses(s.known_obstacles, k, s.dt)
+            scored["deviations"].append((collision_probability(paths, futures, s.collision_radius), truth))
+            if progress is not None:
+                progress(1)
+        out[level] = {}
+        for name, pairs in scored.items():
+            p = np.concatenate([a for a, _ in pairs])
+            t = np.concatenate([b for _, b in pairs])
+            safe = p < SAFE_BELOW
+            out[level][name] = {
+                "brier": float(np.mean((p - t) ** 2)),
+                "mean_probability": float(p.mean()),
+                "collision_rate": float(t.mean()),
+                "safe_paths": int(safe.sum()),
+                "safe_but_collide": float(t[safe].mean()) if safe.any() else None,
+            }
+    return out
+
+
+def calibration_table(results: dict) -> list[str]:
+    """Markdown rows of :func:`deviation_calibration`'s result."""
+    lines = ["| Knowledge | Predictor | Brier | Mean probability | Collision rate | Paths called safe | Of those, collide (%) |",
+             "|---|---|---|---|---|---|---|"]
+    for level, rows in results.items():
+        for name, r in rows.items():
+            share = "–" if r["safe_but_collide"] is None else f"{100 * r['safe_but_collide']:.1f}"
+            lines.append(f"| {level} | {name} | {r['brier']:.4f} | {r['mean_probability']:.3f} | "
+                         f"{r['collision_rate']:.3f} | {r['safe_paths']} | {share} |")
+    return lines
