@@ -7,7 +7,9 @@ then shipped, this set measured cobl 0 % / 0.23 m / 0.25 and 0 % / 0.24 m / 0.29
 0 % / 0.09 m / 0.17 and 0 % / 0.17 m / 0.20; with the 0.30 M model shipped since eee7e9c:
 cobl 0 % / 0.21 m / 0.27 and 0 % / 0.27 m / 0.30, cobl-select 0 % / 0.12 m / 0.20 and
 0 % / 0.20 m / 0.26), so this fails when a change to the sampler, the guidance, the choice rule
-or the checkpoint makes plans collide more or miss the goal by more.
+or the checkpoint makes plans collide more or miss the goal by more. ``crossing-init`` is the
+same crossing scenes at init knowledge, where ``cobl-select`` chooses among 8 draws by intrusion
+probability under the shipped deviation model (at 56fcd2b: 0 % / 0.35 m / 0.31).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import pytest
 from cobl.eval.metrics import concat_metrics, episode_metrics
 from cobl.planners.registry import make_planner
 from cobl.scenarios.crossing import crossing_scenarios
+from cobl.scenarios.knowledge import with_knowledge
 from cobl.scenarios.single_agent import single_agent_scenario
 
 SAMPLES = 8
@@ -25,19 +28,22 @@ SAMPLES = 8
 LIMITS = {
     ("cobl", "single-agent"): (0.0, 0.35, 0.45), ("cobl", "crossing"): (2.5, 0.7, 0.45),
     ("cobl-select", "single-agent"): (0.0, 0.2, 0.3), ("cobl-select", "crossing"): (0.0, 0.3, 0.3),
+    ("cobl-select", "crossing-init"): (0.0, 0.5, 0.4),
 }
 
 
 @pytest.fixture(scope="module")
 def planners():
     main = make_planner("cobl")
-    return {"cobl": main, "cobl-select": main.variant(name="cobl-select", candidates=4)}
+    return {"cobl": main, "cobl-select": main.variant(name="cobl-select", candidates=4, extrapolated_candidates=8)}
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name, suite", sorted(LIMITS))
 def test_shipped_checkpoint_keeps_its_quality(planners, name, suite):
     scenarios = [single_agent_scenario()] if suite == "single-agent" else crossing_scenarios()[:6]
+    if suite == "crossing-init":
+        scenarios = [with_knowledge(s, "init") for s in scenarios]
     plans = planners[name].plan_many(scenarios, SAMPLES, seed=0)
     m = concat_metrics([episode_metrics(p, s) for p, s in zip(plans, scenarios)])
     collision = 100 * np.mean(m["collision"])
