@@ -203,13 +203,13 @@ def collision_probability(states: np.ndarray, hypotheses: np.ndarray, radius: fl
     """``states [n, 2, T+1]`` m, ``hypotheses [Q, H, 2, T+1]`` m -> ``[n]``: the probability that a
     plan comes within ``radius`` of someone, ``1 - Π_q (1 - p_q)`` with ``p_q`` the fraction of
     person q's futures it comes that close to (people taken as independent; NaN points ignored)."""
-    n = states.shape[0]
-    if hypotheses.shape[0] == 0:
-        return np.zeros(n)
-    diff = states[:, None, None] - hypotheses[None]  # [n, Q, H, 2, T+1]
-    dist = np.sqrt(np.sum(diff * diff, axis=3))
-    near = np.any(np.where(np.isfinite(dist), dist, np.inf) < radius, axis=-1)  # [n, Q, H]
-    return 1.0 - np.prod(1.0 - near.mean(axis=2), axis=1)
+    clear = np.ones(states.shape[0])  # probability of missing everyone so far
+    for futures in hypotheses:  # one person at a time: memory [n, H, 2, T+1] whatever the crowd
+        diff = states[:, None] - futures[None]  # [n, H, 2, T+1]
+        dist = np.sqrt(np.sum(diff * diff, axis=2))
+        near = np.any(np.where(np.isfinite(dist), dist, np.inf) < radius, axis=-1)  # [n, H]
+        clear *= 1.0 - near.mean(axis=1)
+    return 1.0 - clear
 
 
 _SHIPPED: list[DeviationModel] = []
