@@ -1,4 +1,4 @@
-"""Choosing among samples by predicted clearance, then goal error (cobl.planners.selection)."""
+"""Choosing among samples by safety (clearance, or intrusion probability), then deviation (cobl.planners.selection)."""
 
 import numpy as np
 import pytest

@@ -248,10 +248,11 @@ class CoBLPlanner(CheckpointPlanner):
             horizon replanning): the previous plan, shifted, is noised to that many steps from
             the end and denoised from there (see :func:`guided_sample`). 0 (default): every
             plan starts from pure noise. Must be below ``steps``.
-        candidates: samples drawn per returned sample; the one with the largest predicted
-            clearance from the known obstacles (capped at the barrier radius), then the
-            smallest goal error + extra path length, is returned (:mod:`cobl.planners.selection`). 1 (default):
-            every sample is returned, as in the paper. Costs ``candidates`` × the samples.
+        candidates: samples drawn per returned sample; the safest (the largest clearance from
+            the known obstacles, capped at the barrier radius; under partial knowledge the
+            smallest chance of entering someone's barrier radius), then the one with the
+            smallest goal error + extra path length, is returned (:mod:`cobl.planners.selection`).
+            1 (default): every sample is returned, as in the paper. Costs ``candidates`` × the samples.
         extrapolated_candidates: candidates for a scenario whose obstacles are extrapolated after
             ``metadata["known_index"]`` (partial knowledge), where choosing among more draws
             pays most (see the ``cobl-select`` preset); ``None`` (default): ``candidates``.

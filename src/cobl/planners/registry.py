@@ -22,10 +22,11 @@ PLANNERS: dict[str, tuple[str, str, dict]] = {
     "dcobl": (*_COBL, {"guidance": {"safety": "dcbf", "goal": "dclf"}}),
     # DCoL: distance reward + CLF
     "dcol": (*_COBL, {"guidance": {"safety": "dist", "goal": "clf"}}),
-    # CoBL choosing among 4 samples: the largest predicted clearance, then the least deviation
-    # (goal error + extra path length) (not in the paper; 4x the samples, cobl.planners.selection);
-    # among 8 where the people's futures are extrapolated (partial knowledge), where the choice
-    # pays most: crowd-dense-dev init 2.2 -> 1.1 % collisions, goal 0.53 -> 0.58 m (seeds 0-2)
+    # CoBL choosing among 4 samples: the safest (capped clearance; intrusion probability under
+    # partial knowledge), then the least deviation (goal error + extra path length) (not in the
+    # paper; 4x the samples, cobl.planners.selection); among 8 where the people's futures are
+    # extrapolated, where the choice pays most: crowd-dense-dev init 2.2 -> 1.1 % collisions,
+    # goal 0.53 -> 0.58 m (seeds 0-2)
     "cobl-select": (*_COBL, {"candidates": 4, "extrapolated_candidates": 8}),
     # CoBL on the 1.07 M-parameter model (the default model before the 0.30 M one; CoBL⁻'s size)
     "cobl-1m": (*_COBL, {"shipped_checkpoint": "cobl-1m"}),

@@ -1,27 +1,27 @@
 """Choosing among a stochastic planner's samples by what the planner knows.
 
-*Everything known* (no ``metadata["known_index"]``, or it is the last step): a plan's *predicted
-clearance* is its smallest centre distance to the scenario's ``known_obstacles`` over the
-horizon, capped at the barrier radius (so every sample that keeps the barrier ties).
+*Everything known* (no ``metadata["known_index"]``, or it is the last step): a sample's safety
+is its smallest centre distance to the scenario's ``known_obstacles`` over the horizon, capped
+at the barrier radius (so every sample that keeps the barrier ties).
 
 *Extrapolated futures* (``known_index`` k before the last step: the obstacles are true up to k,
-constant velocity after it): the people will not walk straight, so a plan is scored by its
-*intrusion probability* under :class:`~cobl.data.deviations.DeviationModel` (how pedestrians in
-the training files departed from their constant-velocity lines): the chance that it comes
-within the barrier radius of someone, over :data:`~cobl.data.deviations.HYPOTHESES` futures per
-person; clearance is ``-max(probability, ACCEPTABLE_RISK)``, so every sample at or below
-:data:`ACCEPTABLE_RISK` ties, as the cap does when everything is known. (The barrier radius, not the collision radius:
-the same 64 draws per crowd-dense-dev scene, re-chosen in groups of 4 by each rule, seeds 0 · 1:
-init 2.3 · 2.0 % collisions against 2.3 · 2.7 % with the collision radius and 5.8 · 6.0 % with
-the margin rule below; 2 s knowledge 2.2 · 2.3 % against 2.4 · 2.3 % and 1.8 · 1.8 %.)
-Where the model does not cover the scenario (another
-dt, a longer horizon) the clearance is the first case's less a margin growing at
-:data:`UNCERTAINTY_GROWTH` after k.
+constant velocity after it): the people will not walk straight, so a sample is scored by its
+*intrusion probability* under :class:`~cobl.data.deviations.DeviationModel` (how pedestrians
+of the training files departed from their constant-velocity lines): the chance, over
+:data:`~cobl.data.deviations.HYPOTHESES` futures per person, that it enters someone's barrier
+radius. Its safety is ``-max(probability, ACCEPTABLE_RISK)``, so every sample at or below
+:data:`ACCEPTABLE_RISK` ties, as the cap does when everything is known. Why the barrier radius
+and not the collision radius: the same 64 draws per crowd-dense-dev scene, re-chosen in groups
+of 4 by each rule, seeds 0 · 1, gave at init knowledge 2.3 · 2.0 % collisions against
+2.3 · 2.7 % with the collision radius and 5.8 · 6.0 % with the margin rule below; at 2 s
+knowledge 2.2 · 2.3 % against 2.4 · 2.3 % and 1.8 · 1.8 %. Where the model does not cover the
+scenario (another dt, a longer horizon), the safety is the first case's clearance less a margin
+growing at :data:`UNCERTAINTY_GROWTH` after k.
 
 Among the safest, the one with the smallest *deviation* is chosen: its goal error plus its extra
 path length (path length − start–goal distance), both in metres, so neither a plan that stops
 short nor one that detours wins. Used by :class:`~cobl.planners.cobl.CoBLPlanner`
-(``candidates``) and by the closed loop's ``samples``.
+(``candidates``, ``extrapolated_candidates``) and by the closed loop's ``samples``.
 """
 
 from __future__ import annotations
@@ -45,21 +45,21 @@ ACCEPTABLE_RISK = 0.05
 
 def select_sample(controls: np.ndarray, states: np.ndarray, scenario: Scenario) -> int:
     """Index of the chosen sample among ``controls [n, 2, T]`` m/s with ``states [n, 2, T+1]``
-    m: the largest predicted clearance, then the smallest goal error + extra path length (module
+    m: the largest safety score, then the smallest goal error + extra path length (module
     docstring)."""
     n = controls.shape[0]
     if n == 1:
         return 0
-    clearance = predicted_clearance(states, scenario)
-    clearance = np.where(np.all(np.isfinite(states), axis=(1, 2)), clearance, -np.inf)  # invalid samples last
+    safety = safety_score(states, scenario)
+    safety = np.where(np.all(np.isfinite(states), axis=(1, 2)), safety, -np.inf)  # invalid samples last
     goal_error = np.linalg.norm(states[:, :, -1] - scenario.goal[None], axis=1)
     length = np.sum(np.linalg.norm(np.diff(states, axis=-1), axis=1), axis=-1)
     deviation = goal_error + length - float(np.linalg.norm(scenario.goal - scenario.start))
     deviation = np.where(np.isfinite(deviation), deviation, np.inf)
-    return int(np.lexsort((deviation, -clearance))[0])
+    return int(np.lexsort((deviation, -safety))[0])
 
 
-def predicted_clearance(states: np.ndarray, scenario: Scenario) -> np.ndarray:
+def safety_score(states: np.ndarray, scenario: Scenario) -> np.ndarray:
     """``states [n, 2, T+1]`` m -> ``[n]``, larger is safer: the capped clearance in metres when
     everything is known, else minus the intrusion probability floored at :data:`ACCEPTABLE_RISK`
     (module docstring)."""
