@@ -120,3 +120,39 @@ def test_extrapolated_people_are_scored_by_the_chance_of_entering_their_barrier(
     assert select_sample(controls, states, told) == 1
     everything = Scenario("r", start, goal, person, horizon=H, barrier_radius=1.0, collision_radius=0.7)
     assert select_sample(controls, states, everything) == 0  # told the truth: a tie, near deviates less
+
+
+def test_the_safety_score_is_bounded_and_finite_whatever_the_people():
+    """Property: for any people (absent stretches, standing, fast, far, on the plan) and any
+    known index, the partial-knowledge score of finite plans lies in [-1, -ACCEPTABLE_RISK]
+    (the barrier radius with nobody there) and a plan through a person's known position scores -1."""
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    from cobl.planners.selection import ACCEPTABLE_RISK, safety_score
+    from cobl.scenarios.knowledge import with_knowledge
+
+    H = 50  # 5 s: every level leaves some of it extrapolated
+
+    @settings(max_examples=60, deadline=None)
+    @given(st.integers(0, 2**32 - 1), st.integers(0, 5), st.sampled_from(["init", "2s", "4s"]))
+    def check(seed, people, level):
+        rng = np.random.default_rng(seed)
+        t = np.arange(H + 1) * 0.1
+        obstacles = rng.uniform(-5, 5, (people, 2, 1)) + rng.uniform(-2, 2, (people, 2, 1)) * t
+        obstacles = np.where(rng.random((people, 1, H + 1)) < 0.1, np.nan, obstacles)
+        sc = with_knowledge(Scenario("p", np.zeros(2), np.array([3.0, 0.0]), obstacles, horizon=H), level)
+        states = np.stack([np.stack([np.linspace(0, 3, H + 1), np.full(H + 1, y)]) for y in (-1.0, 0.0, 1.0)])
+        score = safety_score(states, sc)
+        if people == 0:  # nobody to meet: every plan keeps the barrier
+            np.testing.assert_array_equal(score, sc.barrier_radius)
+            return
+        assert np.all(np.isfinite(score)) and np.all((score >= -1.0) & (score <= -ACCEPTABLE_RISK))
+        k = sc.metadata["known_index"]
+        for q in range(people):
+            if np.isfinite(obstacles[q, :, k]).all():
+                through = states[:1].copy()
+                through[0, :, k] = obstacles[q, :, k]  # at the person's known position at k
+                assert safety_score(through, sc)[0] == -1.0
+
+    check()
