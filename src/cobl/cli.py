@@ -508,10 +508,22 @@ def _run_data(args) -> int:
 
 
 def _fit_deviations(data_dir, out, calibrate: bool = False, progress: bool | None = None) -> int:
+    """Fit, print the bands, optionally calibrate; everything lands in ``out`` at once (a
+    staged folder renamed into place, like every other command's output)."""
+    from cobl.eval.output import check_output_dir, staged_output
+
+    check_output_dir(out)  # before the fit, so a bad --out fails at once
+    with staged_output(out, "data fit-deviations") as staging:
+        _fit_into(staging, data_dir, calibrate, progress)
+    print(f"wrote {Path(out)}")
+    return 0
+
+
+def _fit_into(folder: Path, data_dir, calibrate: bool, progress: bool | None) -> None:
     from cobl.data.deviations import fit_deviations
 
     model = fit_deviations(data_dir)
-    folder = model.save(out)
+    model.save(folder)
     print(f"fitted on {model.metadata['samples']} track windows of {', '.join(model.metadata['files'])}")
     edges = [0.0, *model.speed_edges.tolist(), float("inf")]
     print(f"{'initial speed m/s':<18} {'windows':>8} {'mean at 8 s (along, across) m':>30} {'sd at 8 s m':>12}")
@@ -532,8 +544,6 @@ def _fit_deviations(data_dir, out, calibrate: bool = False, progress: bool | Non
         (folder / "calibration.md").write_text("\n".join(table) + "\n")
         (folder / "calibration.json").write_text(json.dumps(results, indent=2) + "\n")
         print("\n".join(table))
-    print(f"wrote {folder}")
-    return 0
 
 
 def _data_check(data_dir) -> int:
