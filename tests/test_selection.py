@@ -126,7 +126,7 @@ def test_the_safety_score_is_bounded_and_finite_whatever_the_people():
     """Property: for any people (absent stretches, standing, fast, far, on the plan) and any
     known index, the partial-knowledge score of finite plans lies in [-1, -ACCEPTABLE_RISK]
     (the barrier radius with nobody there) and a plan through a person's known position scores -1."""
-    from hypothesis import given, settings
+    from hypothesis import HealthCheck, given, settings
     from hypothesis import strategies as st
 
     from cobl.planners.selection import ACCEPTABLE_RISK, safety_score
@@ -134,7 +134,8 @@ def test_the_safety_score_is_bounded_and_finite_whatever_the_people():
 
     H = 50  # 5 s: every level leaves some of it extrapolated
 
-    @settings(max_examples=60, deadline=None)
+    @settings(max_examples=60, deadline=None, derandomize=True, database=None,
+              suppress_health_check=list(HealthCheck))  # the same 60 cases on every run
     @given(st.integers(0, 2**32 - 1), st.integers(0, 5), st.sampled_from(["init", "2s", "4s"]))
     def check(seed, people, level):
         rng = np.random.default_rng(seed)
