@@ -533,13 +533,9 @@ def _fit_into(folder: Path, data_dir, calibrate: bool, progress: bool | None) ->
         mean = f"({model.mean[b, 0, -1]:+.2f}, {model.mean[b, 1, -1]:+.2f})"
         print(f"{band:<18} {count:>8} {mean:>30} {f'{sd[0]:.2f}, {sd[1]:.2f}':>12}")
     if calibrate:
-        from cobl.eval.benchmark import progress_bar
-        from cobl.eval.calibration import LEVELS, calibration_table, deviation_calibration
-        from cobl.scenarios.crowd_dev import crowd_dev_scenarios
+        from cobl.eval.calibration import calibration_table, deviation_calibration
 
-        with progress_bar(total=len(LEVELS) * len(crowd_dev_scenarios(data_dir)), progress=progress,
-                          desc="calibrate", unit="scene") as bar:
-            results = deviation_calibration(data_dir, progress=bar.update)
+        results = deviation_calibration(data_dir, progress=progress)
         table = calibration_table(results)
         (folder / "calibration.md").write_text("\n".join(table) + "\n")
         (folder / "calibration.json").write_text(json.dumps(results, indent=2) + "\n")

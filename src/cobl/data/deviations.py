@@ -102,6 +102,18 @@ class DeviationModel:
         out[..., k + 1:] = known[:, None, :, k + 1:] + world  # NaN rows stay NaN
         return out
 
+    @classmethod
+    def fit(cls, speeds: np.ndarray, deviations: np.ndarray, dt: float, components: int = COMPONENTS,
+            metadata: dict | None = None) -> "DeviationModel":
+        """The model of :func:`walking_frame_deviations`' samples (:func:`fit_gaussians` per band
+        of :data:`SPEED_EDGES`).
+
+        Raises:
+            ValueError: a band holds fewer than two samples.
+        """
+        mean, comps, counts = fit_gaussians(speeds, deviations, SPEED_EDGES, components)
+        return cls(np.asarray(SPEED_EDGES, dtype=np.float64), mean, comps, counts, dt, dict(metadata or {}))
+
     def save(self, folder: str | Path) -> Path:
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
@@ -190,13 +202,13 @@ def fit_deviations(data_dir: str | Path | None = None, files: tuple[str, ...] | 
         deviations.append(r)
     speeds_all, deviations_all = np.concatenate(speeds), np.concatenate(deviations)
     try:
-        mean, comps, counts = fit_gaussians(speeds_all, deviations_all, SPEED_EDGES, components)
+        model = DeviationModel.fit(speeds_all, deviations_all, dt, components)
     except ValueError as err:
         raise ConfigError(f"{err} (files: {', '.join(files)})") from None
-    metadata = {"files": data_checksums(folder, files), "stride": stride, "components": components,
-                "horizon": horizon, "samples": int(len(speeds_all)), "speed_edges": list(SPEED_EDGES),
-                "counts": counts.tolist()}
-    return DeviationModel(np.asarray(SPEED_EDGES, dtype=np.float64), mean, comps, counts, dt, metadata)
+    model.metadata.update({"files": data_checksums(folder, files), "stride": stride, "components": components,
+                           "horizon": horizon, "samples": int(len(speeds_all)), "speed_edges": list(SPEED_EDGES),
+                           "counts": model.counts.tolist()})
+    return model
 
 
 def collision_probability(states: np.ndarray, hypotheses: np.ndarray, radius: float) -> np.ndarray:

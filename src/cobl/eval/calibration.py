@@ -23,48 +23,43 @@ from pathlib import Path
 
 import numpy as np
 
-from cobl.data.deviations import (
-    DeviationModel, collision_probability, fit_gaussians, walking_frame_deviations, SPEED_EDGES,
-)
+from cobl.data.deviations import DeviationModel, collision_probability, walking_frame_deviations
 from cobl.data.eth_ucy import load_scene
 from cobl.data.paths import require_file, resolve_data_dir
+from cobl.eval.benchmark import progress_bar
+from cobl.eval.metrics import centre_distances
 from cobl.planners.selection import UNCERTAINTY_GROWTH
 from cobl.scenarios.crowd_dev import FILES, crowd_dev_scenarios, detour_paths
 from cobl.scenarios.knowledge import with_knowledge
+from cobl.types import DT, HORIZON
 
 LEVELS = ("init", "2s", "4s")
 PREDICTORS = ("cv", "cv + margin", "deviations")
 SAFE_BELOW = 0.05
 
 
-def _min_distance(paths: np.ndarray, obstacles: np.ndarray, margin: np.ndarray | float = 0.0) -> np.ndarray:
-    """``paths [M, 2, T+1]``, ``obstacles [Q, 2, T+1]`` -> ``[M]`` smallest centre distance less ``margin``."""
-    dist = np.sqrt(np.sum((paths[:, None] - obstacles[None]) ** 2, axis=2)) - margin
-    return np.where(np.isfinite(dist), dist, np.inf).min(axis=(1, 2))
-
-
-def deviation_calibration(data_dir: str | Path | None = None, levels=LEVELS, progress=None) -> dict:
+def deviation_calibration(data_dir: str | Path | None = None, levels=LEVELS, progress: bool | None = False) -> dict:
     """``{level: {predictor: {"brier", "mean_probability", "collision_rate", "safe_paths",
-    "safe_but_collide"}}}`` over the crowd-dev scenes (module docstring). ``progress(k)`` is
-    called once per scene and level.
+    "safe_but_collide"}}}`` over the crowd-dev scenes (module docstring). ``progress``: a tqdm
+    bar over scenes × levels (True / False; None: only on a terminal).
 
     Raises:
         DataNotFoundError: the data folder or a training file is missing.
     """
     folder = resolve_data_dir(data_dir)
-    samples = {f: walking_frame_deviations(load_scene(require_file(folder, f)).positions, 0.1, 80) for f in FILES}
+    samples = {f: walking_frame_deviations(load_scene(require_file(folder, f), DT).positions, DT, HORIZON)
+               for f in FILES}
     models: dict[str, DeviationModel] = {}
 
     def held_out(name: str) -> DeviationModel:
         if name not in models:
             others = [f for f in FILES if f != name]
-            speeds = np.concatenate([samples[f][0] for f in others])
-            deviations = np.concatenate([samples[f][1] for f in others])
-            mean, comps, counts = fit_gaussians(speeds, deviations)
-            models[name] = DeviationModel(np.asarray(SPEED_EDGES), mean, comps, counts, 0.1, {})
+            models[name] = DeviationModel.fit(np.concatenate([samples[f][0] for f in others]),
+                                              np.concatenate([samples[f][1] for f in others]), DT)
         return models[name]
 
     scenes = crowd_dev_scenarios(folder)
+    bar = progress_bar(total=len(levels) * len(scenes), progress=progress, desc="calibrate", unit="scene")
     out = {}
     for level in levels:
         scored: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {p: [] for p in PREDICTORS}
@@ -72,15 +67,14 @@ def deviation_calibration(data_dir: str | Path | None = None, levels=LEVELS, pro
             s = with_knowledge(base, level)
             k = s.metadata["known_index"]
             paths = detour_paths(s.start, s.goal, s.horizon)
-            truth = (_min_distance(paths, s.obstacles) < s.collision_radius).astype(float)
+            truth = (centre_distances(paths, s.obstacles).min(axis=(1, 2)) < s.collision_radius) * 1.0
+            told = centre_distances(paths, s.known_obstacles)  # [M, Q, T+1]
             margin = UNCERTAINTY_GROWTH * s.dt * np.maximum(np.arange(s.horizon + 1) - k, 0)
-            scored["cv"].append(((_min_distance(paths, s.known_obstacles) < s.collision_radius) * 1.0, truth))
-            scored["cv + margin"].append(((_min_distance(paths, s.known_obstacles, margin) < s.collision_radius) * 1.0,
-                                          truth))
+            scored["cv"].append(((told.min(axis=(1, 2)) < s.collision_radius) * 1.0, truth))
+            scored["cv + margin"].append((((told - margin).min(axis=(1, 2)) < s.collision_radius) * 1.0, truth))
             futures = held_out(s.metadata["file"]).hypotheses(s.known_obstacles, k, s.dt)
             scored["deviations"].append((collision_probability(paths, futures, s.collision_radius), truth))
-            if progress is not None:
-                progress(1)
+            bar.update(1)
         out[level] = {}
         for name, pairs in scored.items():
             p = np.concatenate([a for a, _ in pairs])
@@ -93,6 +87,7 @@ def deviation_calibration(data_dir: str | Path | None = None, levels=LEVELS, pro
                 "safe_paths": int(safe.sum()),
                 "safe_but_collide": float(t[safe].mean()) if safe.any() else None,
             }
+    bar.close()
     return out
 
 

@@ -303,9 +303,8 @@ class CoBLPlanner(CheckpointPlanner):
                               f"for {sampler} with {K} steps, got {warm_start!r}")
         self.warm_start = int(warm_start)
         for name, value in (("candidates", candidates), ("extrapolated_candidates", extrapolated_candidates)):
-            if value is None and name == "extrapolated_candidates":
-                continue
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+            optional = name == "extrapolated_candidates" and value is None
+            if not optional and (isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1):
                 raise ConfigError(f"{name} must be a positive integer, got {value!r}")
         self.candidates = int(candidates)
         self.extrapolated_candidates = None if extrapolated_candidates is None else int(extrapolated_candidates)
@@ -353,7 +352,8 @@ class CoBLPlanner(CheckpointPlanner):
     def candidates_for(self, scenario: Scenario) -> int:
         """Draws per returned sample of ``scenario``: :attr:`extrapolated_candidates` when its
         obstacles are extrapolated after ``metadata["known_index"]``, else :attr:`candidates`."""
-        if self.extrapolated_candidates is not None and scenario.metadata.get("known_index", scenario.horizon) < scenario.horizon:
+        extrapolated = scenario.metadata.get("known_index", scenario.horizon) < scenario.horizon
+        if extrapolated and self.extrapolated_candidates is not None:
             return self.extrapolated_candidates
         return self.candidates
 

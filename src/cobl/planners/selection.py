@@ -47,16 +47,21 @@ def select_sample(controls: np.ndarray, states: np.ndarray, scenario: Scenario) 
     """Index of the chosen sample among ``controls [n, 2, T]`` m/s with ``states [n, 2, T+1]``
     m: the largest safety score, then the smallest goal error + extra path length (module
     docstring)."""
-    n = controls.shape[0]
-    if n == 1:
+    if controls.shape[0] == 1:
         return 0
+    return int(np.lexsort(_choice_keys(states, scenario))[0])
+
+
+def _choice_keys(states: np.ndarray, scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """``(deviation [n], -safety [n])``, the :func:`numpy.lexsort` keys of ``states [n, 2, T+1]``
+    (smallest first; invalid samples last)."""
     safety = safety_score(states, scenario)
     safety = np.where(np.all(np.isfinite(states), axis=(1, 2)), safety, -np.inf)  # invalid samples last
     goal_error = np.linalg.norm(states[:, :, -1] - scenario.goal[None], axis=1)
     length = np.sum(np.linalg.norm(np.diff(states, axis=-1), axis=1), axis=-1)
     deviation = goal_error + length - float(np.linalg.norm(scenario.goal - scenario.start))
     deviation = np.where(np.isfinite(deviation), deviation, np.inf)
-    return int(np.lexsort((deviation, -safety))[0])
+    return deviation, -safety
 
 
 def safety_score(states: np.ndarray, scenario: Scenario) -> np.ndarray:
@@ -87,8 +92,8 @@ def best_of(plan: Plan, scenario: Scenario, candidates: int) -> Plan:
     if candidates < 1 or total % candidates:
         raise ValueError(f"{total} samples are not a whole number of groups of {candidates} candidates")
     n = total // candidates
-    rows = np.array([j * candidates + select_sample(plan.controls[j * candidates:(j + 1) * candidates],
-                                                    plan.states[j * candidates:(j + 1) * candidates], scenario)
-                     for j in range(n)], dtype=np.int64)
+    deviation, unsafety = _choice_keys(np.asarray(plan.states), scenario)  # all candidates at once
+    groups = np.arange(total).reshape(n, candidates)
+    rows = np.array([g[np.lexsort((deviation[g], unsafety[g]))[0]] for g in groups], dtype=np.int64)
     times = np.asarray(plan.plan_time_s).reshape(n, candidates).sum(axis=1)
     return Plan(plan.planner, plan.controls[rows], plan.states[rows], times, dict(plan.info))
