@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from cobl.data.deviations import (
-    HYPOTHESES, HYPOTHESIS_SEED, DeviationModel, collision_probability, fit_gaussians, shipped_deviations,
-    walking_frame_deviations,
+    HYPOTHESES, HYPOTHESIS_SEED, DeviationModel, collision_probability, fit_deviations, fit_gaussians,
+    held_out_fits, shipped_deviations, walking_frame_deviations,
 )
+from cobl.errors import ConfigError
 
 DT = 0.1
 
@@ -126,6 +129,43 @@ def test_the_shipped_fit_is_what_the_fit_command_writes(data_dir, tmp_path, caps
     np.testing.assert_allclose(fitted.mean, shipped.mean, atol=1e-6)
     np.testing.assert_allclose(fitted.components, shipped.components, atol=1e-6)
     assert fitted.metadata == shipped.metadata
+    for name in shipped.metadata["files"]:  # and the fits that leave one file out
+        fitted, shipped_without = DeviationModel.load(tmp_path / "held-out" / Path(name).stem), shipped_deviations(name)
+        np.testing.assert_allclose(fitted.components, shipped_without.components, atol=1e-6)
+        assert fitted.metadata == shipped_without.metadata
+
+
+def test_a_scene_from_a_training_file_is_scored_by_the_fit_without_that_file():
+    full = shipped_deviations()
+    for name in full.metadata["files"]:
+        without = shipped_deviations(name)
+        assert set(without.metadata["files"]) == set(full.metadata["files"]) - {name}
+        assert without.metadata["samples"] < full.metadata["samples"]
+        assert not np.allclose(without.components, full.components)
+        assert shipped_deviations(name) is without  # loaded once
+    for other in (None, "students003.txt", "my_robot_log.txt", ["not", "a", "name"]):
+        assert shipped_deviations(other) is full
+
+
+def test_leaving_one_file_out_fits_each_file_on_the_others(tmp_path):
+    rng = np.random.default_rng(0)
+    for name, drift in (("crowds_zara01.txt", 0.0), ("crowds_zara02.txt", 0.3), ("biwi_hotel.txt", -0.3)):
+        rows = []
+        for ped in range(40):  # walkers at 0.2 ... 2 m/s, 12 s each, annotated every 0.4 s
+            speed, turn = 0.2 + 1.8 * ped / 39, drift + 0.05 * rng.standard_normal()
+            for i in range(31):
+                t = 0.4 * i
+                rows.append(f"{10 * i + 1000 * ped} {ped} {speed * t:.4f} {turn * t * t:.4f}")
+        (tmp_path / name).write_text("\n".join(rows) + "\n")
+    fits = held_out_fits(tmp_path, stride=5)
+    assert set(fits) == {"crowds_zara01.txt", "crowds_zara02.txt", "biwi_hotel.txt"}
+    for name, model in fits.items():
+        others = tuple(f for f in fits if f != name)
+        direct = fit_deviations(tmp_path, others, stride=5)
+        np.testing.assert_allclose(model.components, direct.components)
+        assert model.metadata == direct.metadata
+    with pytest.raises(ConfigError, match="at least two"):
+        held_out_fits(tmp_path, ("biwi_hotel.txt",))
 
 
 def test_fitting_without_training_files_is_a_clear_error(tmp_path, capsys):

@@ -122,6 +122,26 @@ def test_extrapolated_people_are_scored_by_the_chance_of_entering_their_barrier(
     assert select_sample(controls, states, everything) == 0  # told the truth: a tie, near deviates less
 
 
+def test_a_scene_cut_from_a_training_file_is_scored_without_that_file():
+    """The same person and plan as above: a scene that names a training file in its metadata is
+    scored by the shipped fit that left that file out, any other scene by the full fit."""
+    from cobl.data.deviations import collision_probability, shipped_deviations
+    from cobl.planners.selection import ACCEPTABLE_RISK, safety_score
+
+    t = np.arange(81) * 0.1
+    person = np.stack([t * 1.0, np.full(81, 3.0)])[None]
+    states = np.stack([np.full(81, 1.8), t / 8.0 * 6.0])[None]
+    scores = {}
+    for name in (None, "students001.txt", "crowds_zara01.txt"):
+        metadata = {"known_index": 0, **({"file": name} if name else {})}
+        scenario = Scenario("r", np.array([1.8, 0.0]), np.array([1.8, 6.0]), person, horizon=80,
+                            barrier_radius=1.0, collision_radius=0.7, metadata=metadata)
+        risk = collision_probability(states, shipped_deviations(name).hypotheses(person, 0, 0.1), 1.0)
+        scores[name] = float(safety_score(states, scenario)[0])
+        assert scores[name] == pytest.approx(-max(float(risk[0]), ACCEPTABLE_RISK))
+    assert len(set(scores.values())) == 3  # three different fits, three different chances
+
+
 def test_the_safety_score_is_bounded_and_finite_whatever_the_people():
     """Property: for any people (absent stretches, standing, fast, far, on the plan) and any
     known index, the partial-knowledge score of finite plans lies in [-1, -ACCEPTABLE_RISK]

@@ -492,7 +492,7 @@ def _add_data_parser(sub) -> None:
         help="fit how pedestrians depart from constant velocity (the model the planners score "
              "partial-knowledge plans with; shipped in cobl/checkpoints/deviations)")
     _add_data_dir(fit)
-    fit.add_argument("--out", required=True, help="output folder (deviations.json, deviations.npz)")
+    fit.add_argument("--out", required=True, help="output folder (deviations.json, deviations.npz, held-out/FILE-STEM/)")
     fit.add_argument("--calibrate", action="store_true",
                      help="also check, leaving each training file out in turn, how well the model predicts "
                           "which simple paths through the crowd-dev scenes collide (calibration.md, .json)")
@@ -520,11 +520,14 @@ def _fit_deviations(data_dir, out, calibrate: bool = False, progress: bool | Non
 
 
 def _fit_into(folder: Path, data_dir, calibrate: bool, progress: bool | None) -> None:
-    from cobl.data.deviations import fit_deviations
+    from cobl.data.deviations import HELD_OUT_DIR, fit_deviations, held_out_fits
 
     model = fit_deviations(data_dir)
     model.save(folder)
     print(f"fitted on {model.metadata['samples']} track windows of {', '.join(model.metadata['files'])}")
+    for name, held_out in held_out_fits(data_dir, tuple(model.metadata["files"])).items():
+        held_out.save(folder / HELD_OUT_DIR / Path(name).stem)
+    print(f"and once without each of them ({HELD_OUT_DIR}/FILE-STEM/, for scoring scenes cut from that file)")
     edges = [0.0, *model.speed_edges.tolist(), float("inf")]
     print(f"{'initial speed m/s':<18} {'windows':>8} {'mean at 8 s (along, across) m':>30} {'sd at 8 s m':>12}")
     for b, count in enumerate(model.counts):

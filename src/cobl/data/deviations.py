@@ -15,6 +15,13 @@ against them (used by :mod:`cobl.planners.selection`).
 on the same 10 Hz cubic resampling as the scenarios. ``cobl data fit-deviations`` runs it; the
 shipped fit is ``src/cobl/checkpoints/deviations/`` (its JSON records the files' SHA-256 and the
 samples per band). Only these summary statistics are stored, never a track.
+
+A scene cut from a training file must not be scored by a fit that has seen its people (its own
+future would be in the fit): :func:`held_out_fits` fits once per training file on all the others,
+shipped under ``deviations/held-out/FILE-STEM/``, and ``shipped_deviations(held_out=FILE)`` gives
+the one that left ``FILE`` out (the dev suites' scenes name their file in ``metadata["file"]``).
+On crowd-dense-dev at init knowledge the in-sample fit made the best-of-8 choice look better than
+it is: 1.4 % collisions against 2.3 % with the held-out fits (the same 64 draws per scene, seed 0).
 """
 
 from __future__ import annotations
@@ -40,6 +47,7 @@ STANDING_SPEED = SPEED_EDGES[0]  # m/s: below this the walking direction is unde
 
 DEVIATIONS_JSON = "deviations.json"
 DEVIATIONS_NPZ = "deviations.npz"
+HELD_OUT_DIR = "held-out"  # beside the shipped fit: one folder per training file, fitted without it
 
 
 @dataclass(frozen=True, eq=False)
@@ -189,24 +197,57 @@ def fit_deviations(data_dir: str | Path | None = None, files: tuple[str, ...] | 
         DataNotFoundError: no data folder, a named file is missing, or no training file is present.
         ConfigError: a speed band has fewer than two windows.
     """
+    folder, files = _training_files(data_dir, files)
+    samples = _file_samples(folder, files, dt, horizon, stride)
+    return _fit_files(folder, samples, files, dt, horizon, stride, components)
+
+
+def held_out_fits(data_dir: str | Path | None = None, files: tuple[str, ...] | None = None, dt: float = 0.1,
+                  horizon: int = 80, stride: int = FIT_STRIDE, components: int = COMPONENTS
+                  ) -> dict[str, DeviationModel]:
+    """``{file: the fit on every other one of files}`` (``files`` as in :func:`fit_deviations`),
+    for scoring scenes cut from ``file`` (module docstring). Each file is read once.
+
+    Raises:
+        DataNotFoundError: as :func:`fit_deviations`; ConfigError: fewer than two files, or a
+            speed band of a fit has fewer than two windows.
+    """
+    folder, files = _training_files(data_dir, files)
+    if len(files) < 2:
+        raise ConfigError(f"leaving one file out needs at least two training files, got {', '.join(files)}")
+    samples = _file_samples(folder, files, dt, horizon, stride)
+    return {name: _fit_files(folder, samples, tuple(f for f in files if f != name), dt, horizon, stride, components)
+            for name in files}
+
+
+def _training_files(data_dir, files: tuple[str, ...] | None) -> tuple[Path, tuple[str, ...]]:
     folder = resolve_data_dir(data_dir)
     if files is None:
         files = tuple(f for f in KNOWN_FILES if f not in HOLDOUT and (folder / f).is_file())
     if not files:
         raise DataNotFoundError(f"{folder} holds none of the training files "
                                 f"({', '.join(f for f in KNOWN_FILES if f not in HOLDOUT)}) to fit the deviations on")
-    speeds, deviations = [], []
-    for name in files:
-        s, r = walking_frame_deviations(load_scene(require_file(folder, name), dt).positions, dt, horizon, stride)
-        speeds.append(s)
-        deviations.append(r)
-    speeds_all, deviations_all = np.concatenate(speeds), np.concatenate(deviations)
+    return folder, tuple(files)
+
+
+def _file_samples(folder: Path, files: tuple[str, ...], dt: float, horizon: int, stride: int
+                  ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """``{file: (speeds [N], deviations [N, 2, T])}`` (:func:`walking_frame_deviations`)."""
+    return {name: walking_frame_deviations(load_scene(require_file(folder, name), dt).positions, dt, horizon, stride)
+            for name in files}
+
+
+def _fit_files(folder: Path, samples: dict, files: tuple[str, ...], dt: float, horizon: int, stride: int,
+               components: int) -> DeviationModel:
+    """The model of the ``files`` among ``samples``, with its provenance in the metadata."""
+    speeds = np.concatenate([samples[f][0] for f in files])
+    deviations = np.concatenate([samples[f][1] for f in files])
     try:
-        model = DeviationModel.fit(speeds_all, deviations_all, dt, components)
+        model = DeviationModel.fit(speeds, deviations, dt, components)
     except ValueError as err:
         raise ConfigError(f"{err} (files: {', '.join(files)})") from None
     model.metadata.update({"files": data_checksums(folder, files), "stride": stride, "components": components,
-                           "horizon": horizon, "samples": int(len(speeds_all)), "speed_edges": list(SPEED_EDGES),
+                           "horizon": horizon, "samples": int(len(speeds)), "speed_edges": list(SPEED_EDGES),
                            "counts": model.counts.tolist()})
     return model
 
@@ -224,13 +265,20 @@ def collision_probability(states: np.ndarray, hypotheses: np.ndarray, radius: fl
     return 1.0 - clear
 
 
-_SHIPPED: list[DeviationModel] = []
+_SHIPPED: dict[str | None, DeviationModel] = {}
 
 
-def shipped_deviations() -> DeviationModel:
-    """The fit shipped in ``cobl/checkpoints/deviations`` (loaded once)."""
-    if not _SHIPPED:
-        from cobl.checkpoints import CHECKPOINT_DIR
+def shipped_deviations(held_out: str | None = None) -> DeviationModel:
+    """The fit shipped in ``cobl/checkpoints/deviations`` (loaded once); with ``held_out`` one of
+    its files (``"students001.txt"``), the shipped fit on all its files but that one (module
+    docstring). Any other ``held_out`` (``None``, the held-out ``students003.txt``, a user's file)
+    gives the full fit."""
+    from cobl.checkpoints import CHECKPOINT_DIR
 
-        _SHIPPED.append(DeviationModel.load(CHECKPOINT_DIR / "deviations"))
-    return _SHIPPED[0]
+    if None not in _SHIPPED:
+        _SHIPPED[None] = DeviationModel.load(CHECKPOINT_DIR / "deviations")
+    if not isinstance(held_out, str) or held_out not in _SHIPPED[None].metadata["files"]:
+        return _SHIPPED[None]
+    if held_out not in _SHIPPED:
+        _SHIPPED[held_out] = DeviationModel.load(CHECKPOINT_DIR / "deviations" / HELD_OUT_DIR / Path(held_out).stem)
+    return _SHIPPED[held_out]

@@ -23,9 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cobl.data.deviations import DeviationModel, collision_probability, walking_frame_deviations
-from cobl.data.eth_ucy import load_scene
-from cobl.data.paths import require_file, resolve_data_dir
+from cobl.data.deviations import collision_probability, held_out_fits
+from cobl.data.paths import resolve_data_dir
 from cobl.eval.benchmark import progress_bar
 from cobl.eval.metrics import centre_distances
 from cobl.planners.selection import UNCERTAINTY_GROWTH
@@ -47,17 +46,7 @@ def deviation_calibration(data_dir: str | Path | None = None, levels=LEVELS, pro
         DataNotFoundError: the data folder or a training file is missing.
     """
     folder = resolve_data_dir(data_dir)
-    samples = {f: walking_frame_deviations(load_scene(require_file(folder, f), DT).positions, DT, HORIZON)
-               for f in FILES}
-    models: dict[str, DeviationModel] = {}
-
-    def held_out(name: str) -> DeviationModel:
-        if name not in models:
-            others = [f for f in FILES if f != name]
-            models[name] = DeviationModel.fit(np.concatenate([samples[f][0] for f in others]),
-                                              np.concatenate([samples[f][1] for f in others]), DT)
-        return models[name]
-
+    held_out = held_out_fits(folder, FILES, DT, HORIZON)
     scenes = crowd_dev_scenarios(folder)
     bar = progress_bar(total=len(levels) * len(scenes), progress=progress, desc="calibrate", unit="scene")
     out = {}
@@ -72,7 +61,7 @@ def deviation_calibration(data_dir: str | Path | None = None, levels=LEVELS, pro
             margin = UNCERTAINTY_GROWTH * s.dt * np.maximum(np.arange(s.horizon + 1) - k, 0)
             scored["cv"].append(((told.min(axis=(1, 2)) < s.collision_radius) * 1.0, truth))
             scored["cv + margin"].append((((told - margin).min(axis=(1, 2)) < s.collision_radius) * 1.0, truth))
-            futures = held_out(s.metadata["file"]).hypotheses(s.known_obstacles, k, s.dt)
+            futures = held_out[s.metadata["file"]].hypotheses(s.known_obstacles, k, s.dt)
             scored["deviations"].append((collision_probability(paths, futures, s.collision_radius), truth))
             bar.update(1)
         out[level] = {}

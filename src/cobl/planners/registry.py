@@ -25,8 +25,9 @@ PLANNERS: dict[str, tuple[str, str, dict]] = {
     # CoBL choosing among 4 samples: the safest (capped clearance; intrusion probability under
     # partial knowledge), then the least deviation (goal error + extra path length) (not in the
     # paper; 4x the samples, cobl.planners.selection); among 8 where the people's futures are
-    # extrapolated, where the choice pays most: crowd-dense-dev init 2.2 -> 1.1 % collisions,
-    # goal 0.53 -> 0.58 m (seeds 0-2)
+    # extrapolated, where the choice pays most: crowd-dense-dev init 2.9 -> 2.3 % collisions, goal
+    # 0.52 -> 0.56 m (scored by the deviation fits without each scene's file; 64 draws per scene
+    # of seeds 0 and 1 chosen in groups of 4 and of 8)
     "cobl-select": (*_COBL, {"candidates": 4, "extrapolated_candidates": 8}),
     # CoBL on the 1.07 M-parameter model (the default model before the 0.30 M one; CoBL⁻'s size)
     "cobl-1m": (*_COBL, {"shipped_checkpoint": "cobl-1m"}),

@@ -14,7 +14,11 @@ radius. Its safety is ``-max(probability, ACCEPTABLE_RISK)``, so every sample at
 and not the collision radius: the same 64 draws per crowd-dense-dev scene, re-chosen in groups
 of 4 by each rule, seeds 0 · 1, gave at init knowledge 2.3 · 2.0 % collisions against
 2.3 · 2.7 % with the collision radius and 5.8 · 6.0 % with the margin rule below; at 2 s
-knowledge 2.2 · 2.3 % against 2.4 · 2.3 % and 1.8 · 1.8 %. Where the model does not cover the
+knowledge 2.2 · 2.3 % against 2.4 · 2.3 % and 1.8 · 1.8 %. Those numbers scored each scene with
+the fit that had seen its file; with the fit that left it out (as now: a scene naming its file in
+``metadata["file"]`` is scored by :func:`~cobl.data.deviations.shipped_deviations` of that file),
+64 draws per scene chosen in groups of 8, seeds 0 · 1: init 2.4 · 2.2 % (barrier radius) against
+3.0 · 1.9 % (collision radius); 2 s 2.4 · 2.7 % against 2.4 · 3.0 %. Where the model does not cover the
 scenario (another dt, a longer horizon), the safety is the first case's clearance less a margin
 growing at :data:`UNCERTAINTY_GROWTH` after k.
 
@@ -39,7 +43,9 @@ UNCERTAINTY_GROWTH = 0.2
 # person). Chosen on crowd-dense-dev (the same draws as in the module docstring): 0 / 0.02 / 0.05
 # / 0.1 gave init 2.3·2.0 / 2.3·2.0 / 2.3·2.0 / 2.4·2.4 % collisions at goal error 0.55·0.52 /
 # 0.55·0.52 / 0.54·0.51 / 0.53·0.49 m, at 2 s knowledge 2.2·2.3 / 2.3·2.3 / 2.3·2.3 / 2.3·2.3 %
-# at 0.47·0.46 / 0.46·0.45 / 0.42·0.41 / 0.39·0.37 m.
+# at 0.47·0.46 / 0.46·0.45 / 0.42·0.41 / 0.39·0.37 m. With the held-out fits (groups of 8, see the
+# module docstring): init 2.4·2.2 % for every floor, 2 s 2.2·1.9 / 2.2·1.9 / 2.4·2.7 / 2.4·2.7 % at
+# 0.53·0.51 / 0.51·0.48 / 0.46·0.43 / 0.38·0.36 m: within two of 368 choices, kept.
 ACCEPTABLE_RISK = 0.05
 
 
@@ -73,7 +79,7 @@ def safety_score(states: np.ndarray, scenario: Scenario) -> np.ndarray:
     if not obstacles.shape[0]:
         return np.full(n, float(scenario.barrier_radius))
     known = int(scenario.metadata.get("known_index", T1 - 1))
-    model = shipped_deviations()
+    model = shipped_deviations(held_out=scenario.metadata.get("file"))  # never a fit that saw these people
     if known < T1 - 1 and model.covers(scenario.dt, T1 - 1 - known):
         futures = model.hypotheses(obstacles, known, scenario.dt)  # [Q, H, 2, T+1]
         return -np.maximum(collision_probability(states, futures, scenario.barrier_radius), ACCEPTABLE_RISK)

@@ -22,6 +22,13 @@ knowledge
 crowd-dense-   the (window, goal) pairs of the training files where at    training files
 dev-knowledge  least 80 % of simple detours collide, at every knowledge
                level: where the partial-knowledge remedies were chosen
+crowd-test     104 scenes of 13 other windows of the HELD-OUT students003, students003.txt
+               by the crowd-dev rules; never used to choose anything
+               (:mod:`cobl.scenarios.crowd_test`)
+crowd-test-    crowd-test at every knowledge level                        students003.txt
+knowledge
+crowd-dense-   the 30 held-out (window, goal) pairs of students003 where  students003.txt
+test-knowledge at least 80 % of simple detours collide, every level
 ============== ========================================================== ==============
 
 A new suite is one more entry: ``SUITE_REGISTRY["name"] = SuiteSpec(factory, default_episodes,
@@ -38,6 +45,7 @@ from typing import Callable
 from cobl.errors import ConfigError
 from cobl.scenarios.crossing import crossing_scenarios
 from cobl.scenarios.crowd_dev import crowd_dev_scenarios, dense_crowd_dev_scenarios
+from cobl.scenarios.crowd_test import crowd_test_scenarios, dense_crowd_test_scenarios
 from cobl.scenarios.human import human_scenarios
 from cobl.scenarios.io import ScenarioFormatError, load_scenario, save_scenario
 from cobl.scenarios.knowledge import LEVELS, with_knowledge
@@ -86,6 +94,14 @@ SUITE_REGISTRY: dict[str, SuiteSpec] = {
     "crowd-dense-dev-knowledge": SuiteSpec(
         dense_crowd_dev_scenarios, 8, True,
         "training-file scenes where most detours collide, at every knowledge level (partial-knowledge defaults)",
+        by_knowledge_level=True),
+    "crowd-test": SuiteSpec(crowd_test_scenarios, 4, True,
+                            "held-out students003 windows by the crowd-dev rules (never tuned on)"),
+    "crowd-test-knowledge": SuiteSpec(crowd_test_scenarios, 4, True, "crowd-test at every knowledge level",
+                                      by_knowledge_level=True),
+    "crowd-dense-test-knowledge": SuiteSpec(
+        dense_crowd_test_scenarios, 8, True,
+        "held-out students003 scenes where most detours collide, at every knowledge level",
         by_knowledge_level=True),
 }
 SUITES: tuple[str, ...] = tuple(SUITE_REGISTRY)

@@ -111,15 +111,17 @@ def blocked_fraction(scenario: Scenario) -> float:
 
 
 def crowd_dev_scenarios(data_dir: str | Path | None = None, windows: int = WINDOWS_PER_FILE,
-                        min_straight_collisions: int = MIN_STRAIGHT_COLLISIONS, suite: str = SUITE) -> list[Scenario]:
-    """Eight scenarios per kept window, start at the origin (obstacles ``[8, 2, 81]``).
+                        min_straight_collisions: int = MIN_STRAIGHT_COLLISIONS, suite: str = SUITE,
+                        files: tuple[str, ...] = FILES) -> list[Scenario]:
+    """Eight scenarios per kept window of each of ``files``, start at the origin (obstacles
+    ``[8, 2, 81]``).
 
     Raises:
-        DataNotFoundError: the data folder or one of :data:`FILES` is missing.
+        DataNotFoundError: the data folder or one of ``files`` is missing.
     """
     folder = resolve_data_dir(data_dir)
     scenarios = []
-    for name in FILES:
+    for name in files:
         for window in file_windows(require_file(folder, name), windows, min_straight_collisions):
             origin = window["start"]
             obstacles = window["obstacles"] - origin[None, :, None]
@@ -139,12 +141,13 @@ def crowd_dev_scenarios(data_dir: str | Path | None = None, windows: int = WINDO
     return scenarios
 
 
-def dense_crowd_dev_scenarios(data_dir: str | Path | None = None) -> list[Scenario]:
+def dense_crowd_dev_scenarios(data_dir: str | Path | None = None, suite: str = DENSE_SUITE,
+                              files: tuple[str, ...] = FILES) -> list[Scenario]:
     """The ``crowd-dense-dev`` scenes (module docstring): every scene of every non-overlapping
-    feasible window whose :func:`blocked_fraction` is at least :data:`DENSE_FRACTION`.
+    feasible window of ``files`` whose :func:`blocked_fraction` is at least :data:`DENSE_FRACTION`.
 
     Raises:
-        DataNotFoundError: the data folder or one of :data:`FILES` is missing.
+        DataNotFoundError: the data folder or one of ``files`` is missing.
     """
-    every = crowd_dev_scenarios(data_dir, windows=10**6, min_straight_collisions=0, suite=DENSE_SUITE)
+    every = crowd_dev_scenarios(data_dir, windows=10**6, min_straight_collisions=0, suite=suite, files=files)
     return [s for s in every if blocked_fraction(s) >= DENSE_FRACTION]
