@@ -406,4 +406,32 @@ def test_extrapolated_scenarios_choose_among_more_draws(tiny_checkpoint):
     with pytest.raises(ConfigError, match="extrapolated_candidates must be a positive integer"):
         plain.variant(extrapolated_candidates=0)
     select = make_planner("cobl-select", checkpoint=tiny_checkpoint)
-    assert (select.candidates, select.extrapolated_candidates) == (4, 8)
+    assert (select.candidates, select.extrapolated_candidates, select.candidate_radius_growths) == (4, 16, (0.0, 0.1))
+
+
+def test_candidates_cycle_through_the_radius_growths(tiny_checkpoint):
+    """With growths (0, 0.5) m/s candidate 0 of each sample is the plain draw and candidate 1 the
+    draw of the same noise guided with the barrier widening at 0.5 m/s; the chosen one of the
+    pair is returned. Under full knowledge nothing is extrapolated, so nothing widens."""
+    import dataclasses
+
+    from cobl.planners.selection import select_sample
+    from cobl.scenarios.knowledge import with_knowledge
+
+    init = dataclasses.replace(with_knowledge(scenario(), "init"), name="init-copy")
+    plain = CoBLPlanner(tiny_checkpoint, steps=5)
+    widening = plain.variant(guidance={"radius_growth": 0.5})
+    hedged = plain.variant(candidates=2, candidate_radius_growths=(0.0, 0.5))
+    a, b = plain.plan(init, n_samples=4, seed=3), widening.plan(init, n_samples=4, seed=3)
+    assert not np.allclose(a.controls, b.controls, atol=1e-3)  # the growth changes the plans
+    chosen = hedged.plan(init, n_samples=2, seed=3)
+    for j in range(2):
+        pair = np.stack([a.controls[2 * j], b.controls[2 * j + 1]])
+        states = np.stack([a.states[2 * j], b.states[2 * j + 1]])
+        np.testing.assert_allclose(chosen.controls[j], pair[select_sample(pair, states, init)], atol=1e-5)
+    full = scenario()
+    np.testing.assert_allclose(hedged.plan(full, n_samples=2, seed=3).controls,
+                               plain.variant(candidates=2).plan(full, n_samples=2, seed=3).controls, atol=1e-5)
+    for bad in ((-0.1,), (float("nan"),), 0.1, ("fast",)):
+        with pytest.raises(ConfigError, match="candidate_radius_growths"):
+            plain.variant(candidate_radius_growths=bad)

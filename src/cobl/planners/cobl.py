@@ -256,6 +256,13 @@ class CoBLPlanner(CheckpointPlanner):
         extrapolated_candidates: candidates for a scenario whose obstacles are extrapolated after
             ``metadata["known_index"]`` (partial knowledge), where choosing among more draws
             pays most (see the ``cobl-select`` preset); ``None`` (default): ``candidates``.
+        candidate_radius_growths: m/s, the barrier radius growths (see
+            :attr:`~cobl.config.GuidanceConfig.radius_growth`) that the candidates of a sample
+            cycle through: candidate c is guided with growth ``[c mod n]``, so some plans keep
+            the told barrier and some a widening one around the extrapolated people, and the
+            selection weighs them by their intrusion probability. Only extrapolated motion grows,
+            so under full knowledge every candidate is the same kind. Empty (default): every
+            candidate uses the guidance's ``radius_growth``.
         device: ``"cpu"`` (default), ``"cuda[:N]"`` or ``"auto"`` (:func:`cobl.devices.resolve_device`).
         precision: ``"fp32"`` (default), or ``"bf16"`` / ``"fp16"``: the network's forward pass
             under CUDA autocast (CUDA only; :mod:`cobl.devices`).
@@ -278,6 +285,7 @@ class CoBLPlanner(CheckpointPlanner):
         warm_start: int = 0,
         candidates: int = 1,
         extrapolated_candidates: int | None = None,
+        candidate_radius_growths: Sequence[float] = (),
         device: str = "cpu",
         precision: str = "fp32",
         name: str = "cobl",
@@ -287,11 +295,11 @@ class CoBLPlanner(CheckpointPlanner):
         self.batch_size = batch_size
         self._networks: dict[str, FastNetwork] = {}  # built on first use, shared with variants
         self._configure(sampler, steps, eta, clip_controls, guidance, network, warm_start, candidates,
-                        extrapolated_candidates)
+                        extrapolated_candidates, candidate_radius_growths)
 
     def _configure(self, sampler: str, steps: int, eta: float, clip_controls: float | None, guidance,
                    network: str = "traced", warm_start: int = 0, candidates: int = 1,
-                   extrapolated_candidates: int | None = None) -> None:
+                   extrapolated_candidates: int | None = None, candidate_radius_growths: Sequence[float] = ()) -> None:
         if network not in NETWORKS:
             raise ConfigError(f"network must be one of {NETWORKS}, got {network!r}")
         self.sampler_name, self.steps, self.eta, self.clip_controls = sampler, steps, eta, clip_controls
@@ -308,6 +316,13 @@ class CoBLPlanner(CheckpointPlanner):
                 raise ConfigError(f"{name} must be a positive integer, got {value!r}")
         self.candidates = int(candidates)
         self.extrapolated_candidates = None if extrapolated_candidates is None else int(extrapolated_candidates)
+        try:
+            growths = tuple(float(g) for g in candidate_radius_growths)
+        except (TypeError, ValueError):
+            growths = (float("nan"),)
+        if not all(np.isfinite(g) and g >= 0.0 for g in growths):
+            raise ConfigError(f"candidate_radius_growths must be finite growths >= 0 m/s, got {candidate_radius_growths!r}")
+        self.candidate_radius_growths = growths
         if isinstance(guidance, dict):
             guidance = dataclasses.replace(GuidanceConfig(), **guidance)
         self.guidance_config = guidance or GuidanceConfig()
@@ -315,9 +330,9 @@ class CoBLPlanner(CheckpointPlanner):
     def variant(self, name: str | None = None, **options) -> "CoBLPlanner":
         """A planner sharing this one's network with some of ``sampler``, ``steps``, ``eta``,
         ``clip_controls``, ``guidance``, ``network``, ``warm_start``, ``candidates``,
-        ``extrapolated_candidates`` changed (no checkpoint reload)."""
+        ``extrapolated_candidates``, ``candidate_radius_growths`` changed (no checkpoint reload)."""
         unknown = set(options) - {"sampler", "steps", "eta", "clip_controls", "guidance", "network", "warm_start",
-                                  "candidates", "extrapolated_candidates"}
+                                  "candidates", "extrapolated_candidates", "candidate_radius_growths"}
         if unknown:
             raise ConfigError(f"unknown CoBL planner options {sorted(unknown)}")
         other = copy.copy(self)
@@ -325,7 +340,8 @@ class CoBLPlanner(CheckpointPlanner):
         current = {"sampler": self.sampler_name, "steps": self.steps, "eta": self.eta,
                    "clip_controls": self.clip_controls, "guidance": self.guidance_config, "network": self.network,
                    "warm_start": self.warm_start, "candidates": self.candidates,
-                   "extrapolated_candidates": self.extrapolated_candidates}
+                   "extrapolated_candidates": self.extrapolated_candidates,
+                   "candidate_radius_growths": self.candidate_radius_growths}
         other._configure(**{**current, **options})
         return other
 
@@ -341,13 +357,22 @@ class CoBLPlanner(CheckpointPlanner):
         return Guidance(self.guidance_config, scenario.dt)
 
     @staticmethod
-    def _barrier_radius(scenario: Scenario, config: GuidanceConfig) -> np.ndarray:
-        """``[T+1]`` m: the scenario's barrier radius, grown by ``radius_growth`` m/s over the
-        steps after ``metadata["known_index"]`` (the last step of true obstacle motion the
-        planner was given; absent = everything is known)."""
+    def _barrier_radius(scenario: Scenario, growth: float) -> np.ndarray:
+        """``[T+1]`` m: the scenario's barrier radius, grown by ``growth`` m/s over the steps
+        after ``metadata["known_index"]`` (the last step of true obstacle motion the planner
+        was given; absent = everything is known)."""
         steps = np.arange(scenario.horizon + 1)
         known = scenario.metadata.get("known_index", scenario.horizon)
-        return scenario.barrier_radius + config.radius_growth * scenario.dt * np.maximum(steps - known, 0)
+        return scenario.barrier_radius + growth * scenario.dt * np.maximum(steps - known, 0)
+
+    def _growths(self, indices: np.ndarray, candidates: int, config: GuidanceConfig) -> np.ndarray:
+        """``[B]`` m/s: the radius growth of draw ``indices[b]`` (candidate ``index mod
+        candidates`` of its sample; see ``candidate_radius_growths``)."""
+        indices = np.asarray(indices)
+        if not self.candidate_radius_growths:
+            return np.full(len(indices), config.radius_growth)
+        growths = np.asarray(self.candidate_radius_growths)
+        return growths[(indices % candidates) % len(growths)]
 
     def candidates_for(self, scenario: Scenario) -> int:
         """Draws per returned sample of ``scenario``: :attr:`extrapolated_candidates` when its
@@ -375,7 +400,8 @@ class CoBLPlanner(CheckpointPlanner):
         def sample(batch, indices):
             rows = (np.asarray(indices) // candidates) % warm.shape[0]
             start = torch.as_tensor(warm[rows], dtype=torch.float32)
-            return self._sample(batch, indices, guidance, seed, warm=start), {}
+            growths = self._growths(indices, candidates, guidance.config)
+            return self._sample(batch, indices, guidance, seed, growths, warm=start), {}
 
         return self._draw([scenario], n_samples, sample, candidates)[0]
 
@@ -394,7 +420,11 @@ class CoBLPlanner(CheckpointPlanner):
         plans: list[Plan | None] = [None] * len(scenarios)
         for (config, candidates), members in groups.items():
             guidance = Guidance(config, scenarios[members[0]].dt)
-            sample = lambda batch, indices: (self._sample(batch, indices, guidance, seed), {})  # noqa: E731
+
+            def sample(batch, indices, guidance=guidance, candidates=candidates):
+                growths = self._growths(indices, candidates, guidance.config)
+                return self._sample(batch, indices, guidance, seed, growths), {}
+
             drawn = self._draw([scenarios[j] for j in members], n_samples, sample, candidates, progress)
             for j, plan in zip(members, drawn):
                 plans[j] = plan
@@ -412,9 +442,10 @@ class CoBLPlanner(CheckpointPlanner):
         return [best_of(plan, s, candidates) for plan, s in zip(drawn, scenarios)]
 
     def _sample(self, scenarios: list[Scenario], indices: np.ndarray, guidance: Guidance, seed: int,
-                warm: torch.Tensor | None = None) -> np.ndarray:
+                growths: np.ndarray, warm: torch.Tensor | None = None) -> np.ndarray:
         """One batch; sample b is number ``indices[b]`` of ``scenarios[b]``, drawn in the frame
-        of its own start (start at the origin) from its own noise (:mod:`cobl.diffusion.noise`);
+        of its own start (start at the origin) from its own noise (:mod:`cobl.diffusion.noise`),
+        guided with the barrier radius growing at ``growths[b]`` m/s after the known index;
         ``warm [B, 2, T]``: the controls to warm-start from (:attr:`warm_start` steps)."""
         starts = np.stack([s.start for s in scenarios])  # [B, 2]
         goals = np.stack([s.goal for s in scenarios]) - starts
@@ -423,7 +454,7 @@ class CoBLPlanner(CheckpointPlanner):
         positions = np.full((len(scenarios), q, 2, T1), np.nan)
         for b, s in enumerate(scenarios):
             positions[b, : s.num_obstacles] = s.known_obstacles - starts[b][None, :, None]
-        radius = np.stack([self._barrier_radius(s, guidance.config) for s in scenarios])  # [B, T+1]
+        radius = np.stack([self._barrier_radius(s, g) for s, g in zip(scenarios, growths)])  # [B, T+1]
         obstacles = ObstacleSet.from_arrays(positions, radius, scenarios[0].dt).to(self.device)
         noise = sample_noise(seed, [s.name for s in scenarios], indices, (len(self.sampler.timesteps) + 1, 2, T1 - 1))
         small = self.device.type == "cpu" and len(scenarios) < SINGLE_THREAD_BELOW
