@@ -406,7 +406,7 @@ def test_extrapolated_scenarios_choose_among_more_draws(tiny_checkpoint):
     with pytest.raises(ConfigError, match="extrapolated_candidates must be a positive integer"):
         plain.variant(extrapolated_candidates=0)
     select = make_planner("cobl-select", checkpoint=tiny_checkpoint)
-    assert (select.candidates, select.extrapolated_candidates, select.candidate_radius_growths) == (4, 16, (0.0, 0.1))
+    assert (select.candidates, select.extrapolated_candidates, select.candidate_radius_growths) == (4, 16, (0.0, 0.05))
 
 
 def test_candidates_cycle_through_the_radius_growths(tiny_checkpoint):

@@ -19,7 +19,7 @@ DISPLAY_NAMES: dict[str, str] = {
     "dcol": "DCoL",
     "cobl-1m": "CoBL, 1.07 M model",
     "cobl-minus": "CoBL⁻",
-    "cobl-select": "CoBL, best of 4 / 8 (ours)",
+    "cobl-select": "CoBL, best of 4 / 16 (ours)",
     "cbf-qp": "CBF-QP",
     "vo": "VO",
     "diffuser": "Diffuser",

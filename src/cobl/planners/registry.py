@@ -25,11 +25,9 @@ PLANNERS: dict[str, tuple[str, str, dict]] = {
     # CoBL choosing among 4 samples: the safest (capped clearance; intrusion probability under
     # partial knowledge), then the least deviation (goal error + extra path length) (not in the
     # paper; 4x the samples, cobl.planners.selection). Where the people's futures are
-    # extrapolated, among 16, half of them guided with a barrier widening at 0.1 m/s around the
-    # extrapolated people (crowd-dense-dev, 64 draws per scene of seeds 0 and 1, scored by the
-    # deviation fits without each scene's file: 4 plain -> 8 plain -> 8 + 8 widening, init 2.9 ->
-    # 2.3 -> 1.4 % collisions at goal error 0.52 -> 0.56 -> 0.58 m; see RISK_TOLERANCE)
-    "cobl-select": (*_COBL, {"candidates": 4, "extrapolated_candidates": 16, "candidate_radius_growths": (0.0, 0.1)}),
+    # extrapolated, among 16, every second one guided with a barrier widening at 0.05 m/s around
+    # the extrapolated people (see the README's fifth round of Guidance defaults)
+    "cobl-select": (*_COBL, {"candidates": 4, "extrapolated_candidates": 16, "candidate_radius_growths": (0.0, 0.05)}),
     # CoBL on the 1.07 M-parameter model (the default model before the 0.30 M one; CoBL⁻'s size)
     "cobl-1m": (*_COBL, {"shipped_checkpoint": "cobl-1m"}),
     # CoBL⁻: CoBL sampled from a model trained without the temporal covariance weighting V

@@ -24,9 +24,7 @@ growing at :data:`UNCERTAINTY_GROWTH` after k.
 
 Among the safest, the one with the smallest *deviation* is chosen: its goal error plus its extra
 path length (path length − start–goal distance), both in metres, so neither a plan that stops
-short nor one that detours wins. With extrapolated futures "the safest" are the samples whose
-intrusion probability is within :data:`RISK_TOLERANCE` of the lowest, so a plan that reaches the
-goal is not given up for a slightly lower estimate from one that stops short of it. Used by :class:`~cobl.planners.cobl.CoBLPlanner`
+short nor one that detours wins. Used by :class:`~cobl.planners.cobl.CoBLPlanner`
 (``candidates``, ``extrapolated_candidates``) and by the closed loop's ``samples``.
 """
 
@@ -49,14 +47,6 @@ UNCERTAINTY_GROWTH = 0.2
 # module docstring): init 2.4·2.2 % for every floor, 2 s 2.2·1.9 / 2.2·1.9 / 2.4·2.7 / 2.4·2.7 % at
 # 0.53·0.51 / 0.51·0.48 / 0.46·0.43 / 0.38·0.36 m: within two of 368 choices, kept.
 ACCEPTABLE_RISK = 0.05
-# Intrusion probabilities within this of the lowest among a sample's candidates count as equally
-# safe. Chosen on crowd-dense-dev together with CoBLPlanner(candidate_radius_growths=(0, 0.1))
-# (64 stored draws per scene of each growth, seeds 0 · 1, 8 + 8 candidates): 0 / 0.05 / 0.1 /
-# 0.15 / 0.2 gave init 1.1·0.5 / 1.4·0.5 / 1.4·0.5 / 1.6·0.8 / 1.1·1.6 % collisions at goal error
-# 1.08·1.13 / 0.93·0.95 / 0.83·0.83 / 0.69·0.68 / 0.58·0.58 m, 2 s 1.9·0.8 / 2.4·0.8 / 1.9·0.8 /
-# 2.2·0.8 / 1.9·0.8 % at 0.62·0.56 / 0.56·0.52 / 0.44·0.42 / 0.37·0.36 / 0.35·0.31 m; 8 plain
-# candidates with 0: init 2.4·2.2 % at 0.58·0.53 m, 2 s 2.4·2.7 % at 0.46·0.43 m.
-RISK_TOLERANCE = 0.2
 
 
 def select_sample(controls: np.ndarray, states: np.ndarray, scenario: Scenario) -> int:
@@ -65,35 +55,19 @@ def select_sample(controls: np.ndarray, states: np.ndarray, scenario: Scenario) 
     docstring)."""
     if controls.shape[0] == 1:
         return 0
-    return _choose(*_choice_keys(states, scenario))
+    return int(np.lexsort(_choice_keys(states, scenario))[0])
 
 
-def _choose(deviation: np.ndarray, unsafety: np.ndarray, tolerance: float) -> int:
-    """Index of the smallest ``deviation [n]`` among the samples whose ``unsafety [n]`` is
-    within ``tolerance`` of the smallest (the first on ties)."""
-    safest = unsafety <= unsafety.min() + tolerance  # all True when every sample is invalid (inf)
-    return int(np.flatnonzero(safest)[np.argmin(deviation[safest])])
-
-
-def _choice_keys(states: np.ndarray, scenario: Scenario) -> tuple[np.ndarray, np.ndarray, float]:
-    """``(deviation [n], -safety [n], tolerance)`` of ``states [n, 2, T+1]`` for :func:`_choose`
-    (invalid samples: infinite unsafety and deviation)."""
+def _choice_keys(states: np.ndarray, scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """``(deviation [n], -safety [n])``, the :func:`numpy.lexsort` keys of ``states [n, 2, T+1]``
+    (smallest first; invalid samples last)."""
     safety = safety_score(states, scenario)
     safety = np.where(np.all(np.isfinite(states), axis=(1, 2)), safety, -np.inf)  # invalid samples last
     goal_error = np.linalg.norm(states[:, :, -1] - scenario.goal[None], axis=1)
     length = np.sum(np.linalg.norm(np.diff(states, axis=-1), axis=1), axis=-1)
     deviation = goal_error + length - float(np.linalg.norm(scenario.goal - scenario.start))
     deviation = np.where(np.isfinite(deviation), deviation, np.inf)
-    tolerance = RISK_TOLERANCE if _scored_by_probability(scenario, states.shape[-1]) else 0.0
-    return deviation, -safety, tolerance
-
-
-def _scored_by_probability(scenario: Scenario, T1: int) -> bool:
-    """Whether :func:`safety_score` scores ``scenario``'s plans of ``T1`` points by the intrusion
-    probability (extrapolated people the deviation model covers, someone there)."""
-    known = int(scenario.metadata.get("known_index", T1 - 1))
-    return bool(scenario.known_obstacles.shape[0]) and known < T1 - 1 and shipped_deviations().covers(
-        scenario.dt, T1 - 1 - known)
+    return deviation, -safety
 
 
 def safety_score(states: np.ndarray, scenario: Scenario) -> np.ndarray:
@@ -105,8 +79,8 @@ def safety_score(states: np.ndarray, scenario: Scenario) -> np.ndarray:
     if not obstacles.shape[0]:
         return np.full(n, float(scenario.barrier_radius))
     known = int(scenario.metadata.get("known_index", T1 - 1))
-    if _scored_by_probability(scenario, T1):
-        model = shipped_deviations(held_out=scenario.metadata.get("file"))  # never a fit that saw these people
+    model = shipped_deviations(held_out=scenario.metadata.get("file"))  # never a fit that saw these people
+    if known < T1 - 1 and model.covers(scenario.dt, T1 - 1 - known):
         futures = model.hypotheses(obstacles, known, scenario.dt)  # [Q, H, 2, T+1]
         return -np.maximum(collision_probability(states, futures, scenario.barrier_radius), ACCEPTABLE_RISK)
     diff = states[:, None] - obstacles[None]  # [n, Q, 2, T+1]
@@ -124,8 +98,8 @@ def best_of(plan: Plan, scenario: Scenario, candidates: int) -> Plan:
     if candidates < 1 or total % candidates:
         raise ValueError(f"{total} samples are not a whole number of groups of {candidates} candidates")
     n = total // candidates
-    deviation, unsafety, tolerance = _choice_keys(np.asarray(plan.states), scenario)  # all candidates at once
+    deviation, unsafety = _choice_keys(np.asarray(plan.states), scenario)  # all candidates at once
     groups = np.arange(total).reshape(n, candidates)
-    rows = np.array([g[_choose(deviation[g], unsafety[g], tolerance)] for g in groups], dtype=np.int64)
+    rows = np.array([g[np.lexsort((deviation[g], unsafety[g]))[0]] for g in groups], dtype=np.int64)
     times = np.asarray(plan.plan_time_s).reshape(n, candidates).sum(axis=1)
     return Plan(plan.planner, plan.controls[rows], plan.states[rows], times, dict(plan.info))
