@@ -25,7 +25,7 @@ growing at :data:`UNCERTAINTY_GROWTH` after k.
 Among the safest, the one with the smallest *deviation* is chosen: its goal error plus its extra
 path length (path length − start–goal distance), both in metres, so neither a plan that stops
 short nor one that detours wins. Used by :class:`~cobl.planners.cobl.CoBLPlanner`
-(``candidates``, ``extrapolated_candidates``) and by the closed loop's ``samples``.
+(``candidates``, ``extrapolated_candidates``, ``candidate_radius_growths``) and by the closed loop's ``samples``.
 """
 
 from __future__ import annotations
