@@ -37,3 +37,10 @@ def test_the_dense_test_scenes_are_blocked_held_out_scenes(data_dir):
     assert all(s.name.startswith("crowd-dense-test/") and blocked_fraction(s) >= DENSE_FRACTION for s in scenes)
     assert all(s.metadata["known_index"] == 0 for s in scenes)
     assert all(abs(s.metadata["column"] - load_scene_choice().start_column) >= 80 for s in scenes)
+
+
+def test_a_dense_scene_is_found_by_its_name(data_dir):
+    from cobl.scenarios import get_suite, resolve_scenarios
+
+    name = get_suite("crowd-dense-test-knowledge", data_dir)[3].name  # crowd-dense-test/students003@C/goalK
+    assert [s.name for s in resolve_scenarios(name, data_dir)] == [name]

@@ -8,8 +8,9 @@ then shipped, this set measured cobl 0 % / 0.23 m / 0.25 and 0 % / 0.24 m / 0.29
 cobl 0 % / 0.21 m / 0.27 and 0 % / 0.27 m / 0.30, cobl-select 0 % / 0.12 m / 0.20 and
 0 % / 0.20 m / 0.26), so this fails when a change to the sampler, the guidance, the choice rule
 or the checkpoint makes plans collide more or miss the goal by more. ``crossing-init`` is the
-same crossing scenes at init knowledge, where ``cobl-select`` chooses among 8 draws by intrusion
-probability under the shipped deviation model (at 56fcd2b: 0 % / 0.35 m / 0.31).
+same crossing scenes at init knowledge, where ``cobl-select`` chooses by intrusion probability
+under the shipped deviation model (at 56fcd2b, among 8 draws: 0 % / 0.35 m / 0.31; at b9b0b9f,
+among 16 of which half widen the barrier, trading goal error for safety: 0 % / 0.45 m / 0.33).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import numpy as np
 import pytest
 
 from cobl.eval.metrics import concat_metrics, episode_metrics
-from cobl.planners.registry import make_planner
+from cobl.planners.registry import PLANNERS, make_planner
 from cobl.scenarios.crossing import crossing_scenarios
 from cobl.scenarios.knowledge import with_knowledge
 from cobl.scenarios.single_agent import single_agent_scenario
@@ -28,14 +29,15 @@ SAMPLES = 8
 LIMITS = {
     ("cobl", "single-agent"): (0.0, 0.35, 0.45), ("cobl", "crossing"): (2.5, 0.7, 0.45),
     ("cobl-select", "single-agent"): (0.0, 0.2, 0.3), ("cobl-select", "crossing"): (0.0, 0.3, 0.3),
-    ("cobl-select", "crossing-init"): (0.0, 0.5, 0.4),
+    ("cobl-select", "crossing-init"): (0.0, 0.6, 0.4),
 }
 
 
 @pytest.fixture(scope="module")
 def planners():
     main = make_planner("cobl")
-    return {"cobl": main, "cobl-select": main.variant(name="cobl-select", candidates=4, extrapolated_candidates=8)}
+    preset = PLANNERS["cobl-select"][2]  # the registered options, sharing the loaded network
+    return {"cobl": main, "cobl-select": main.variant(name="cobl-select", **preset)}
 
 
 @pytest.mark.slow

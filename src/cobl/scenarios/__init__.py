@@ -165,6 +165,8 @@ def resolve_scenarios(name_or_path: str, data_dir: str | Path | None = None) -> 
     if name_or_path in SUITE_REGISTRY:
         return get_suite(name_or_path, data_dir)
     suite = name_or_path.split("/", 1)[0]
+    if suite not in SUITE_REGISTRY and f"{suite}-knowledge" in SUITE_REGISTRY:
+        suite = f"{suite}-knowledge"  # crowd-dense-dev/... scenes live only in a knowledge suite
     if suite in SUITE_REGISTRY and not Path(name_or_path).exists():
         matches = [s for s in get_suite(suite, data_dir) if s.name == name_or_path]
         if not matches:
