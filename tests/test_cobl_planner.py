@@ -412,7 +412,8 @@ def test_extrapolated_scenarios_choose_among_more_draws(tiny_checkpoint):
 def test_candidates_cycle_through_the_radius_growths(tiny_checkpoint):
     """With growths (0, 0.5) m/s candidate 0 of each sample is the plain draw and candidate 1 the
     draw of the same noise guided with the barrier widening at 0.5 m/s; the chosen one of the
-    pair is returned. Under full knowledge nothing is extrapolated, so nothing widens."""
+    pair is returned. The growths add to the guidance's own. Under full knowledge nothing is
+    extrapolated, so nothing widens."""
     import dataclasses
 
     from cobl.planners.selection import select_sample
@@ -429,6 +430,8 @@ def test_candidates_cycle_through_the_radius_growths(tiny_checkpoint):
         pair = np.stack([a.controls[2 * j], b.controls[2 * j + 1]])
         states = np.stack([a.states[2 * j], b.states[2 * j + 1]])
         np.testing.assert_allclose(chosen.controls[j], pair[select_sample(pair, states, init)], atol=1e-5)
+    added = plain.variant(guidance={"radius_growth": 0.25}, candidate_radius_growths=(0.25,))  # 0.25 + 0.25
+    np.testing.assert_allclose(added.plan(init, n_samples=4, seed=3).controls, b.controls, atol=1e-5)
     full = scenario()
     np.testing.assert_allclose(hedged.plan(full, n_samples=2, seed=3).controls,
                                plain.variant(candidates=2).plan(full, n_samples=2, seed=3).controls, atol=1e-5)

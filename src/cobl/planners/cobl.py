@@ -256,13 +256,13 @@ class CoBLPlanner(CheckpointPlanner):
         extrapolated_candidates: candidates for a scenario whose obstacles are extrapolated after
             ``metadata["known_index"]`` (partial knowledge), where choosing among more draws
             pays most (see the ``cobl-select`` preset); ``None`` (default): ``candidates``.
-        candidate_radius_growths: m/s, the barrier radius growths (see
+        candidate_radius_growths: m/s, extra barrier radius growths (added to the guidance's
             :attr:`~cobl.config.GuidanceConfig.radius_growth`) that the candidates of a sample
-            cycle through: candidate c is guided with growth ``[c mod n]``, so some plans keep
-            the told barrier and some a widening one around the extrapolated people, and the
-            selection weighs them by their intrusion probability. Only extrapolated motion grows,
-            so under full knowledge every candidate is the same kind. Empty (default): every
-            candidate uses the guidance's ``radius_growth``.
+            cycle through: candidate c is guided with ``radius_growth + growths[c mod n]``, so
+            with ``(0, 0.05)`` some plans keep the told barrier and some a widening one around
+            the extrapolated people, and the selection weighs them by their intrusion
+            probability. Only extrapolated motion grows, so under full knowledge every candidate
+            is the same kind. Empty (default): every candidate uses ``radius_growth``.
         device: ``"cpu"`` (default), ``"cuda[:N]"`` or ``"auto"`` (:func:`cobl.devices.resolve_device`).
         precision: ``"fp32"`` (default), or ``"bf16"`` / ``"fp16"``: the network's forward pass
             under CUDA autocast (CUDA only; :mod:`cobl.devices`).
@@ -371,8 +371,8 @@ class CoBLPlanner(CheckpointPlanner):
         indices = np.asarray(indices)
         if not self.candidate_radius_growths:
             return np.full(len(indices), config.radius_growth)
-        growths = np.asarray(self.candidate_radius_growths)
-        return growths[(indices % candidates) % len(growths)]
+        extra = np.asarray(self.candidate_radius_growths)
+        return config.radius_growth + extra[(indices % candidates) % len(extra)]
 
     def candidates_for(self, scenario: Scenario) -> int:
         """Draws per returned sample of ``scenario``: :attr:`extrapolated_candidates` when its
