@@ -520,13 +520,13 @@ def _fit_deviations(data_dir, out, calibrate: bool = False, progress: bool | Non
 
 
 def _fit_into(folder: Path, data_dir, calibrate: bool, progress: bool | None) -> None:
-    from cobl.data.deviations import HELD_OUT_DIR, fit_deviations, held_out_fits
+    from cobl.data.deviations import HELD_OUT_DIR, fit_with_held_out
 
-    model = fit_deviations(data_dir)
+    model, held_out = fit_with_held_out(data_dir)  # every file read once, for the fits and the calibration
     model.save(folder)
     print(f"fitted on {model.metadata['samples']} track windows of {', '.join(model.metadata['files'])}")
-    for name, held_out in held_out_fits(data_dir, tuple(model.metadata["files"])).items():
-        held_out.save(folder / HELD_OUT_DIR / Path(name).stem)
+    for name, without in held_out.items():
+        without.save(folder / HELD_OUT_DIR / Path(name).stem)
     print(f"and once without each of them ({HELD_OUT_DIR}/FILE-STEM/, for scoring scenes cut from that file)")
     edges = [0.0, *model.speed_edges.tolist(), float("inf")]
     print(f"{'initial speed m/s':<18} {'windows':>8} {'mean at 8 s (along, across) m':>30} {'sd at 8 s m':>12}")
@@ -538,7 +538,7 @@ def _fit_into(folder: Path, data_dir, calibrate: bool, progress: bool | None) ->
     if calibrate:
         from cobl.eval.calibration import calibration_table, deviation_calibration
 
-        results = deviation_calibration(data_dir, progress=progress)
+        results = deviation_calibration(data_dir, progress=progress, held_out=held_out)
         table = calibration_table(results)
         (folder / "calibration.md").write_text("\n".join(table) + "\n")
         (folder / "calibration.json").write_text(json.dumps(results, indent=2) + "\n")

@@ -206,7 +206,14 @@ def held_out_fits(data_dir: str | Path | None = None, files: tuple[str, ...] | N
                   horizon: int = 80, stride: int = FIT_STRIDE, components: int = COMPONENTS
                   ) -> dict[str, DeviationModel]:
     """``{file: the fit on every other one of files}`` (``files`` as in :func:`fit_deviations`),
-    for scoring scenes cut from ``file`` (module docstring). Each file is read once.
+    for scoring scenes cut from ``file`` (module docstring); see :func:`fit_with_held_out`."""
+    return fit_with_held_out(data_dir, files, dt, horizon, stride, components)[1]
+
+
+def fit_with_held_out(data_dir: str | Path | None = None, files: tuple[str, ...] | None = None, dt: float = 0.1,
+                      horizon: int = 80, stride: int = FIT_STRIDE, components: int = COMPONENTS
+                      ) -> tuple[DeviationModel, dict[str, DeviationModel]]:
+    """:func:`fit_deviations` and :func:`held_out_fits` of the same files, each file read once.
 
     Raises:
         DataNotFoundError: as :func:`fit_deviations`; ConfigError: fewer than two files, or a
@@ -216,8 +223,9 @@ def held_out_fits(data_dir: str | Path | None = None, files: tuple[str, ...] | N
     if len(files) < 2:
         raise ConfigError(f"leaving one file out needs at least two training files, got {', '.join(files)}")
     samples = _file_samples(folder, files, dt, horizon, stride)
-    return {name: _fit_files(folder, samples, tuple(f for f in files if f != name), dt, horizon, stride, components)
-            for name in files}
+    held_out = {name: _fit_files(folder, samples, tuple(f for f in files if f != name), dt, horizon, stride,
+                                 components) for name in files}
+    return _fit_files(folder, samples, files, dt, horizon, stride, components), held_out
 
 
 def _training_files(data_dir, files: tuple[str, ...] | None) -> tuple[Path, tuple[str, ...]]:

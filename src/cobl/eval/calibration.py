@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cobl.data.deviations import collision_probability, held_out_fits
+from cobl.data.deviations import DeviationModel, collision_probability, held_out_fits
 from cobl.data.paths import resolve_data_dir
 from cobl.eval.benchmark import progress_bar
 from cobl.eval.metrics import centre_distances
@@ -37,16 +37,20 @@ PREDICTORS = ("cv", "cv + margin", "deviations")
 SAFE_BELOW = 0.05
 
 
-def deviation_calibration(data_dir: str | Path | None = None, levels=LEVELS, progress: bool | None = False) -> dict:
+def deviation_calibration(data_dir: str | Path | None = None, levels=LEVELS, progress: bool | None = False,
+                          held_out: dict[str, DeviationModel] | None = None) -> dict:
     """``{level: {predictor: {"brier", "mean_probability", "collision_rate", "safe_paths",
     "safe_but_collide"}}}`` over the crowd-dev scenes (module docstring). ``progress``: a tqdm
-    bar over scenes × levels (True / False; None: only on a terminal).
+    bar over scenes × levels (True / False; None: only on a terminal). ``held_out``: the
+    leave-one-file-out fits of :data:`~cobl.scenarios.crowd_dev.FILES` if already made
+    (:func:`~cobl.data.deviations.held_out_fits`), else they are fitted here.
 
     Raises:
         DataNotFoundError: the data folder or a training file is missing.
     """
     folder = resolve_data_dir(data_dir)
-    held_out = held_out_fits(folder, FILES, DT, HORIZON)
+    if held_out is None:
+        held_out = held_out_fits(folder, FILES, DT, HORIZON)
     scenes = crowd_dev_scenarios(folder)
     bar = progress_bar(total=len(levels) * len(scenes), progress=progress, desc="calibrate", unit="scene")
     out = {}

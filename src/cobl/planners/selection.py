@@ -79,10 +79,11 @@ def safety_score(states: np.ndarray, scenario: Scenario) -> np.ndarray:
     if not obstacles.shape[0]:
         return np.full(n, float(scenario.barrier_radius))
     known = int(scenario.metadata.get("known_index", T1 - 1))
-    model = shipped_deviations(held_out=scenario.metadata.get("file"))  # never a fit that saw these people
-    if known < T1 - 1 and model.covers(scenario.dt, T1 - 1 - known):
-        futures = model.hypotheses(obstacles, known, scenario.dt)  # [Q, H, 2, T+1]
-        return -np.maximum(collision_probability(states, futures, scenario.barrier_radius), ACCEPTABLE_RISK)
+    if known < T1 - 1:  # extrapolated people
+        model = shipped_deviations(held_out=scenario.metadata.get("file"))  # never a fit that saw these people
+        if model.covers(scenario.dt, T1 - 1 - known):
+            futures = model.hypotheses(obstacles, known, scenario.dt)  # [Q, H, 2, T+1]
+            return -np.maximum(collision_probability(states, futures, scenario.barrier_radius), ACCEPTABLE_RISK)
     diff = states[:, None] - obstacles[None]  # [n, Q, 2, T+1]
     margin = UNCERTAINTY_GROWTH * scenario.dt * np.maximum(np.arange(T1) - known, 0)  # [T+1] m
     dist = np.sqrt(np.sum(diff * diff, axis=2)) - margin
