@@ -206,7 +206,7 @@ def _bad_out(kind, tmp_path):
     if kind == "not cobl's":
         (tmp_path / "mine").mkdir()
         (tmp_path / "mine" / "notes.txt").write_text("keep me")
-        return tmp_path / "mine", "exists and was not written by cobl (no .cobl-output file)"
+        return tmp_path / "mine", "exists and was not written by cobl (no .cobl-output file"
     raise AssertionError(kind)
 
 
@@ -227,10 +227,10 @@ def test_bad_out_is_refused_before_any_work(command, kind, tmp_path, monkeypatch
 
 @pytest.mark.parametrize("command", sorted(OUT_COMMANDS))
 def test_unwritable_out_is_refused_before_any_work(command, tmp_path, monkeypatch, capsys):
-    import cobl.eval.output
+    import cobl.output
 
     real_access = os.access
-    monkeypatch.setattr(cobl.eval.output.os, "access", lambda path, mode: False if str(path) == str(tmp_path) else real_access(path, mode))
+    monkeypatch.setattr(cobl.output.os, "access", lambda path, mode: False if str(path) == str(tmp_path) else real_access(path, mode))
     rc, _, err = _cli(capsys, OUT_COMMANDS[command] + ["--out", str(tmp_path / "out")])
     _assert_user_error(rc, err, f"cannot write in {tmp_path} (permission denied)")
     assert list(tmp_path.iterdir()) == []

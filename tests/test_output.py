@@ -12,7 +12,7 @@ import cobl.eval.benchmark
 import cobl.eval.reproduce
 from cobl.cli import main
 from cobl.errors import OutputError
-from cobl.eval.output import MARKER, check_output_dir, staged_output, strict_json_data, write_json
+from cobl.output import MARKER, resolve_output, staged_output, strict_json_data, write_json
 
 
 def test_write_json_is_strict_with_null_for_non_finite(tmp_path):
@@ -44,13 +44,13 @@ def test_staged_output_replaces_the_folder_only_when_the_block_completes(tmp_pat
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # no backup or temporary folder left
 
 
-def test_check_output_dir_accepts_empty_and_cobl_folders(tmp_path):
+def test_resolve_output_accepts_empty_and_cobl_folders(tmp_path):
     (tmp_path / "empty").mkdir()
-    assert check_output_dir(tmp_path / "empty") == tmp_path / "empty"
-    assert check_output_dir(tmp_path / "new" / "deep") == tmp_path / "new" / "deep"
+    assert resolve_output(tmp_path / "empty") == tmp_path / "empty"
+    assert resolve_output(tmp_path / "new" / "deep") == tmp_path / "new" / "deep"
     (tmp_path / "file").write_text("x")
     with pytest.raises(OutputError, match="is a file"):
-        check_output_dir(tmp_path / "file", option="--foo")
+        resolve_output(tmp_path / "file", option="--foo")
 
 
 def _demo(out, *extra):

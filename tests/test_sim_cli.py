@@ -86,5 +86,5 @@ def test_refuses_a_foreign_output_folder(tmp_path, capsys):
     out.mkdir()
     (out / "notes.txt").write_text("mine")
     assert main(["simulate", "--scene", "circle", "--planners", "straight", "--out", str(out), "--no-progress"]) == 2
-    assert "results.json" in capsys.readouterr().err
+    assert "was not written by cobl" in capsys.readouterr().err and (out / "notes.txt").read_text() == "mine"
     assert (out / "notes.txt").read_text() == "mine"

@@ -7,8 +7,6 @@ from __future__ import annotations
 import argparse
 import math
 
-SEED_LIMIT = 2**32  # seeds are NumPy / torch generator seeds: 0 <= seed < 2**32
-
 
 def names(text: str) -> list[str]:
     """``"a, b,c"`` -> ``["a", "b", "c"]``; at least one name."""
@@ -47,13 +45,13 @@ def finite_float(text: str) -> float:
 
 
 def seed(text: str) -> int:
+    """An integer seed by :func:`cobl.options.check_seed`, the planners' rule."""
+    from cobl.options import check_seed  # cobl.options builds its flags from these types
+
     try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if not 0 <= value < SEED_LIMIT:
-        raise argparse.ArgumentTypeError(f"expected an integer in [0, 2**32), got {text!r}")
-    return value
+        return check_seed(int(text))
+    except ValueError:  # not an integer, or a ConfigError of check_seed
+        raise argparse.ArgumentTypeError(f"expected an integer in [0, 2**32), got {text!r}") from None
 
 
 def add_device_options(group) -> None:

@@ -18,7 +18,7 @@ invalid scenario or data files, a checkpoint that does not fit, an output folder
 be written), printed as one ``cobl: error: ...`` line without a traceback; 130 interrupted
 (Ctrl-C), printed as ``cobl: interrupted``; 1 anything else, which is a bug in cobl and keeps
 its traceback (``data check`` also returns 1 for a malformed data file). Output folders are
-checked before any work starts and written atomically (:mod:`cobl.eval.output`), so an error
+checked before any work starts and written atomically (:mod:`cobl.output`), so an error
 or an interruption leaves no partial output. Global options, before or after the subcommand:
 ``-q/--quiet`` hides the progress bars; ``-v/--verbose`` shows diagnostics (``-vv`` debug).
 """
@@ -199,7 +199,7 @@ def _add_data_dir(parser: argparse.ArgumentParser) -> None:
 
 
 def _wrote(out: Path) -> str:
-    from cobl.eval.output import MARKER
+    from cobl.output import MARKER
 
     names = sorted(p.name + ("/" if p.is_dir() else "") for p in out.iterdir() if p.name != MARKER)
     return f"wrote {out} ({', '.join(names)})"
@@ -219,7 +219,7 @@ def _add_demo_parser(sub) -> None:
 
 def _run_demo(args) -> int:
     from cobl.eval.benchmark import run_benchmark, save_benchmark
-    from cobl.eval.output import staged_output
+    from cobl.output import staged_output
     from cobl.planners.registry import make_planner
     from cobl.scenarios import get_suite
 
@@ -256,7 +256,7 @@ def _run_plan(args) -> int:
     (:func:`cobl.eval.benchmark.write_plans`) and ``trajectories.png``."""
     from cobl.eval.benchmark import BenchmarkResult, run_planner, write_plans
     from cobl.eval.metrics import aggregate
-    from cobl.eval.output import staged_output, write_json
+    from cobl.output import staged_output, write_json
     from cobl.planners.registry import make_planner
     from cobl.scenarios import resolve_scenarios
     from cobl.scenarios.knowledge import with_knowledge
@@ -324,7 +324,7 @@ def _run_benchmark(args) -> int:
     from cobl.eval.benchmark import (
         run_benchmark, run_benchmark_seeds, save_benchmark, save_knowledge_benchmark, save_seed_runs,
     )
-    from cobl.eval.output import staged_output
+    from cobl.output import staged_output
     from cobl.planners.registry import make_planner
     from cobl.scenarios import SUITE_REGISTRY, get_suite, knowledge_suite
 
@@ -359,7 +359,7 @@ def _run_benchmark(args) -> int:
 def _sampling_benchmark(args, out: Path) -> int:
     """``--suite timing|realism`` for each diffusion planner; writes results.json and table.md."""
     from cobl.eval.benchmark import hardware_string
-    from cobl.eval.output import staged_output, write_json, write_text
+    from cobl.output import staged_output, write_json, write_text
     from cobl.eval.report import ours_cell
     from cobl.eval.sampling import realism, timing_comparison, timing_table
     from cobl.planners.registry import make_planner
@@ -510,10 +510,9 @@ def _run_data(args) -> int:
 def _fit_deviations(data_dir, out, calibrate: bool = False, progress: bool | None = None) -> int:
     """Fit, print the bands, optionally calibrate; everything lands in ``out`` at once (a
     staged folder renamed into place, like every other command's output)."""
-    from cobl.eval.output import check_output_dir, staged_output
+    from cobl.output import staged_output
 
-    check_output_dir(out)  # before the fit, so a bad --out fails at once
-    with staged_output(out, "data fit-deviations") as staging:
+    with staged_output(out, "data fit-deviations") as staging:  # --out is checked before the fit
         _fit_into(staging, data_dir, calibrate, progress)
     print(f"wrote {Path(out)}")
     return 0
@@ -521,6 +520,7 @@ def _fit_deviations(data_dir, out, calibrate: bool = False, progress: bool | Non
 
 def _fit_into(folder: Path, data_dir, calibrate: bool, progress: bool | None) -> None:
     from cobl.data.deviations import HELD_OUT_DIR, fit_with_held_out
+    from cobl.output import write_json, write_text
 
     model, held_out = fit_with_held_out(data_dir)  # every file read once, for the fits and the calibration
     model.save(folder)
@@ -540,8 +540,8 @@ def _fit_into(folder: Path, data_dir, calibrate: bool, progress: bool | None) ->
 
         results = deviation_calibration(data_dir, progress=progress, held_out=held_out)
         table = calibration_table(results)
-        (folder / "calibration.md").write_text("\n".join(table) + "\n")
-        (folder / "calibration.json").write_text(json.dumps(results, indent=2) + "\n")
+        write_text(folder / "calibration.md", "\n".join(table) + "\n")
+        write_json(folder / "calibration.json", results)
         print("\n".join(table))
 
 

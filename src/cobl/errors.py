@@ -20,3 +20,21 @@ class ConfigError(CoblError, ValueError):
 
 class OutputError(CoblError, OSError):
     """An output folder that cannot be written (a file, under a file, unwritable, or not empty)."""
+
+
+class OptionError(ConfigError):
+    """A bad value of one planner option, which is both a keyword of the planners and a flag of
+    the command line: ``option`` the keyword (``steps``, ``warm_start``, ``guidance``), ``key`` a
+    field within it (``dcbf_alpha`` of the guidance) or ``None``, ``detail`` what is wrong
+    (``"must be in [0, 1], got 2"``). ``str()`` names the keyword (``guidance.dcbf_alpha must
+    be ...``), :meth:`flag_message` the flag (``--guidance dcbf_alpha must be ...``)."""
+
+    def __init__(self, option: str, detail: str, key: str | None = None) -> None:
+        super().__init__(option, detail, key)  # the arguments, so that the error survives pickling
+        self.option, self.detail, self.key = option, detail, key
+
+    def __str__(self) -> str:
+        return f"{self.option}{'' if self.key is None else '.' + self.key} {self.detail}"
+
+    def flag_message(self) -> str:
+        return f"--{self.option.replace('_', '-')}{'' if self.key is None else ' ' + self.key} {self.detail}"

@@ -36,6 +36,7 @@ from cobl.data.cache import data_checksums
 from cobl.data.eth_ucy import load_scene
 from cobl.data.paths import KNOWN_FILES, DataNotFoundError, require_file, resolve_data_dir
 from cobl.errors import ConfigError
+from cobl.output import write_json, write_npz
 
 SPEED_EDGES = (0.3, 0.8, 1.3)  # m/s: bands standing / slow / walking / fast (initial speed)
 COMPONENTS = 16  # principal directions kept per band (the calibration does not change from 16 to 48)
@@ -125,9 +126,10 @@ class DeviationModel:
     def save(self, folder: str | Path) -> Path:
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
-        np.savez(folder / DEVIATIONS_NPZ, speed_edges=self.speed_edges, mean=self.mean.astype(np.float32),
-                 components=self.components.astype(np.float32), counts=self.counts)
-        (folder / DEVIATIONS_JSON).write_text(json.dumps({"dt": self.dt, **self.metadata}, indent=2) + "\n")
+        write_npz(folder / DEVIATIONS_NPZ, {"speed_edges": self.speed_edges, "mean": self.mean.astype(np.float32),
+                                            "components": self.components.astype(np.float32), "counts": self.counts},
+                  compressed=False)
+        write_json(folder / DEVIATIONS_JSON, {"dt": self.dt, **self.metadata})
         return folder
 
     @classmethod

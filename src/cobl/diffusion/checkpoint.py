@@ -30,6 +30,7 @@ other tools: a hand edit there is not what cobl loads.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import os
 import shutil
@@ -39,13 +40,14 @@ from typing import Any, Callable
 
 import torch
 from safetensors import SafetensorError, safe_open
-from safetensors.torch import save_file
+from safetensors.torch import save as save_safetensors
 
 from cobl.config import TrainRunConfig, config_from_dict, config_to_dict
 from cobl.diffusion.forward import ForwardProcess
 from cobl.diffusion.schedule import make_schedule, temporal_weights
 from cobl.errors import CoblError, ConfigError
 from cobl.models import TemporalUnet
+from cobl.output import folder_mode, write_bytes
 
 FORMAT = 1
 META, WEIGHTS, STATE = "checkpoint.json", "weights.safetensors", "trainer_state.pt"
@@ -59,35 +61,24 @@ class CheckpointError(CoblError, ValueError):
 
 
 # ---------------------------------------------------------------------------- writing
-def _fsync(path: Path) -> None:
-    """Flush ``path`` (a file, or on POSIX a folder's entries) to disk."""
-    if path.is_dir() and os.name != "posix":
-        return
-    fd = os.open(path, os.O_RDONLY)
+def _write(path: Path, data: bytes) -> None:
+    """Write ``path`` whole and flush it to disk (:func:`cobl.output.write_bytes`); every
+    checkpoint file goes here, so a full disk is an ``OSError`` with its errno."""
+    write_bytes(path, data, durable=True)
+
+
+def _committed_folder(folder: Path) -> str | None:
+    """The step folder ``run.json`` names (``None`` without a readable one)."""
     try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
+        return json.loads((folder / RUN).read_text())["folder"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
 
 
-def _write(path: Path, write: Callable[[Path], Any]) -> None:
-    """Create ``path`` with ``write(path)`` and flush it to disk; every checkpoint file goes here."""
-    write(path)
-    _fsync(path)
-
-
-def _atomic(path: Path, write: Callable[[Path], Any]) -> None:
-    """Replace ``path`` with what ``write`` produces, in one rename (readers see old or new)."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        _write(Path(tmp), write)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-        _fsync(path.parent)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+def _torch_bytes(value: Any) -> bytes:
+    buffer = io.BytesIO()
+    torch.save(value, buffer)
+    return buffer.getvalue()
 
 
 def _sha256(path: Path) -> str:
@@ -111,29 +102,33 @@ def save_checkpoint(
     order of the module docstring; the previous checkpoint stays until the new one is committed."""
     folder = Path(folder)
     steps = folder / STEPS
-    steps.mkdir(parents=True, exist_ok=True)
+    steps.mkdir(mode=folder_mode(), parents=True, exist_ok=True)
     target = Path(tempfile.mkdtemp(dir=steps, prefix=f"{int(step):08d}-"))
-    os.chmod(target, 0o755)
-    tensors = {k: v.detach().to("cpu", torch.float32).contiguous() for k, v in ema_weights.items()}
-    meta = {
-        "format": FORMAT,
-        "step": int(step),
-        "config": config_to_dict(config),
-        "data_checksums": data_checksums,
-        "losses": losses,
-        "parameters": int(sum(t.numel() for t in tensors.values())),
-    }
-    _write(target / STATE, lambda p: torch.save({**trainer_state, "step": int(step)}, p))
-    _write(target / WEIGHTS, lambda p: save_file(tensors, str(p), metadata={"step": str(step)}))
-    _write(target / META, lambda p: p.write_text(json.dumps(meta, indent=2) + "\n"))
-    _fsync(target)
-    record = {
-        "format": FORMAT,
-        "step": int(step),
-        "folder": f"{STEPS}/{target.name}",
-        "sha256": {name: _sha256(target / name) for name in (META, WEIGHTS, STATE)},
-    }
-    _atomic(folder / RUN, lambda p: p.write_text(json.dumps(record, indent=2) + "\n"))  # the commit
+    try:
+        os.chmod(target, folder_mode())
+        tensors = {k: v.detach().to("cpu", torch.float32).contiguous() for k, v in ema_weights.items()}
+        meta = {
+            "format": FORMAT,
+            "step": int(step),
+            "config": config_to_dict(config),
+            "data_checksums": data_checksums,
+            "losses": losses,
+            "parameters": int(sum(t.numel() for t in tensors.values())),
+        }
+        _write(target / STATE, _torch_bytes({**trainer_state, "step": int(step)}))
+        _write(target / WEIGHTS, save_safetensors(tensors, metadata={"step": str(step)}))
+        _write(target / META, (json.dumps(meta, indent=2) + "\n").encode())
+        record = {
+            "format": FORMAT,
+            "step": int(step),
+            "folder": f"{STEPS}/{target.name}",
+            "sha256": {name: _sha256(target / name) for name in (META, WEIGHTS, STATE)},
+        }
+        _write(folder / RUN, (json.dumps(record, indent=2) + "\n").encode())  # the commit
+    except BaseException:
+        if _committed_folder(folder) != f"{STEPS}/{target.name}":
+            shutil.rmtree(target, ignore_errors=True)  # never committed: the previous checkpoint stays
+        raise
     finish_save(folder, target)
 
 
@@ -143,7 +138,7 @@ def finish_save(folder: Path, source: Path) -> None:
     and delete every other step folder. Resuming repeats it, which completes a save that was
     killed after its commit."""
     for name in (WEIGHTS, META):
-        _atomic(folder / name, lambda p, file=source / name: shutil.copyfile(file, p))
+        _write(folder / name, (source / name).read_bytes())
     for old in (folder / STEPS).iterdir():
         if old == source:
             continue

@@ -54,6 +54,7 @@ from cobl.devices import PRECISIONS, resolve_device
 from cobl.diffusion.forward import cobl_losses, diffuser_losses
 from cobl.dynamics import SingleIntegrator
 from cobl.errors import ConfigError, OutputError
+from cobl.output import MARKER, output_folder
 from cobl.threads import torch_threads
 
 VAL_WINDOWS_MAX = 2048  # windows used per validation evaluation
@@ -353,31 +354,19 @@ class Trainer:
         return {"step": self.step, "steps_run": self.step - first, "train": train_losses, "val": val_losses}
 
 
-def check_out_dir(out: Path, resume: bool) -> None:
-    """Refuse, with :class:`OutputError`, an ``out`` that training must not write to: a file,
-    a path under a file, an unwritable folder, a folder holding a run (unless ``resume``), a
-    non-empty folder that holds no run, or (with ``resume``) a folder without a run. Creates
-    ``out`` when it does not exist yet."""
-    if out.exists() and not out.is_dir():
-        raise OutputError(f"--out {out}: is a file, not a folder")
-    anchor = next(p for p in (out, *out.parents) if p.exists())
-    if not anchor.is_dir():
-        raise OutputError(f"--out {out}: {anchor} is a file, not a folder")
+def check_run_folder(out: Path, resume: bool) -> None:
+    """Refuse, with :class:`OutputError`, a folder training must not write to: one holding a
+    run (unless ``resume``), one holding anything else but the output marker, or (with
+    ``resume``) one without a run. The path itself is checked by :mod:`cobl.output`."""
     if resume and not is_run(out):
         raise OutputError(f"cannot resume {out}: it holds no training run ({RUN} not found); train without --resume to start one")
     if not resume and is_run(out):
         raise OutputError(f"{out} already holds a training run; pass --resume to continue it or choose another --out")
-    if not resume and out.is_dir() and any(out.iterdir()):
-        names = sorted(p.name for p in out.iterdir())
+    names = sorted(p.name for p in out.iterdir() if p.name != MARKER) if out.is_dir() else []
+    if not resume and names:
         listing = ", ".join(names[:5]) + (f" and {len(names) - 5} more" if len(names) > 5 else "")
         raise OutputError(f"refusing to train into {out}: it is not empty and holds no training run (it holds {listing}); "
                           "choose a new or empty --out")
-    if not os.access(anchor, os.W_OK | os.X_OK):
-        raise OutputError(f"--out {out}: cannot write in {anchor} (permission denied)")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        raise OutputError(f"--out {out}: cannot create it: {error.strerror or error}") from None
 
 
 def _check_resume(config: TrainRunConfig, out: Path) -> tuple[dict, Path]:
@@ -396,8 +385,11 @@ def _check_resume(config: TrainRunConfig, out: Path) -> tuple[dict, Path]:
     return meta, state_path
 
 
-def _prepare_out(config: TrainRunConfig, out: Path, resume: bool) -> tuple[dict, Path] | None:
-    check_out_dir(out, resume)
+def _open_out(config: TrainRunConfig, out: Path, resume: bool, stack: contextlib.ExitStack) -> tuple[dict, Path] | None:
+    """Open ``out`` for the run (:func:`cobl.output.output_folder`: path checks, the lock held
+    until ``stack`` closes, :func:`check_run_folder`); with ``resume``, the saved run's
+    ``(meta, trainer_state.pt path)``."""
+    stack.enter_context(output_folder(out, "train", check=lambda folder: check_run_folder(folder, resume)))
     return _check_resume(config, out) if resume else None
 
 
@@ -413,7 +405,7 @@ def _resume_state(out: Path, meta: dict, state_path: Path, data: TrainingData) -
 def train(config: TrainRunConfig, out_dir: str | Path, data_dir: str | Path | None = None, resume: bool = False, progress: bool = True) -> dict:
     """Train a model for ``config`` into ``out_dir``; returns :meth:`Trainer.fit`'s summary.
 
-    ``out_dir`` must be new or empty, or with ``resume`` hold a run (:func:`check_out_dir`); a
+    ``out_dir`` must be new or empty, or with ``resume`` hold a run (:func:`check_run_folder`); a
     resume may change only ``RESUME_MAY_CHANGE``, and resuming a run already at ``train.steps``
     trains nothing and returns the saved losses. Everything that needs no data (config values,
     the folder, the saved run) is checked before the data is loaded.
@@ -429,9 +421,9 @@ def train(config: TrainRunConfig, out_dir: str | Path, data_dir: str | Path | No
     """
     out = Path(out_dir)
     check_config(config)
-    with session(_device(config.train.device)) as dist:
+    with session(_device(config.train.device)) as dist, contextlib.ExitStack() as folder:
         dist.part(config.train.batch_size)  # the same ConfigError on every rank, before any work
-        saved = dist.on_main(lambda: _prepare_out(config, out, resume))
+        saved = dist.on_main(lambda: _open_out(config, out, resume, folder))
         data = dist.on_all(lambda: load_training_data(config, data_dir))
         checksums = dist.broadcast(data.checksums)
         dist.on_all(lambda: _same_data(checksums, data))

@@ -44,7 +44,7 @@ from tqdm.auto import tqdm
 
 from cobl.errors import ConfigError
 from cobl.eval.metrics import across_seeds, aggregate, concat_metrics, episode_metrics
-from cobl.eval.output import write_json, write_text
+from cobl.output import write_json, write_npz, write_text
 from cobl.eval.report import PAPER_TABLE2, format_knowledge_table, format_table, paper_rows
 from cobl.planners.base import plan_many_with_progress
 from cobl.planners.registry import make_planner
@@ -264,9 +264,7 @@ def write_plans(path: str | Path, result: BenchmarkResult) -> Path:
     largest Q of the suite), ``NAME/goals [n, 2]``, ``NAME/starts [n, 2]`` m,
     ``NAME/scenario_index [n]`` (into the suite's scenarios) and ``NAME/plan_time_s [n]`` s;
     episodes ordered scenario by scenario."""
-    path = Path(path)
-    np.savez_compressed(path, **plan_arrays(result))
-    return path
+    return write_npz(path, plan_arrays(result))
 
 
 def plan_arrays(result: BenchmarkResult) -> dict[str, np.ndarray]:

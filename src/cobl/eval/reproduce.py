@@ -48,7 +48,7 @@ from cobl.eval.benchmark import (
     hardware_string, progress_bar, read_plans, run_benchmark, run_benchmark_seeds, save_benchmark, save_seed_runs,
 )
 from cobl.eval.metrics import episode_metrics
-from cobl.eval.output import MARKER, check_output_dir, mark_output, staged_output, write_json, write_text
+from cobl.output import MARKER, output_folder, staged_output, write_json, write_text
 from cobl.eval.report import PAPER_TABLE1, PAPER_TABLE2, PAPER_KEYS, display_name, format_knowledge_table, ours_cell, paper_cell
 from cobl.devices import autocast_dtype, resolve_device
 from cobl.planners.registry import DIFFUSION_PLANNERS, MAIN_MODEL_PLANNERS, make_planner
@@ -150,12 +150,16 @@ def reproduce(out_dir: str | Path, data_dir=None, quick: bool = False, seeds: Se
     if unknown:
         raise ConfigError(f"--planners: reproduce runs {', '.join(REPRODUCE_PLANNERS)}; got {', '.join(unknown)}")
     autocast_dtype(precision, resolve_device(device))  # a bad device or precision fails before any work
-    out = check_output_dir(out_dir)
     runs = [s for s in SUITES_RUN if any(n in selected for n in s.planners)]
-    if any(s.needs_data for s in runs):
-        resolve_data_dir(data_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    mark_output(out, "reproduce")
+    with output_folder(out_dir, "reproduce") as out:
+        if any(s.needs_data for s in runs):
+            resolve_data_dir(data_dir)
+        return _reproduce_into(out, runs, selected, data_dir, quick, seeds, progress, checkpoint, device, precision)
+
+
+def _reproduce_into(out: Path, runs: list, selected: list[str], data_dir, quick: bool, seeds: list[int], progress,
+                    checkpoint, device: str, precision: str) -> dict:
+    """:func:`reproduce` in the opened folder ``out``."""
     for name in SUMMARY_FILES:
         (out / name).unlink(missing_ok=True)
     episodes = QUICK_EPISODES if quick else FULL_EPISODES
@@ -194,7 +198,7 @@ def reproduce(out_dir: str | Path, data_dir=None, quick: bool = False, seeds: Se
         if _complete(folder, settings):
             resumed.append(spec.name)
         else:
-            with staged_output(folder, "reproduce") as tmp:
+            with staged_output(folder, "reproduce", final=False) as tmp:
                 if len(seeds) == 1:
                     result = run_benchmark(spec.suite, scenarios[spec.name], objects, n, seeds[0], progress)
                     save_benchmark(result, tmp, figures=False)

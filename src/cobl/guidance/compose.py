@@ -27,6 +27,7 @@ import torch
 
 from cobl.config import GuidanceConfig
 from cobl.dynamics import SingleIntegrator
+from cobl.errors import OptionError
 from cobl.guidance.cbf import cbf_reward, dcbf_reward
 from cobl.guidance.clf import clf_reward, dclf_reward
 from cobl.guidance.distance import distance_reward
@@ -86,28 +87,41 @@ class ObstacleSet:
         )
 
 
+def check_guidance(config: GuidanceConfig) -> None:
+    """Every field of ``config`` in its allowed set or range (checked before any sampling).
+
+    Raises:
+        OptionError: naming ``guidance.FIELD`` and what it allows.
+    """
+    for name, value, allowed in (
+        ("safety", config.safety, SAFETY),
+        ("goal", config.goal, GOAL),
+        ("obstacles", config.obstacles, SELECTION),
+        ("gradient", config.gradient, GRADIENT),
+        ("noise_scaling", config.noise_scaling, ("signal", "uncertainty", "none")),
+        ("evaluate_on", config.evaluate_on, ("sample", "prediction")),
+        ("normalize", config.normalize, NORMALIZE),
+    ):
+        if value not in allowed:
+            raise OptionError("guidance", f"must be one of {allowed}, got {value!r}", key=name)
+    for name, low in (("radius_growth", 0.0), ("safety_coef", 0.0), ("goal_coef", 0.0), ("alpha", 0.0),
+                      ("clf_alpha", 0.0), ("iterations", 0)):
+        value = getattr(config, name)
+        if not value >= low:  # also rejects NaN
+            raise OptionError("guidance", f"must be >= {low}, got {value}", key=name)
+    if not 0.0 < config.dcbf_alpha <= 1.0:  # also rejects NaN
+        raise OptionError("guidance", f"must be in (0, 1] (the discrete CBF needs alpha(h) < h), got {config.dcbf_alpha}",
+                          key="dcbf_alpha")
+    if config.obstacles in ("k-nearest", "worst-k") and config.k_nearest < 1:
+        raise OptionError("guidance", f"must be >= 1, got {config.k_nearest}", key="k_nearest")
+
+
 class Guidance:
-    """The reward-gradient step of Algorithm 1 for one :class:`~cobl.config.GuidanceConfig`."""
+    """The reward-gradient step of Algorithm 1 for one :class:`~cobl.config.GuidanceConfig`
+    (checked by :func:`check_guidance`)."""
 
     def __init__(self, config: GuidanceConfig, dt: float) -> None:
-        for name, value, allowed in (
-            ("safety", config.safety, SAFETY),
-            ("goal", config.goal, GOAL),
-            ("obstacles", config.obstacles, SELECTION),
-            ("gradient", config.gradient, GRADIENT),
-            ("noise_scaling", config.noise_scaling, ("signal", "uncertainty", "none")),
-            ("evaluate_on", config.evaluate_on, ("sample", "prediction")),
-            ("normalize", config.normalize, NORMALIZE),
-        ):
-            if value not in allowed:
-                raise ValueError(f"guidance.{name} must be one of {allowed}, got {value!r}")
-        for name, low in (("radius_growth", 0.0), ("safety_coef", 0.0), ("goal_coef", 0.0), ("alpha", 0.0),
-                          ("clf_alpha", 0.0), ("iterations", 0)):
-            value = getattr(config, name)
-            if not value >= low:  # also rejects NaN
-                raise ValueError(f"guidance.{name} must be >= {low}, got {value}")
-        if config.obstacles in ("k-nearest", "worst-k") and config.k_nearest < 1:
-            raise ValueError(f"guidance.k_nearest must be >= 1, got {config.k_nearest}")
+        check_guidance(config)
         self.config = config
         self.dt = dt
 

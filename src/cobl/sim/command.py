@@ -117,7 +117,8 @@ def _controllers(args) -> list:
 
 def run(args) -> int:
     from cobl.sim.config import SimConfig
-    from cobl.sim.runner import check_output_folder, run_simulation, save_simulation
+    from cobl.output import staged_output
+    from cobl.sim.runner import run_simulation, save_simulation
     from cobl.sim.scenes import make_scenes
 
     scene, humans = _validate(args)
@@ -129,20 +130,21 @@ def run(args) -> int:
     )
     label = scene if scene in GENERATED_SCENES + RECORDED_SCENES else Path(scene).stem
     out = args.out if args.out is not None else Path("out") / "simulate" / label
-    check_output_folder(out)
     episodes = args.episodes or DEFAULT_EPISODES.get(scene, 1)
     people = DEFAULT_PEOPLE if args.people is None else args.people
-    scenes = make_scenes(scene, episodes, seed=args.seed, people=people, data_dir=args.data_dir, config=config)
-    controllers = _controllers(args)
-    result = run_simulation(label, scenes, controllers, humans, config, seed=args.seed,
-                            progress=False if args.no_progress or getattr(args, "quiet", False) else None, record_first=args.animate)
-    result.settings = {"episodes": episodes, "people": people if scene in GENERATED_SCENES else None,
-                       "planners": list(args.planners), "scene_arg": scene}
-    paths = save_simulation(result, out, animate=args.animate)
+    with staged_output(out, "simulate") as staging:
+        scenes = make_scenes(scene, episodes, seed=args.seed, people=people, data_dir=args.data_dir, config=config)
+        controllers = _controllers(args)
+        result = run_simulation(label, scenes, controllers, humans, config, seed=args.seed,
+                                progress=False if args.no_progress or getattr(args, "quiet", False) else None,
+                                record_first=args.animate)
+        result.settings = {"episodes": episodes, "people": people if scene in GENERATED_SCENES else None,
+                           "planners": list(args.planners), "scene_arg": scene}
+        names = save_simulation(result, staging, animate=args.animate)
     print((out / "table.md").read_text(encoding="utf-8"), end="")
     failures = {n: eps for n, eps in result.episodes.items() if any(ep.planner_failures for ep in eps)}
     for name, eps in failures.items():
         first = next(ep for ep in eps if ep.planner_failures)
         print(f"warning: {name} failed in {sum(ep.planner_failures for ep in eps)} replan(s); first: {first.failure_message}")
-    print(f"wrote {out} ({', '.join(p.name for p in paths.values())})")
+    print(f"wrote {out} ({', '.join(names)})")
     return 0

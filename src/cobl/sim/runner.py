@@ -9,16 +9,12 @@ every replan; ``[R, 2, 0]`` for per-tick policies) and ``NAME/i/replan_ticks [R]
 
 from __future__ import annotations
 
-import json
-import os
-import shutil
-import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from cobl.errors import OutputError
+from cobl.output import strict_json_data, write_json, write_npz, write_text
 from cobl.sim.config import SimConfig
 from cobl.sim.episode import run_episode
 from cobl.sim.metrics import summarize
@@ -64,25 +60,10 @@ def run_simulation(scene_label: str, scenes: list, controllers: list, humans: st
     return result
 
 
-def _strict(value):
-    """Replace NaN / inf by None recursively (strict JSON)."""
-    if isinstance(value, dict):
-        return {k: _strict(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_strict(v) for v in value]
-    if isinstance(value, (float, np.floating)):
-        return float(value) if np.isfinite(value) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, np.ndarray):
-        return _strict(value.tolist())
-    return value
-
-
 def results_json(result: SimulationResult) -> dict:
     from cobl.eval.benchmark import hardware_string
 
-    return _strict({
+    return strict_json_data({
         "scene": result.scene,
         "humans": result.humans,
         "seed": result.seed,
@@ -140,52 +121,18 @@ def episode_arrays(result: SimulationResult) -> dict[str, np.ndarray]:
     return arrays
 
 
-def check_output_folder(out: Path) -> None:
-    """Refuse an output path that is a file or a non-empty folder other than an earlier result.
-
-    Raises:
-        OutputError: with the reason.
-    """
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise OutputError(f"--out {out} is a file, not a folder")
-    if out.is_dir():
-        entries = {p.name for p in out.iterdir()}
-        if entries and "results.json" not in entries:
-            raise OutputError(f"--out {out} is a non-empty folder without a results.json; refusing to replace it")
-    for parent in out.parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise OutputError(f"--out {out}: {parent} is a file")
-            if not os.access(parent, os.W_OK):
-                raise OutputError(f"--out {out}: {parent} is not writable")
-            break
-
-
-def save_simulation(result: SimulationResult, out: str | Path, animate: bool = False) -> dict[str, Path]:
-    """Write the outputs into a temporary sibling folder, then rename it to ``out`` (an earlier
-    result there is replaced). Returns ``{file name: final path}``."""
-    out = Path(out)
-    check_output_folder(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
+def save_simulation(result: SimulationResult, folder: str | Path, animate: bool = False) -> list[str]:
+    """Write the outputs into ``folder`` (a staging folder of :func:`cobl.output.staged_output`);
+    returns the names written."""
+    folder = Path(folder)
     results = results_json(result)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    try:
-        os.chmod(tmp, 0o755)  # mkdtemp's folder is private
-        (tmp / "results.json").write_text(json.dumps(results, indent=1, allow_nan=False) + "\n", encoding="utf-8")
-        (tmp / "table.md").write_text(table_markdown(results) + "\n", encoding="utf-8")
-        np.savez_compressed(tmp / "episodes.npz", **episode_arrays(result))
-        names = list(RESULT_FILES)
-        if animate:
-            from cobl.sim.animate import animate_episode
+    write_json(folder / "results.json", results)
+    write_text(folder / "table.md", table_markdown(results) + "\n")
+    write_npz(folder / "episodes.npz", episode_arrays(result))
+    names = list(RESULT_FILES)
+    if animate:
+        from cobl.sim.animate import animate_episode
 
-            for planner, episodes in result.episodes.items():
-                path = animate_episode(episodes[0], tmp / f"episode_{planner}")
-                names.append(path.name)
-        if out.exists():
-            shutil.rmtree(out)
-        os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return {name: out / name for name in names}
+        for planner, episodes in result.episodes.items():
+            names.append(animate_episode(episodes[0], folder / f"episode_{planner}").name)
+    return names

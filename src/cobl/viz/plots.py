@@ -10,7 +10,7 @@ figures draw values, they do not score plans.
 
 from __future__ import annotations
 
-import os
+import io
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -19,6 +19,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
+from cobl.output import write_bytes
 from cobl.types import Plan, Scenario
 
 ROBOT = "tab:blue"
@@ -39,13 +40,9 @@ def save_figure(fig: Figure, path: str | Path, dpi: int = 120) -> Path:
     file and a rename, so that ``path`` is never a partial image; returns the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    try:
-        fig.savefig(tmp, dpi=dpi, bbox_inches="tight", format=path.suffix.lstrip(".") or "png")
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
+    buffer = io.BytesIO()
+    fig.savefig(buffer, dpi=dpi, bbox_inches="tight", format=path.suffix.lstrip(".") or "png")
+    return write_bytes(path, buffer.getvalue())
 
 
 def _as_named_plans(plans) -> list[tuple[str, Plan]]:
