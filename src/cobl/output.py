@@ -178,18 +178,14 @@ def resolve_output(out: str | Path, option: str = "--out") -> Path:
             too long, or a full device.
     """
     given = Path(out).expanduser().absolute()
-    if given.is_symlink() and not given.exists():
+    if os.path.islink(given) and not os.path.exists(given):
         raise OutputError(f"{option} {given}: is a symbolic link to {os.readlink(given)}, which does not exist")
     real = Path(os.path.realpath(given))
     if real.parent == real:
         raise OutputError(f"{option} {given}: cannot be the root folder")
-    if real.exists() and not real.is_dir():
-        raise OutputError(f"{option} {given}: is a file, not a folder")
     anchor = _first_existing(real.parent)
-    if not anchor.is_dir():
-        raise OutputError(f"{option} {given}: {anchor} is a file, not a folder")
     name_max = _limit(anchor, "PC_NAME_MAX", 255)
-    for part in real.relative_to(anchor).parts:
+    for part in real.relative_to(anchor).parts:  # before any look at the path itself (ENAMETOOLONG)
         extra = STAGING_EXTRA if part == real.name else 0
         if len(os.fsencode(part)) + extra > name_max:
             raise OutputError(f"{option} {given}: the name {part[:40]!r}… is {len(os.fsencode(part))} bytes; "
@@ -198,6 +194,10 @@ def resolve_output(out: str | Path, option: str = "--out") -> Path:
     path_max = _limit(anchor, "PC_PATH_MAX", 4096)
     if len(os.fsencode(str(real))) + STAGING_EXTRA >= path_max:
         raise OutputError(f"{option} {given}: the path is too long for the file system ({path_max} bytes at most)")
+    if real.exists() and not real.is_dir():
+        raise OutputError(f"{option} {given}: is a file, not a folder")
+    if not anchor.is_dir():
+        raise OutputError(f"{option} {given}: {anchor} is a file, not a folder")
     if not os.access(anchor, os.W_OK | os.X_OK):
         raise OutputError(f"{option} {given}: cannot write in {anchor} (permission denied)")
     free = shutil.disk_usage(anchor).free
@@ -243,8 +243,16 @@ def check_replaceable(out: Path, command: str, option: str = "--out") -> None:
 
 
 def mark_output(folder: Path, command: str, complete: bool = True) -> None:
-    """Write the :data:`MARKER` file into ``folder``."""
-    write_json(folder / MARKER, {"command": command, "cobl": __version__, "complete": complete})
+    """Write the :data:`MARKER` file into ``folder``: a complete output's through a rename; an
+    incomplete (staging) folder's in place, so that from the moment it exists, however short
+    of its content, it marks the folder as cobl's (:func:`_ours`)."""
+    data = {"command": command, "cobl": __version__, "complete": complete}
+    if complete:
+        write_json(folder / MARKER, data)
+        return
+    fd = os.open(folder / MARKER, os.O_WRONLY | os.O_CREAT | os.O_EXCL, file_mode())
+    with os.fdopen(fd, "w", encoding="utf-8") as handle:
+        json.dump(data, handle)
 
 
 def _remove_ours(folder: Path) -> None:
@@ -306,27 +314,38 @@ class _Lock:
         while True:
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT, file_mode())
             try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                holder = os.read(fd, 32).decode("ascii", "replace").strip() or "?"
+                if self._take(fd, out, option):
+                    break
+            except BaseException:
                 os.close(fd)
-                raise OutputError(f"{option} {out}: another cobl process (pid {holder}) is writing it; "
-                                  "wait for it to finish or choose another folder") from None
-            try:  # the file may have been unlinked by its last holder between open and flock
-                same = os.fstat(fd).st_ino == os.stat(self.path).st_ino
-            except FileNotFoundError:
-                same = False
-            if same:
-                break
+                raise
             os.close(fd)
-        os.ftruncate(fd, 0)
-        os.write(fd, f"{os.getpid()}\n".encode())
         self.fd = fd
 
+    def _take(self, fd: int, out: Path, option: str) -> bool:
+        """Lock ``fd`` and write the pid; ``False`` when the file was unlinked by its last
+        holder between the open and the lock (then open it again)."""
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.read(fd, 32).decode("ascii", "replace").strip() or "?"
+            raise OutputError(f"{option} {out}: another cobl process (pid {holder}) is writing it; "
+                              "wait for it to finish or choose another folder") from None
+        try:
+            if os.fstat(fd).st_ino != os.stat(self.path).st_ino:
+                return False
+        except FileNotFoundError:
+            return False
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        return True
+
     def release(self) -> None:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(self.path)
-        os.close(self.fd)
+        try:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(self.path)
+        finally:
+            os.close(self.fd)
 
 
 # ---------------------------------------------------------------------------- swap
@@ -455,8 +474,8 @@ def staged_output(out: str | Path, command: str, option: str = "--out", final: b
     try:
         check_replaceable(opened.path, command, option)
         staging = Path(tempfile.mkdtemp(dir=opened.path.parent, prefix=f".{opened.path.name}{STAGING_INFIX}"))
-        os.chmod(staging, folder_mode())
         mark_output(staging, command, complete=False)
+        os.chmod(staging, folder_mode())
         yield staging
         mark_output(staging, command)
         with _signals_held(final):
