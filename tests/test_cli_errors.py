@@ -63,7 +63,7 @@ USER_ERRORS = [
     (PLAN + ["cobl", "--guidance", "safety_coef=inf"], "--guidance safety_coef: expected a finite number"),
     (PLAN + ["cobl", "--guidance", "alpha=fast"], "--guidance alpha: expected a float"),
     (PLAN + ["cobl", "--guidance", "alhpa=2"], "expected KEY=VALUE"),
-    (PLAN + ["cobl", "--guidance", "safety=foo"], "guidance.safety must be one of"),
+    (PLAN + ["cobl", "--guidance", "safety=foo"], "--guidance safety must be one of"),
     (PLAN + ["cobl", "--eta", "nan"], "argument --eta: expected a finite number"),
     # suites, scenarios, planners
     (["benchmark", "--suite", "single-agent"], "--planners is required for scenario suites"),
@@ -87,9 +87,9 @@ USER_ERRORS = [
     (BENCH + ["diffuser", "--device", "cpu", "--precision", "fp16"], "--precision fp16 applies on CUDA only"),
     (["reproduce", "--device", "cpu", "--precision", "fp16"], "--precision fp16 applies on CUDA only"),
     (PLAN + ["cobl", "--device", "gpu"], "argument --device: invalid choice"),
-    (["simulate", "--scene", "circle", "--planners", "vo", "--device", "cpu"], "--device applies to the diffusion planners"),
-    (["simulate", "--scene", "circle", "--planners", "vo", "--warm-start", "5"], "--warm-start applies to the guided"),
-    (["simulate", "--scene", "circle", "--planners", "cobl", "--warm-start", "20"], "warm_start must be an integer number of steps in [0, 19]"),
+    (["simulate", "--scene", "circle", "--planners", "vo", "--device", "cpu"], "--device applies to diffusion planners"),
+    (["simulate", "--scene", "circle", "--planners", "vo", "--warm-start", "5"], "--warm-start applies to guided diffusion planners"),
+    (["simulate", "--scene", "circle", "--planners", "cobl", "--warm-start", "20"], "--warm-start must be an integer number of steps in [0, 19]"),
 ] + ([] if torch.cuda.is_available() else [
     (PLAN + ["cobl", "--device", "cuda"], "--device: 'cuda', but CUDA is not available here"),
     (["simulate", "--scene", "circle", "--planners", "cobl", "--device", "cuda"], "CUDA is not available here"),

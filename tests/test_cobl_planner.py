@@ -273,16 +273,16 @@ def test_final_guidance_pushes_the_returned_plan():
 def test_guidance_overrides_from_the_command_line(tiny_checkpoint):
     import argparse
 
-    from cobl.cli import _guidance_overrides, _make_planners
+    from cobl.options import parse_guidance, planner_options
 
-    assert _guidance_overrides(["alpha=2.5", "gradient=direct", "mask=false", "iterations=2"]) == {
+    assert parse_guidance(["alpha=2.5", "gradient=direct", "mask=false", "iterations=2"]) == {
         "alpha": 2.5, "gradient": "direct", "mask": False, "iterations": 2}
     with pytest.raises(ValueError, match="KEY=VALUE"):
-        _guidance_overrides(["alhpa=2"])
+        parse_guidance(["alhpa=2"])
     with pytest.raises(ValueError, match="expected a float"):
-        _guidance_overrides(["alpha=fast"])
+        parse_guidance(["alpha=fast"])
     args = argparse.Namespace(checkpoint=tiny_checkpoint, sampler=None, steps=2, guidance=["gradient=direct"])
-    (dcol,) = _make_planners(["dcol"], args)
+    dcol = make_planner("dcol", **planner_options(["dcol"], args)["dcol"])
     config = dcol._guidance_for(scenario()).config
     assert (config.safety, config.gradient, config.goal_coef) == ("dist", "direct", 0.1)
 

@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import logging
 import json
-import math
 import os
 import sys
 from pathlib import Path
@@ -37,8 +36,9 @@ from typing import Callable
 import numpy as np
 
 from cobl import __version__
-from cobl.argtypes import add_device_options, finite_float as _finite_float, positive_int as _positive_int, seed as _seed
-from cobl.errors import CoblError, ConfigError
+from cobl.argtypes import add_device_options, positive_int as _positive_int, seed as _seed
+from cobl.errors import CoblError, ConfigError, OptionError
+from cobl.options import add_planner_options, planner_options
 from cobl.planners.registry import DIFFUSION_PLANNERS, GUIDED_PLANNERS, MAIN_MODEL_PLANNERS
 from cobl.sim import command as simulate_command
 
@@ -106,91 +106,6 @@ def _progress(args) -> bool | None:
     return False if getattr(args, "quiet", False) or getattr(args, "no_progress", False) else None
 
 
-def _add_planner_options(parser: argparse.ArgumentParser) -> None:
-    g = parser.add_argument_group("diffusion planners (" + ", ".join(DIFFUSION_PLANNERS) + ")")
-    g.add_argument("--checkpoint", type=Path, default=None, help="checkpoint folder (default: the shipped model)")
-    g.add_argument("--sampler", choices=("ddim", "ddpm"), default=None, help="reverse process (default: ddim)")
-    g.add_argument("--steps", type=_positive_int, default=None, help="DDIM steps (default: the planner's)")
-    g.add_argument("--eta", type=_finite_float, default=None, help="DDIM stochasticity (default 1: fresh noise each step)")
-    add_device_options(g)
-    g.add_argument("--guidance", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a guidance setting (cobl.config.GuidanceConfig) of the guided planners ("
-                   + ", ".join(GUIDED_PLANNERS) + "), e.g. --guidance gradient=direct; repeatable")
-
-
-def _guidance_overrides(items: list[str]) -> dict:
-    """``["alpha=3", "gradient=direct"]`` -> typed GuidanceConfig fields.
-
-    Raises:
-        ConfigError: an unknown key, or a value that is not of the field's type (floats must
-            be finite).
-    """
-    import dataclasses
-
-    from cobl.config import GuidanceConfig
-
-    fields = {f.name: type(f.default) for f in dataclasses.fields(GuidanceConfig)}
-    out = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or key not in fields:
-            raise ConfigError(f"--guidance {item!r}: expected KEY=VALUE with KEY one of {', '.join(fields)}")
-        kind = fields[key]
-        if kind is bool:
-            if value.lower() not in ("true", "false", "1", "0"):
-                raise ConfigError(f"--guidance {key}: expected true or false, got {value!r}")
-            out[key] = value.lower() in ("true", "1")
-            continue
-        try:
-            out[key] = kind(value)
-        except ValueError:
-            raise ConfigError(f"--guidance {key}: expected a {kind.__name__}, got {value!r}") from None
-        if kind is float and not math.isfinite(out[key]):
-            raise ConfigError(f"--guidance {key}: expected a finite number, got {value!r}")
-    if out:
-        from cobl.guidance import Guidance
-
-        try:  # the values' own checks (names of rewards, ranges), as a user error
-            Guidance(dataclasses.replace(GuidanceConfig(), **out), 0.1)
-        except ValueError as error:
-            raise ConfigError(f"--guidance: {error}") from None
-    return out
-
-
-def _planner_options(names: list[str], args) -> dict[str, dict]:
-    """``{name: make_planner options}``: --checkpoint/--sampler/--steps/--eta/--device/--precision
-    for the diffusion planners, --guidance for the guided ones.
-
-    Raises:
-        ConfigError: an option given while no planner of ``names`` takes it, or a bad --guidance.
-    """
-    from cobl.planners.registry import PLANNERS
-
-    given = {k: getattr(args, k, None) for k in ("checkpoint", "sampler", "steps", "eta", "device", "precision")}
-    given = {k: v for k, v in given.items() if v is not None}
-    overrides = _guidance_overrides(getattr(args, "guidance", None) or [])
-    if given and not any(n in DIFFUSION_PLANNERS for n in names):
-        raise ConfigError(f"--{next(iter(given))} applies to diffusion planners ({', '.join(DIFFUSION_PLANNERS)}); "
-                          f"got {', '.join(names)}")
-    if overrides and not any(n in GUIDED_PLANNERS for n in names):
-        raise ConfigError(f"--guidance applies to guided diffusion planners ({', '.join(GUIDED_PLANNERS)}); "
-                          f"got {', '.join(names)}")
-    options: dict[str, dict] = {}
-    for n in names:
-        options[n] = dict(given) if n in DIFFUSION_PLANNERS else {}
-        if n in GUIDED_PLANNERS and overrides:
-            options[n]["guidance"] = {**PLANNERS[n][2].get("guidance", {}), **overrides}
-    return options
-
-
-def _make_planners(names: list[str], args) -> list:
-    """Planner objects for ``names`` with the options of :func:`_planner_options`."""
-    from cobl.planners.registry import make_planner
-
-    options = _planner_options(names, args)
-    return [make_planner(n, **options[n]) for n in names]
-
-
 def _add_data_dir(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--data-dir", default=None,
@@ -214,7 +129,7 @@ def _add_demo_parser(sub) -> None:
     _add_seed_options(p)
     p.add_argument("--out", type=Path, default=DEFAULT_OUT / "demo", help="output folder (default: out/demo)")
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
-    _add_planner_options(p)
+    add_planner_options(p)
 
 
 def _run_demo(args) -> int:
@@ -224,7 +139,7 @@ def _run_demo(args) -> int:
     from cobl.scenarios import get_suite
 
     suite = "single-agent"
-    options = _planner_options(args.planners, args)
+    options = planner_options(args.planners, args)
     with staged_output(args.out, "demo") as tmp:
         planners = [make_planner(n, **options[n]) for n in args.planners]
         result = run_benchmark(suite, get_suite(suite), planners, episodes=args.episodes, seed=args.seed,
@@ -248,7 +163,7 @@ def _add_plan_parser(sub) -> None:
     p.add_argument("--knowledge", choices=LEVELS, default="full", help="knowledge level of the obstacles (default full)")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT / "plan", help="output folder (default: out/plan)")
     _add_data_dir(p)
-    _add_planner_options(p)
+    add_planner_options(p)
 
 
 def _run_plan(args) -> int:
@@ -263,7 +178,7 @@ def _run_plan(args) -> int:
     from cobl.viz import plot_trajectories, save_figure
 
     name = args.planner
-    options = _planner_options([name], args)
+    options = planner_options([name], args)
     with staged_output(args.out, "plan") as tmp:
         scenarios = resolve_scenarios(args.scenario, args.data_dir)
         if args.knowledge != "full":
@@ -317,7 +232,7 @@ def _add_benchmark_parser(sub) -> None:
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
     _add_data_dir(p)
-    _add_planner_options(p)
+    add_planner_options(p)
 
 
 def _run_benchmark(args) -> int:
@@ -333,7 +248,7 @@ def _run_benchmark(args) -> int:
         return _sampling_benchmark(args, out)
     if args.planners is None:
         raise ConfigError("--planners is required for scenario suites")
-    options = _planner_options(args.planners, args)
+    options = planner_options(args.planners, args)
     seeds, progress, figures = _seeds(args), _progress(args), not args.no_figures
     with staged_output(out, "benchmark") as tmp:
         if SUITE_REGISTRY[args.suite].by_knowledge_level:
@@ -372,7 +287,7 @@ def _sampling_benchmark(args, out: Path) -> int:
         raise ConfigError(f"--suite {args.suite} needs {kind} planners ({', '.join(allowed)}); got {', '.join(wrong)}")
     if args.seeds:
         raise ConfigError(f"--seeds applies to scenario suites; --suite {args.suite} takes one --seed")
-    options = _planner_options(names, args)
+    options = planner_options(names, args)
     progress = _progress(args)
     import torch
 
@@ -657,7 +572,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(run(args) or 0)
     except CoblError as err:
-        print("cobl: error: " + " ".join(str(err).splitlines()), file=sys.stderr)
+        message = err.flag_message() if isinstance(err, OptionError) else str(err)  # planner options by their flag
+        print("cobl: error: " + " ".join(message.splitlines()), file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("cobl: interrupted", file=sys.stderr)

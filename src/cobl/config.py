@@ -4,7 +4,13 @@ A training run is described by one :class:`TrainRunConfig`; guidance settings fo
 live in :class:`GuidanceConfig`. Loading checks every value against its field's type (an int
 field rejects ``"32"``, ``3.0`` and ``true``; a float field takes ``1``; tuple fields check
 their length and elements) and rejects unknown keys: all as :class:`~cobl.errors.ConfigError`
-naming the dotted field, never ignored.
+naming the dotted field, never ignored. A training config read from a file is also checked
+against the value ranges (:func:`check_ranges`), so every error names the file.
+
+Config files are user input: a regular file (not a FIFO or a device) of at most
+:data:`MAX_CONFIG_BYTES`, whose YAML aliases expand to at most :data:`MAX_YAML_NODES` values
+(an alias bomb of a few hundred bytes would otherwise expand to billions); messages quote
+values shortened (:func:`~cobl.errors.quoted`).
 """
 
 from __future__ import annotations
@@ -12,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
+import math
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,7 +26,11 @@ from typing import Any
 
 import yaml
 
-from cobl.errors import ConfigError
+from cobl.errors import ConfigError, quoted
+from cobl.files import FileLimitError, read_bounded
+
+MAX_CONFIG_BYTES = 2**20  # 1 MiB; the shipped configs take about 2 kB
+MAX_YAML_NODES = 10_000  # values of a YAML config with its aliases expanded; the shipped ones have about 70
 
 
 @dataclass(frozen=True)
@@ -151,8 +162,8 @@ def _typed(value: Any, hint, where: str) -> Any:
         if hint is float and isinstance(value, str):
             with contextlib.suppress(ValueError):
                 float(value)
-                hint_yaml = f" (YAML reads {value} as text: write it with a decimal point, e.g. 2.0e-5)"
-        raise ConfigError(f"{where}: expected {_describe(hint)}, got {value!r}{hint_yaml}")
+                hint_yaml = f" (YAML reads {quoted(value)[1:-1]} as text: write it with a decimal point, e.g. 2.0e-5)"
+        raise ConfigError(f"{where}: expected {_describe(hint)}, got {quoted(value)}{hint_yaml}")
     return value
 
 
@@ -163,7 +174,7 @@ def _from_dict(cls, data: dict[str, Any], where: str):
     names = [f.name for f in dataclasses.fields(cls)]
     unknown = set(data) - set(names)
     if unknown:
-        raise ConfigError(f"{where}: unknown keys {sorted(map(str, unknown))}; known: {sorted(names)}")
+        raise ConfigError(f"{where}: unknown keys {quoted(sorted(map(str, unknown)))}; known: {sorted(names)}")
     kwargs = {}
     for name, value in data.items():
         if dataclasses.is_dataclass(hints[name]):
@@ -183,22 +194,112 @@ def config_to_dict(config) -> dict[str, Any]:
     return json.loads(json.dumps(dataclasses.asdict(config)))
 
 
+def check_ranges(config: TrainRunConfig) -> None:
+    """Raise :class:`ConfigError` naming the field for a value out of its range or choices
+    (the types are checked when the config is built)."""
+    from cobl.data.eth_ucy import INTERPOLATION
+    from cobl.devices import PRECISIONS
+
+    d, m, t = config.data, config.model, config.train
+    levels = len(m.channel_mults)
+    rules = [
+        ("data.source", d.source in ("eth_ucy", "synthetic"), "'eth_ucy' or 'synthetic'"),
+        ("data.interpolation", d.interpolation in INTERPOLATION, " or ".join(map(repr, INTERPOLATION))),
+        ("data.horizon", d.horizon >= 1 and d.horizon % 2 ** max(levels - 1, 0) == 0,
+         f"a positive multiple of {2 ** max(levels - 1, 0)} (model.channel_mults has {levels} levels)"),
+        ("data.stride", d.stride >= 1, ">= 1"),
+        ("data.dt", d.dt > 0, "> 0"),
+        ("data.synthetic_windows", d.synthetic_windows >= 2, ">= 2"),
+        ("model.channel_mults", levels >= 1 and min(m.channel_mults, default=0) >= 1, "a non-empty list of integers >= 1"),
+        ("train.steps", t.steps >= 1, ">= 1"),
+        ("train.batch_size", t.batch_size >= 1, ">= 1"),
+        ("train.lr", t.lr > 0 and math.isfinite(t.lr), "a finite number > 0"),
+        ("train.betas", all(0 <= b < 1 for b in t.betas), "two numbers in [0, 1)"),
+        ("train.ema_decay", 0 <= t.ema_decay <= 1, "in [0, 1]"),
+        ("train.ema_start", t.ema_start >= 0, ">= 0"),
+        ("train.grad_clip", t.grad_clip >= 0, ">= 0 (0 disables clipping)"),
+        ("train.val_fraction", 0 < t.val_fraction < 1, "in (0, 1)"),
+        ("train.val_every", t.val_every >= 1, ">= 1"),
+        ("train.checkpoint_every", t.checkpoint_every >= 1, ">= 1"),
+        ("train.log_every", t.log_every >= 1, ">= 1"),
+        ("train.num_threads", t.num_threads >= 0, ">= 0 (0 = torch's default)"),
+        ("train.precision", t.precision in PRECISIONS, " or ".join(map(repr, PRECISIONS))),
+    ]
+    for name, ok, wanted in rules:
+        if not ok:
+            section, key = name.split(".")
+            raise ConfigError(f"{name}: must be {wanted}, got {quoted(getattr(getattr(config, section), key))}")
+
+
+def _tree_size(node, sizes: dict[int, int], active: set[int]) -> float:
+    """Values of the YAML node graph under ``node`` counted as a tree (every alias expanded),
+    counting stops past :data:`MAX_YAML_NODES`; a recursive alias is unbounded (``inf``).
+    ``sizes`` memoises shared nodes, ``active`` holds the nodes being counted."""
+    key = id(node)
+    if key in sizes:
+        return sizes[key]
+    if key in active:
+        return math.inf
+    active.add(key)
+    if isinstance(node, yaml.SequenceNode):
+        children = node.value
+    elif isinstance(node, yaml.MappingNode):
+        children = [part for pair in node.value for part in pair]
+    else:
+        children = []
+    total = 1
+    for child in children:
+        total += _tree_size(child, sizes, active)
+        if total > MAX_YAML_NODES:
+            break
+    active.discard(key)
+    sizes[key] = total
+    return total
+
+
+class _ConfigLoader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):
+    """PyYAML's safe loader (libyaml's when present) refusing documents whose aliases expand to
+    more than :data:`MAX_YAML_NODES` values."""
+
+    def get_single_node(self):
+        node = super().get_single_node()
+        if node is not None and _tree_size(node, {}, set()) > MAX_YAML_NODES:
+            raise ConfigError(f"too many YAML aliases (the document expands to more than {MAX_YAML_NODES} values)")
+        return node
+
+
+def _parse(raw: bytes, yaml_file: bool):
+    """The plain data of a config file's bytes (YAML or JSON)."""
+    text = raw.decode("utf-8-sig")
+    return yaml.load(text, Loader=_ConfigLoader) if yaml_file else json.loads(text)
+
+
 def load_config(path: str | Path, cls=TrainRunConfig):
-    """Read a YAML or JSON file into ``cls``.
+    """Read a YAML or JSON file into ``cls`` (a :class:`TrainRunConfig` is also checked by
+    :func:`check_ranges`).
 
     Raises:
-        ConfigError: the file cannot be read or parsed, or a key or value is invalid (the
-            message starts with the file name).
+        ConfigError: the file cannot be read or parsed, is not a regular file, is larger than
+            :data:`MAX_CONFIG_BYTES` or expands beyond :data:`MAX_YAML_NODES`, or a key or value
+            is invalid (the message starts with the file name).
     """
     try:
-        text = Path(path).read_text()
-        data = yaml.safe_load(text) if str(path).endswith((".yaml", ".yml")) else json.loads(text)
+        data = _parse(read_bounded(path, MAX_CONFIG_BYTES), str(path).endswith((".yaml", ".yml")))
+    except FileLimitError as error:
+        raise ConfigError(f"{path}: {error}") from None
     except OSError as error:
         raise ConfigError(f"cannot read config {path}: {error.strerror or error}") from None
+    except ConfigError as error:
+        raise ConfigError(f"{path}: {error}") from None
+    except RecursionError:
+        raise ConfigError(f"{path}: not a valid config file: nested too deeply") from None
     except (yaml.YAMLError, ValueError) as error:  # ValueError: JSON and text decoding errors
         raise ConfigError(f"{path}: not a valid config file: {error}") from None
     try:
-        return config_from_dict(cls, {} if data is None else data)
+        config = config_from_dict(cls, {} if data is None else data)
+        if isinstance(config, TrainRunConfig):
+            check_ranges(config)
+        return config
     except ConfigError as error:
         raise ConfigError(f"{path}: {error}") from None
 

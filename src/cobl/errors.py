@@ -4,10 +4,29 @@ Every error caused by the user's input — arguments, scenario files, data files
 configs, output folders — is a :class:`CoblError` (or a subclass). The command line prints
 those as one ``cobl: error: ...`` line and exits 2; any other exception is a bug in cobl and
 keeps its traceback (exit 1). Subclasses that used to be ``ValueError`` / ``FileNotFoundError``
-still derive from them, so library callers catching those keep working.
+still derive from them, so library callers catching those keep working. A message quotes the
+offending value through :func:`quoted`, so that a huge value (a long string, a YAML alias bomb)
+cannot make a huge message.
 """
 
 from __future__ import annotations
+
+import reprlib
+
+QUOTE_LENGTH = 80  # characters of a value quoted in a message
+
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxstring, _REPR.maxlong, _REPR.maxother = 3, 60, 40, 60
+
+
+def quoted(value) -> str:
+    """``repr(value)`` shortened to at most :data:`QUOTE_LENGTH` characters, for messages; it
+    looks at a bounded part of ``value`` only (a few elements of a few levels)."""
+    try:
+        text = _REPR.repr(value)
+    except (ValueError, RecursionError):  # an int beyond str()'s digit limit
+        text = f"<{type(value).__name__}>"
+    return text if len(text) <= QUOTE_LENGTH else text[: QUOTE_LENGTH - 3] + "..."
 
 
 class CoblError(Exception):

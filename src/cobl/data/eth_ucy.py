@@ -28,6 +28,7 @@ from scipy.interpolate import CubicSpline
 
 from cobl.data.paths import DataUnreadableError
 from cobl.errors import CoblError
+from cobl.files import FileLimitError, open_regular
 from cobl.types import MAX_COORDINATE
 
 # s between consecutive annotations: the ETH/UCY annotations are 2.5 Hz (see the data README).
@@ -97,10 +98,11 @@ def _read_lines(path: Path) -> Iterator[tuple[int, str]]:
     Raises:
         DataFormatError: a NUL byte (binary data), a line longer than MAX_LINE_BYTES or more
             than MAX_LINES lines.
-        DataUnreadableError: the file cannot be opened or read.
+        DataUnreadableError: the file cannot be opened or read, or is not a regular file (a
+            FIFO or a device).
     """
     try:
-        with path.open("rb") as handle:
+        with open_regular(path) as handle:
             number = 0
             while raw := handle.readline(MAX_LINE_BYTES + 1):
                 number += 1
@@ -115,6 +117,8 @@ def _read_lines(path: Path) -> Iterator[tuple[int, str]]:
                         path, number, f"line longer than {MAX_LINE_BYTES} bytes; expected 4 columns (frame ped x y)"
                     )
                 yield number, raw.decode("utf-8", errors="replace")
+    except FileLimitError as err:
+        raise DataUnreadableError(f"{path}: {err}") from None
     except OSError as err:
         raise DataUnreadableError(f"{path}: cannot read: {err.strerror or err}") from None
 

@@ -9,15 +9,30 @@ import numpy as np
 import torch
 
 from cobl.dynamics import SingleIntegrator
-from cobl.errors import ConfigError
+from cobl.errors import ConfigError, quoted
 from cobl.types import Plan, Scenario
 
 # m/s, the robot's speed limit ‖u_t‖ ≤ MAX_SPEED of the classical planners (straight, cbf-qp,
 # vo): a brisk run, 1.6× the fastest straight line of the paper's scenes (1.25 m/s).
 MAX_SPEED = 2.0
 
+# Samples per scenario of one plan / plan_many call. A sample of T steps holds its controls
+# [2, T] and states [2, T+1] in float64, 2.6 kB at T = 80, and planners keep a working copy or
+# two: 100 000 samples take about 0.3-1 GB per scenario, far beyond any use (the benchmark draws
+# 100) but still within a laptop's memory, where a million took 5 GB.
+MAX_SAMPLES = 100_000
+
 # ``progress(k)``: k more samples of the call are done.
 Progress = Callable[[int], None]
+
+
+def check_n_samples(n_samples) -> int:
+    """``n_samples`` as an int, or :class:`ConfigError` unless it is an integer (not a bool
+    or a float) in [1, :data:`MAX_SAMPLES`]; every planner's ``plan`` and ``plan_many`` check
+    it before any work."""
+    if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) or not 1 <= n_samples <= MAX_SAMPLES:
+        raise ConfigError(f"n_samples must be an integer in [1, {MAX_SAMPLES}], got {quoted(n_samples)}")
+    return int(n_samples)
 
 
 class Planner(Protocol):
@@ -49,8 +64,7 @@ class BasePlanner:
     deterministic: bool = True
 
     def plan(self, scenario: Scenario, n_samples: int = 1, seed: int = 0) -> Plan:
-        if n_samples < 1:
-            raise ValueError(f"n_samples must be >= 1, got {n_samples}")
+        n_samples = check_n_samples(n_samples)
         rng = np.random.default_rng(seed)
         t0 = time.perf_counter()
         controls = np.asarray(self._plan(scenario, n_samples, rng), dtype=np.float64)
@@ -65,6 +79,7 @@ class BasePlanner:
                   progress: Progress | None = None) -> list[Plan]:
         """``plan(scenarios[i], n_samples, seed + i)`` for every i; ``progress(n_samples)``
         after each."""
+        n_samples = check_n_samples(n_samples)
         plans = []
         for i, s in enumerate(scenarios):
             plans.append(self.plan(s, n_samples, seed + i))

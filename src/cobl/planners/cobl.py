@@ -8,7 +8,6 @@ start, goal and obstacles; :class:`CoBLPlanner` batches whole benchmark suites t
 from __future__ import annotations
 
 import copy
-import dataclasses
 import warnings
 from pathlib import Path
 from typing import Sequence
@@ -20,12 +19,12 @@ from cobl.config import GuidanceConfig
 from cobl.devices import AutocastNetwork
 from cobl.diffusion.forward import ForwardProcess
 from cobl.diffusion.noise import sample_noise
-from cobl.diffusion.samplers import make_sampler
 from cobl.dynamics import SingleIntegrator
-from cobl.errors import ConfigError
+from cobl.errors import ConfigError, OptionError
 from cobl.guidance import Guidance, ObstacleSet
 from cobl.models.unet1d import InferenceUnet
-from cobl.planners.base import Progress
+from cobl.options import DiffusionOptions, GuidedOptions, guidance_config
+from cobl.planners.base import Progress, check_n_samples
 from cobl.planners.diffusion_common import CheckpointPlanner, check_scenario, plans_in_chunks
 from cobl.planners.selection import best_of
 from cobl.threads import onednn_convolutions, torch_threads
@@ -230,9 +229,9 @@ class CoBLPlanner(CheckpointPlanner):
             ``shipped_checkpoint`` (``cobl``, 0.30 M parameters; the ``cobl-1m`` and ``cobl-minus``
             presets use the 1.07 M-parameter ``cobl-1m`` and ``cobl-minus``).
         sampler: ``"ddim"`` (default) or ``"ddpm"`` (ancestral, all N steps, as in the paper).
-        steps: DDIM steps.
-        eta: DDIM stochasticity: 1 (default) draws fresh noise like DDPM on the strided
-            schedule, 0 is deterministic given the initial noise.
+        steps: DDIM steps, from 1 to the model's diffusion steps.
+        eta: DDIM stochasticity in [0, 1]: 1 (default) draws fresh noise like DDPM on the
+            strided schedule, 0 is deterministic given the initial noise.
         clip_controls: m/s, clamp the predicted clean controls each step (``None`` = off).
             ᾱ at the noisiest step is 2.4e-7, so the first x0 estimate divides the ε error by
             5e-4; 3 m/s is twice a brisk walk.
@@ -267,6 +266,10 @@ class CoBLPlanner(CheckpointPlanner):
         precision: ``"fp32"`` (default), or ``"bf16"`` / ``"fp16"``: the network's forward pass
             under CUDA autocast (CUDA only; :mod:`cobl.devices`).
         name: registry name reported in results.
+
+    Raises:
+        ConfigError: a value out of range or of the wrong type (an :class:`~cobl.errors.OptionError`
+            naming it for the options of :mod:`cobl.options`, checked as on the command line).
     """
 
     deterministic = False
@@ -302,13 +305,14 @@ class CoBLPlanner(CheckpointPlanner):
                    extrapolated_candidates: int | None = None, candidate_radius_growths: Sequence[float] = ()) -> None:
         if network not in NETWORKS:
             raise ConfigError(f"network must be one of {NETWORKS}, got {network!r}")
+        self.sampler = DiffusionOptions(sampler=sampler, steps=steps, eta=eta).sampler_for(self.process, clip_controls)
         self.sampler_name, self.steps, self.eta, self.clip_controls = sampler, steps, eta, clip_controls
         self.network = network
-        self.sampler = make_sampler(self.process, sampler, steps, eta, clip_controls)
+        GuidedOptions(warm_start=warm_start)
         K = len(self.sampler.timesteps)
-        if isinstance(warm_start, bool) or not isinstance(warm_start, (int, np.integer)) or not 0 <= warm_start < K:
-            raise ConfigError(f"warm_start must be an integer number of steps in [0, {K - 1}] "
-                              f"for {sampler} with {K} steps, got {warm_start!r}")
+        if not warm_start < K:
+            raise OptionError("warm_start", f"must be an integer number of steps in [0, {K - 1}] "
+                                            f"for {sampler} with {K} steps, got {warm_start!r}")
         self.warm_start = int(warm_start)
         for name, value in (("candidates", candidates), ("extrapolated_candidates", extrapolated_candidates)):
             optional = name == "extrapolated_candidates" and value is None
@@ -323,9 +327,7 @@ class CoBLPlanner(CheckpointPlanner):
         if not all(np.isfinite(g) and g >= 0.0 for g in growths):
             raise ConfigError(f"candidate_radius_growths must be finite growths >= 0 m/s, got {candidate_radius_growths!r}")
         self.candidate_radius_growths = growths
-        if isinstance(guidance, dict):
-            guidance = dataclasses.replace(GuidanceConfig(), **guidance)
-        self.guidance_config = guidance or GuidanceConfig()
+        self.guidance_config = guidance_config(guidance)
 
     def variant(self, name: str | None = None, **options) -> "CoBLPlanner":
         """A planner sharing this one's network with some of ``sampler``, ``steps``, ``eta``,
@@ -386,6 +388,7 @@ class CoBLPlanner(CheckpointPlanner):
         """``n_samples`` plans of one scenario. ``previous_plan``: with :attr:`warm_start` > 0,
         the plan to start from (controls ``[m, 2, T]`` m/s, already shifted to this scenario's
         start time; sample j starts from row j mod m); ignored when ``warm_start`` is 0."""
+        n_samples = check_n_samples(n_samples)
         if previous_plan is None or not self.warm_start:
             return self.plan_many([scenario], n_samples, seed)[0]
         check_scenario(self.train_config, scenario)
@@ -412,6 +415,7 @@ class CoBLPlanner(CheckpointPlanner):
         (:meth:`candidates_for`) are batched together. Sample j of scenario s depends only on
         (seed, s.name, j) (:mod:`cobl.diffusion.noise`; with K candidates, its candidates are the
         draws j·K … j·K + K − 1)."""
+        n_samples = check_n_samples(n_samples)
         for s in scenarios:
             check_scenario(self.train_config, s)
         groups: dict[tuple[GuidanceConfig, int], list[int]] = {}

@@ -19,8 +19,8 @@ import torch
 
 from cobl.diffusion.forward import diffuser_inpaint
 from cobl.diffusion.noise import sample_noise
-from cobl.diffusion.samplers import make_sampler
 from cobl.errors import ConfigError
+from cobl.options import DiffusionOptions
 from cobl.planners.base import Progress
 from cobl.planners.cbf_qp import CBFQPPlanner
 from cobl.planners.diffusion_common import CheckpointPlanner, check_scenario, plans_in_chunks
@@ -60,6 +60,9 @@ class DiffuserPlanner(CheckpointPlanner):
 
     ``Plan.info`` sums the filter's ``qp_infeasible_steps`` and ``speed_limited_steps`` over the
     plan's samples.
+
+    Raises:
+        OptionError: ``sampler``, ``steps`` or ``eta`` out of range (:class:`cobl.options.DiffusionOptions`).
     """
 
     deterministic = False
@@ -86,8 +89,8 @@ class DiffuserPlanner(CheckpointPlanner):
         self._configure(sampler, steps, eta, clip_controls)
 
     def _configure(self, sampler: str, steps: int, eta: float, clip_controls: float | None) -> None:
+        self.sampler = DiffusionOptions(sampler=sampler, steps=steps, eta=eta).sampler_for(self.process, clip_controls)
         self.sampler_name, self.steps, self.eta, self.clip_controls = sampler, steps, eta, clip_controls
-        self.sampler = make_sampler(self.process, sampler, steps, eta, clip_controls)
 
     def variant(self, name: str | None = None, **options) -> "DiffuserPlanner":
         """A planner sharing this one's network with some of ``sampler``, ``steps``, ``eta``,

@@ -13,7 +13,7 @@ from cobl.checkpoints import shipped
 from cobl.devices import AutocastNetwork, autocast_dtype, resolve_device
 from cobl.diffusion.checkpoint import CheckpointError, load_checkpoint
 from cobl.errors import ConfigError
-from cobl.planners.base import BasePlanner, Progress, rollout_np
+from cobl.planners.base import BasePlanner, Progress, check_n_samples, rollout_np
 from cobl.types import Plan, Scenario
 
 # ``sample(batch, indices) -> (controls [B, 2, T] m/s, counts {key: [B] int})`` for a batch of
@@ -79,8 +79,7 @@ def plans_in_chunks(name: str, scenarios: Sequence[Scenario], n_samples: int, ba
     Each chunk's wall time is shared equally by its samples; ``counts`` are summed per
     scenario into ``Plan.info``; ``progress(k)`` is called after each chunk of k samples.
     """
-    if n_samples < 1:
-        raise ValueError(f"n_samples must be >= 1, got {n_samples}")
+    n_samples = check_n_samples(n_samples)
     owners = np.repeat(np.arange(len(scenarios)), n_samples)
     indices = np.tile(np.arange(n_samples), len(scenarios))
     controls = np.zeros((len(owners), 2, scenarios[0].horizon)) if len(owners) else np.zeros((0, 2, 1))

@@ -7,7 +7,7 @@ import time
 import numpy as np
 
 from cobl.errors import ConfigError
-from cobl.planners.base import BasePlanner
+from cobl.planners.base import BasePlanner, check_n_samples
 from cobl.types import Plan, Scenario
 
 
@@ -28,8 +28,7 @@ class HumanReplayPlanner(BasePlanner):
     deterministic = True
 
     def plan(self, scenario: Scenario, n_samples: int = 1, seed: int = 0) -> Plan:
-        if n_samples < 1:
-            raise ValueError(f"n_samples must be >= 1, got {n_samples}")
+        n_samples = check_n_samples(n_samples)
         t0 = time.perf_counter()
         reference = self._reference(scenario)
         controls = np.broadcast_to(np.diff(reference, axis=-1) / scenario.dt, (n_samples, 2, scenario.horizon)).copy()

@@ -19,13 +19,13 @@ Schema (metres, seconds, m/s)::
     }
 
 Limits (a hostile or corrupt file fails fast instead of exhausting memory or breaking a plot
-later): the file is UTF-8 (a BOM is accepted) of at most :data:`MAX_FILE_BYTES`, with no key
-twice in one object; numbers are finite (``NaN``/``Infinity`` literals are rejected); every
-coordinate (start, goal, obstacle points, given or extrapolated) lies within
-±:data:`~cobl.types.MAX_COORDINATE` m; a constant-velocity obstacle moves at most
-:data:`MAX_OBSTACLE_SPEED`; unknown keys are errors. The name (given, or the file's stem) keeps
-printable characters only; others (undecodable bytes of a file name, control characters) become
-``?`` so that it prints and plots.
+later): the file is a regular file (not a FIFO or a device) of UTF-8 (a BOM is accepted) of at
+most :data:`MAX_FILE_BYTES`, with no key twice in one object; numbers are finite
+(``NaN``/``Infinity`` literals are rejected); every coordinate (start, goal, obstacle points,
+given or extrapolated) lies within ±:data:`~cobl.types.MAX_COORDINATE` m; a constant-velocity
+obstacle moves at most :data:`MAX_OBSTACLE_SPEED`; unknown keys are errors. The name (given, or
+the file's stem) keeps printable characters only; others (undecodable bytes of a file name,
+control characters) become ``?`` so that it prints and plots.
 
 Every problem raises :class:`ScenarioFormatError` whose message names the file and the field,
 e.g. ``obstacles[2].trajectory: expected 81 points, got 80``. The file holds the TRUE obstacle
@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from cobl.errors import CoblError
+from cobl.files import FileLimitError, read_bounded
 from cobl.types import DT, HORIZON, MAX_COORDINATE, Scenario
 
 TOP_LEVEL_KEYS = ("name", "dt", "horizon", "start", "goal", "barrier_radius", "collision_radius", "obstacles")
@@ -237,18 +238,17 @@ def load_scenario(path: str | Path) -> Scenario:
     """Read and validate one scenario file.
 
     Raises:
-        ScenarioFormatError: the file is missing, unreadable, larger than MAX_FILE_BYTES, not
-            UTF-8, not JSON (nested too deeply included), has a duplicate key, or breaks the
-            schema or its limits. The message starts with the path.
+        ScenarioFormatError: the file is missing, unreadable, not a regular file (a FIFO or a
+            device), larger than MAX_FILE_BYTES, not UTF-8, not JSON (nested too deeply
+            included), has a duplicate key, or breaks the schema or its limits. The message starts with the path.
     """
     path = Path(path)
     try:
-        with path.open("rb") as handle:
-            raw = handle.read(MAX_FILE_BYTES + 1)
+        raw = read_bounded(path, MAX_FILE_BYTES)
+    except FileLimitError as err:
+        raise ScenarioFormatError("(file)", str(err), path) from None
     except OSError as err:
         raise ScenarioFormatError("(file)", f"cannot read: {err.strerror or err}", path) from None
-    if len(raw) > MAX_FILE_BYTES:
-        raise ScenarioFormatError("(file)", f"larger than {MAX_FILE_BYTES} bytes", path)
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as err:

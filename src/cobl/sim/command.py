@@ -3,6 +3,7 @@
     cobl simulate --scene ucy|circle|square|replay|FILE --humans replay|orca|sf
                   --planners a,b --episodes N --seed S --out DIR
                   [--people N] [--replan-every K] [--predictor cv|full] [--invisible] [--animate]
+                  [planner flags: --checkpoint --sampler --steps --eta --device --precision --guidance --warm-start]
 
 Writes ``results.json``, ``table.md``, ``episodes.npz`` (and with ``--animate`` one MP4/GIF per
 planner of its first episode) into ``DIR`` through a temporary folder renamed at the end.
@@ -12,8 +13,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cobl.argtypes import add_device_options, names as _names, non_negative_int as _non_negative_int, positive_int as _positive_int
+from cobl.argtypes import names as _names, non_negative_int as _non_negative_int, positive_int as _positive_int, seed as _seed
 from cobl.errors import ConfigError
+from cobl.options import add_planner_options, planner_options
 
 DEFAULT_PLANNERS = ("vo", "cbf-qp", "orca", "cobl", "cobl-select")
 GENERATED_SCENES = ("circle", "square")
@@ -32,7 +34,7 @@ def add_parser(sub) -> None:
                    help=f"comma-separated registry planners and/or 'orca' (default: {','.join(DEFAULT_PLANNERS)})")
     p.add_argument("--episodes", type=_positive_int, default=None,
                    help="episodes per planner (default: 10; ucy 8 = one per goal; FILE 1)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_seed, default=0, help="random seed, 0 <= S < 2**32 (default 0)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: out/simulate/SCENE)")
     p.add_argument("--people", type=_non_negative_int, default=None,
                    help=f"people in circle / square scenes (default {DEFAULT_PEOPLE})")
@@ -49,14 +51,9 @@ def add_parser(sub) -> None:
     p.add_argument("--sensing-radius", type=float, default=None, help="m, people farther away are unseen (default: all seen)")
     p.add_argument("--position-noise", type=float, default=0.0, help="m, σ of the noise on observed positions (default 0)")
     p.add_argument("--samples", type=_positive_int, default=1, help="plans per replan; the safest is executed (default 1)")
-    p.add_argument("--checkpoint", type=Path, default=None, help="diffusion planners: checkpoint folder")
-    p.add_argument("--steps", type=_positive_int, default=None, help="diffusion planners: DDIM steps")
-    add_device_options(p)
-    p.add_argument("--warm-start", type=_non_negative_int, default=None,
-                   help="guided diffusion planners: DDIM steps run from the previous plan, shifted and re-noised, "
-                        "at each replan after the first (default 0: every replan starts from noise)")
     p.add_argument("--data-dir", default=None, help="ETH/UCY folder (default: $COBL_DATA_DIR, else the user cache)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    add_planner_options(p)
 
 
 def _validate(args) -> tuple[str, str]:
@@ -76,6 +73,8 @@ def _validate(args) -> tuple[str, str]:
         raise ConfigError("--invisible applies to reactive people (--humans orca or sf); replayed people never see the robot")
     if args.people is not None and not generated:
         raise ConfigError(f"--people applies to --scene circle or square, not {scene}")
+    if len(set(args.planners)) != len(args.planners):
+        raise ConfigError(f"--planners lists a planner twice: {','.join(args.planners)}")
     for name in ("timeout", "goal_tolerance", "barrier_radius", "sensing_radius"):
         value = getattr(args, name)
         if value is not None and not value > 0:
@@ -85,39 +84,10 @@ def _validate(args) -> tuple[str, str]:
     return scene, humans
 
 
-def _controllers(args) -> list:
-    from cobl.planners.registry import DIFFUSION_PLANNERS, GUIDED_PLANNERS
-    from cobl.sim.controllers import make_controller
-
-    if len(set(args.planners)) != len(args.planners):
-        raise ConfigError(f"--planners lists a planner twice: {','.join(args.planners)}")
-    for key in ("checkpoint", "steps", "device", "precision"):
-        if getattr(args, key) is not None and not set(args.planners) & set(DIFFUSION_PLANNERS):
-            raise ConfigError(f"--{key} applies to the diffusion planners ({', '.join(DIFFUSION_PLANNERS)}), "
-                              f"not to {','.join(args.planners)}")
-    if args.warm_start and not set(args.planners) & set(GUIDED_PLANNERS):
-        raise ConfigError(f"--warm-start applies to the guided diffusion planners ({', '.join(GUIDED_PLANNERS)}), "
-                          f"not to {','.join(args.planners)}")
-    controllers = []
-    for name in args.planners:
-        options = {}
-        if name in DIFFUSION_PLANNERS:
-            if args.checkpoint is not None:
-                options["checkpoint"] = args.checkpoint
-            if args.steps is not None:
-                options["steps"] = args.steps
-            for key in ("device", "precision"):
-                if getattr(args, key) is not None:
-                    options[key] = getattr(args, key)
-        if name in GUIDED_PLANNERS and args.warm_start:
-            options["warm_start"] = args.warm_start
-        controllers.append(make_controller(name, options))
-    return controllers
-
-
 def run(args) -> int:
     from cobl.sim.config import SimConfig
     from cobl.output import staged_output
+    from cobl.sim.controllers import make_controller
     from cobl.sim.runner import run_simulation, save_simulation
     from cobl.sim.scenes import make_scenes
 
@@ -132,9 +102,10 @@ def run(args) -> int:
     out = args.out if args.out is not None else Path("out") / "simulate" / label
     episodes = args.episodes or DEFAULT_EPISODES.get(scene, 1)
     people = DEFAULT_PEOPLE if args.people is None else args.people
+    options = planner_options(args.planners, args, replanning=True)  # checked before any work
     with staged_output(out, "simulate") as staging:
         scenes = make_scenes(scene, episodes, seed=args.seed, people=people, data_dir=args.data_dir, config=config)
-        controllers = _controllers(args)
+        controllers = [make_controller(name, options[name]) for name in args.planners]
         result = run_simulation(label, scenes, controllers, humans, config, seed=args.seed,
                                 progress=False if args.no_progress or getattr(args, "quiet", False) else None,
                                 record_first=args.animate)

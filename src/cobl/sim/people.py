@@ -11,7 +11,12 @@
   more pedestrian whose state is overwritten every tick.
 
 Positions and velocities are ``[P, 2]`` m and m/s, NaN for a person absent at that tick.
-Reactive people never vanish; people standing at their goal stay there.
+Reactive people never vanish; people standing at their goal stay there. Reactive people whose
+starts lie closer than :data:`SEPARATION` to an earlier person's are moved apart first
+(:func:`separate`): pysocialforce divides by the distance between two people (coincident
+people become NaN after one tick) and ORCA, in float32, moves coincident agents as one. Should
+a model still return a non-finite position or velocity, the world raises
+:class:`PeopleModelError` instead of letting the person vanish.
 """
 
 from __future__ import annotations
@@ -23,10 +28,13 @@ from typing import Protocol
 
 import numpy as np
 
-from cobl.errors import ConfigError
+from cobl.errors import CoblError, ConfigError
 from cobl.sim.records import RobotState
 
 HUMAN_KINDS: tuple[str, ...] = ("replay", "orca", "sf")
+# m, the smallest distance between two reactive people's starts (module docstring): 1 cm, far
+# below a person's 0.3 m radius, yet 10 float32 steps apart at the ±10 km coordinate bound
+SEPARATION = 0.01
 
 # CrowdNav's ORCA parameters (crowd_sim/envs/policy/orca.py defaults).
 ORCA_NEIGHBOR_DIST = 10.0  # m
@@ -36,9 +44,15 @@ ORCA_TIME_HORIZON_OBST = 5.0  # s
 ORCA_RADIUS_MARGIN = 0.01  # m added to every agent's radius (CrowdNav's "radius + 0.01 + safety_space")
 
 
+class PeopleModelError(CoblError, RuntimeError):
+    """A reactive people model returned a non-finite position or velocity (module docstring);
+    the message names the model, the scene, the people and the tick."""
+
+
 class People(Protocol):
     """The people of one episode."""
 
+    kind: str  # the --humans name
     reactive: bool
     radius: float
 
@@ -77,6 +91,7 @@ class ReplayPeople:
     """Recorded tracks ``[P, 2, N]`` m at the simulator's tick; velocity = backward difference
     (forward at a track's first point); absent before and after the recording."""
 
+    kind = "replay"
     reactive = False
 
     def __init__(self, tracks: np.ndarray, dt: float, radius: float = 0.3) -> None:
@@ -122,10 +137,20 @@ class ReplayPeople:
         return out
 
 
+def separate(starts: np.ndarray) -> np.ndarray:
+    """``starts [P, 2]`` m with each start closer than :data:`SEPARATION` to an earlier one
+    moved by SEPARATION along +x until it is not (deterministic; others are unchanged)."""
+    out = np.array(starts, dtype=np.float64).reshape(-1, 2)
+    for p in range(1, len(out)):
+        while np.any(np.linalg.norm(out[:p] - out[p], axis=1) < SEPARATION):
+            out[p, 0] += SEPARATION
+    return out
+
+
 def _set_walkers(people, starts, goals, speeds, radius: float, visible: bool) -> None:
-    """The inputs every reactive crowd keeps: ``starts``, ``goals`` ``[P, 2]`` m, ``speeds``
-    ``[P]`` m/s (float64), ``radius`` m and ``visible``."""
-    people.starts = np.asarray(starts, dtype=np.float64).reshape(-1, 2)
+    """The inputs every reactive crowd keeps: ``starts`` (:func:`separate`), ``goals``
+    ``[P, 2]`` m, ``speeds`` ``[P]`` m/s (float64), ``radius`` m and ``visible``."""
+    people.starts = separate(starts)
     people.goals = np.asarray(goals, dtype=np.float64).reshape(-1, 2)
     people.speeds = np.asarray(speeds, dtype=np.float64).reshape(-1)
     people.radius = float(radius)
@@ -143,6 +168,7 @@ class ORCAPeople:
         visible: insert the robot as an ORCA agent.
     """
 
+    kind = "orca"
     reactive = True
 
     def __init__(self, starts, goals, speeds, dt: float, radius: float = 0.3, visible: bool = True) -> None:
@@ -242,6 +268,7 @@ class SocialForcePeople:
     toward their goal at their preferred speed; they stop within 0.5 m of it (its rule).
     """
 
+    kind = "sf"
     reactive = True
 
     def __init__(self, starts, goals, speeds, dt: float, radius: float = 0.3, visible: bool = True,

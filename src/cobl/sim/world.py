@@ -1,18 +1,23 @@
 """One tick of the closed loop: observe, (the controller predicts and replans), act, people move.
 
 :class:`World` holds the robot, the people and the clock; it knows nothing about planners.
-A tick k (time k·dt → (k+1)·dt):
+A robot that starts inside a person (centre distance below ``robot_radius + human_radius`` at
+t = 0) is an invalid scene, not a collision of whoever drives it: the world refuses it with a
+:class:`~cobl.errors.ConfigError` naming the scene and the person. A tick k (time k·dt → (k+1)·dt):
 
 1. :meth:`World.observe` — the robot's own state, and each person's position (plus Gaussian
    noise of σ = ``position_noise``) and velocity, NaN for people absent or farther than
    ``sensing_radius``; with the ``full`` predictor also the people's true future.
 2. the controller turns the observation into a control ``u_k`` (a planner replans every
    ``replan_every`` ticks and executes its plan's next control in between);
-3. :meth:`World.step` — ``u_k``'s speed is clipped to ``max_speed``; if the robot's motion in
+3. :meth:`World.step` — ``u_k``'s speed is clipped to ``max_speed`` (:func:`clip_speed`: a
+   huge finite control keeps its direction); if the robot's motion in
    this tick passes within ``goal_tolerance`` of the goal it is shortened to end at the point of
    closest approach (no overshoot, no oscillation about the goal); the robot moves through the
    ``Dynamics`` object while the people take their own step seeing the robot's state at the
-   tick's start (position and the velocity of the previous tick), simultaneously;
+   tick's start (position and the velocity of the previous tick), simultaneously; a reactive
+   person whose new position or velocity is not finite raises
+   :class:`~cobl.sim.people.PeopleModelError` (reactive people never vanish);
 4. collisions: the smallest centre distance during the tick (both moving linearly, closed
    form) below ``robot_radius + human_radius``; the first one's time is the tick's end time.
    A recorded person who *appears* (absent at the tick's start) already inside that distance
@@ -29,8 +34,22 @@ import numpy as np
 import torch
 
 from cobl.dynamics import Dynamics, SingleIntegrator
+from cobl.errors import ConfigError
 from cobl.sim.config import SimConfig
+from cobl.sim.people import PeopleModelError
 from cobl.sim.records import Observation, RobotState
+
+
+def clip_speed(u: np.ndarray, max_speed: float) -> np.ndarray:
+    """``u [2]`` m/s (finite) scaled down to norm ``max_speed`` if it is faster. The norm is
+    taken of ``u`` divided by its largest magnitude, so that a huge control (1e200, whose
+    squares overflow) keeps its direction instead of collapsing to zero."""
+    peak = float(np.max(np.abs(u)))
+    if peak == 0.0:
+        return u
+    direction = u / peak
+    norm = float(np.linalg.norm(direction))  # in [1, √2]
+    return direction * (max_speed / norm) if peak * norm > max_speed else u
 
 
 def segment_min_distance(r0: np.ndarray, r1: np.ndarray, p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
@@ -112,6 +131,21 @@ class World:
         self._overlapping = np.zeros(len(people.positions), dtype=bool)  # such people not yet apart
         self.outcome: str | None = None
         self._observation: Observation | None = None
+        self._check_start()
+
+    def _check_start(self) -> None:
+        """:class:`ConfigError` if the robot starts inside a person (module docstring)."""
+        people = self.people_positions[0]
+        present = np.flatnonzero(np.all(np.isfinite(people), axis=1))
+        distance = np.linalg.norm(people[present] - self.position[None], axis=1)
+        inside = np.flatnonzero(distance < self.config.collision_distance)
+        if inside.size:
+            k = int(np.argmin(distance))
+            where = self.scene.metadata.get("file") or f"scene {self.scene.name!r}"
+            raise ConfigError(
+                f"{where}: invalid start: the robot starts {distance[k]:.2f} m from person {int(present[k])}, "
+                f"closer than the collision distance {self.config.collision_distance:g} m "
+                "(robot_radius + human_radius); move the start or the person")
 
     # ------------------------------------------------------------------ state
     def _position(self, state: np.ndarray) -> np.ndarray:
@@ -173,9 +207,7 @@ class World:
             raise ValueError(f"control must have shape [{self.dynamics.control_dim}], got {u.shape}")
         if not np.all(np.isfinite(u)):
             u = np.zeros_like(u)
-        speed = float(np.linalg.norm(u[:2]))
-        if speed > c.max_speed:
-            u[:2] *= c.max_speed / speed
+        u[:2] = clip_speed(u[:2], c.max_speed)
         p0 = self.position
         next_state = self._next_state(self.state, u)
         p1 = self._position(next_state)
@@ -187,6 +219,7 @@ class World:
         robot = self.robot_state()
         before = self.people.positions
         after, velocities = self.people.step(c.dt, robot)
+        self._check_people(after, velocities)
         distance = segment_min_distance(p0, p1, before, after)
         min_distance = float(distance.min()) if distance.size else float("inf")
         collided = bool(np.any(distance[~self._appearance_overlaps(before, after, p1)] < c.collision_distance))
@@ -208,6 +241,18 @@ class World:
         elif self.tick >= self.max_ticks:
             self.outcome = "collision" if self.collision_ticks else "timeout"
         return {"outcome": self.outcome, "min_distance": min_distance, "collided": collided, "control": u}
+
+    def _check_people(self, positions: np.ndarray, velocities: np.ndarray) -> None:
+        """:class:`PeopleModelError` if a reactive person's new position or velocity (``[P, 2]``)
+        is not finite (module docstring, 3.)."""
+        if not self.people.reactive:
+            return
+        lost = np.flatnonzero(~np.all(np.isfinite(positions) & np.isfinite(velocities), axis=1))
+        if lost.size:
+            raise PeopleModelError(
+                f"--humans {self.people.kind}: people {lost.tolist()} of scene {self.scene.name!r} got a non-finite "
+                f"position or velocity at t = {(self.tick + 1) * self.config.dt:g} s; "
+                "the people model cannot go on")
 
     def _appearance_overlaps(self, before: np.ndarray, after: np.ndarray, robot_end: np.ndarray) -> np.ndarray:
         """``[P]`` people whose distance this tick does not count as a collision: they appeared
