@@ -58,6 +58,8 @@ MAX_OBSTACLE_SPEED = 10.0  # m/s, ‖velocity‖ of a constant-velocity obstacle
 MAX_OBSTACLES = 1000
 MAX_NAME_LENGTH = 200  # characters
 
+SCHEMA_FILE = Path(__file__).with_name("scenario.schema.json")
+
 _SHOW_LENGTH = 60  # characters of a value quoted in a message
 
 
@@ -164,6 +166,8 @@ def _obstacle(entry, index: int, dt: float, horizon: int) -> np.ndarray:
 
 
 def _horizon(value) -> int:
+    if isinstance(value, float) and value.is_integer():  # 80.0 is an integer to JSON Schema too
+        value = int(value)
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
         raise ScenarioFormatError("horizon", f"expected a positive integer, got {_show(value)}")
     if value > MAX_HORIZON:
@@ -218,6 +222,56 @@ def scenario_from_dict(data, name: str = "scenario", path: str | Path | None = N
         if path is not None and err.path is None:
             raise ScenarioFormatError(err.field, err.message, path) from None
         raise
+
+
+def scenario_schema() -> dict:
+    """The scenario format as a JSON Schema (draft 2020-12), built from the limits the
+    validator (:func:`scenario_from_dict`) enforces; shipped as :data:`SCHEMA_FILE` (rewrite it
+    with ``python -m cobl.scenarios.io``) and shown in the documentation. What a schema cannot say is in the
+    descriptions: a trajectory has ``horizon + 1`` points, a constant-velocity obstacle's speed
+    and extrapolated path are bounded too."""
+    point = {"type": "array", "items": {"type": "number", "minimum": -MAX_COORDINATE, "maximum": MAX_COORDINATE},
+             "minItems": 2, "maxItems": 2, "description": "[x, y] m"}
+    velocity = {"type": "array", "items": {"type": "number", "minimum": -MAX_OBSTACLE_SPEED, "maximum": MAX_OBSTACLE_SPEED},
+                "minItems": 2, "maxItems": 2,
+                "description": f"[vx, vy] m/s, speed at most {MAX_OBSTACLE_SPEED:g} m/s"}
+    radius = {"type": "number", "exclusiveMinimum": 0, "maximum": MAX_RADIUS}
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "cobl scenario",
+        "description": "A robot start and goal among moving obstacles (people); metres, seconds, m/s. "
+                       "The obstacles are the TRUE trajectories; partial knowledge is applied afterwards.",
+        "type": "object",
+        "additionalProperties": False,
+        "required": list(REQUIRED_KEYS),
+        "properties": {
+            "name": {"type": "string", "minLength": 1, "maxLength": MAX_NAME_LENGTH,
+                     "description": "default: the file's stem"},
+            "dt": {"type": "number", "minimum": MIN_DT, "maximum": MAX_DT, "default": DEFAULTS["dt"],
+                   "description": "s, the control period"},
+            "horizon": {"type": "integer", "minimum": 1, "maximum": MAX_HORIZON, "default": DEFAULTS["horizon"],
+                        "description": "steps; the diffusion planners need 80"},
+            "start": point,
+            "goal": point,
+            "barrier_radius": {**radius, "default": DEFAULTS["barrier_radius"],
+                               "description": "m, the distance the planners keep"},
+            "collision_radius": {**radius, "default": DEFAULTS["collision_radius"],
+                                 "description": "m, a centre distance below it is a collision"},
+            "obstacles": {
+                "type": "array", "maxItems": MAX_OBSTACLES,
+                "items": {"oneOf": [
+                    {"type": "object", "additionalProperties": False, "required": ["trajectory"],
+                     "properties": {"trajectory": {
+                         "type": "array", "items": {"oneOf": [point, {"type": "null"}]},
+                         "description": "horizon + 1 points; null where the obstacle is absent"}}},
+                    {"type": "object", "additionalProperties": False, "required": ["position", "velocity"],
+                     "properties": {"position": point, "velocity": velocity},
+                     "description": f"constant velocity: position + velocity·t·dt, t = 0..horizon, "
+                                    f"within ±{MAX_COORDINATE:g} m"},
+                ]},
+            },
+        },
+    }
 
 
 def _reject_constant(token: str):
@@ -292,3 +346,13 @@ def save_scenario(scenario: Scenario, path: str | Path) -> None:
     """Write ``scenario`` so that :func:`load_scenario` reads it back exactly (known
     obstacles, reference states and metadata are not stored)."""
     Path(path).write_text(json.dumps(scenario_to_dict(scenario), indent=1) + "\n", encoding="utf-8")
+
+
+def schema_text() -> str:
+    """:func:`scenario_schema` as the text of :data:`SCHEMA_FILE`."""
+    return json.dumps(scenario_schema(), indent=2, ensure_ascii=False) + "\n"
+
+
+if __name__ == "__main__":
+    SCHEMA_FILE.write_text(schema_text(), encoding="utf-8")
+    print(f"wrote {SCHEMA_FILE}")

@@ -16,7 +16,10 @@ from typing import Mapping, Sequence
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.cm import ScalarMappable
+from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 from matplotlib.patches import Circle
 
 from cobl.output import write_bytes
@@ -66,7 +69,25 @@ def _flags(collided, plans: Sequence[Plan]) -> list[np.ndarray | None]:
     return flags
 
 
-def _draw_obstacles(ax, obstacles: np.ndarray, radius: float | None, label: str = "pedestrian") -> None:
+TIME_MARK_S = 1.0  # s between the time marks on every trajectory
+TIME_MAP = "viridis"  # the colour of a time mark is its time, the same for the robot and the people
+
+
+def _time_norm(steps: int, dt: float) -> Normalize:
+    return Normalize(0.0, max(steps * dt, dt))
+
+
+def _draw_time_marks(ax, trajectory: np.ndarray, dt: float, norm: Normalize) -> None:
+    """Dots every :data:`TIME_MARK_S` on ``trajectory [2, T+1]`` m, coloured by their time."""
+    every = max(1, int(round(TIME_MARK_S / dt)))
+    steps = np.arange(0, trajectory.shape[1], every)
+    steps = steps[np.all(np.isfinite(trajectory[:, steps]), axis=0)]
+    ax.scatter(trajectory[0, steps], trajectory[1, steps], c=steps * dt, cmap=TIME_MAP, norm=norm, s=14,
+               edgecolors="black", linewidths=0.3, zorder=4)
+
+
+def _draw_obstacles(ax, obstacles: np.ndarray, radius: float | None, label: str = "pedestrian",
+                    barrier_radius: float | None = None, dt: float | None = None, norm: Normalize | None = None) -> None:
     for q, trajectory in enumerate(obstacles):
         present = np.flatnonzero(np.all(np.isfinite(trajectory), axis=0))
         if present.size == 0:
@@ -76,18 +97,51 @@ def _draw_obstacles(ax, obstacles: np.ndarray, radius: float | None, label: str 
         first = trajectory[:, present[0]]
         if radius is not None:
             ax.add_patch(Circle(first, radius, fill=False, color=PEDESTRIAN, lw=1.0, alpha=0.8, zorder=2))
+        if barrier_radius is not None:
+            ax.add_patch(Circle(first, barrier_radius, fill=False, color=PEDESTRIAN, lw=0.8, ls="--", alpha=0.6, zorder=2))
         ax.plot(*first, "o", color=PEDESTRIAN, ms=3, zorder=2)
         last = trajectory[:, present[-1]]
         if present.size > 1:  # an arrowhead at the end shows the direction of motion
             before = trajectory[:, present[-2]]
             ax.annotate("", last, before, arrowprops={"arrowstyle": "-|>", "color": PEDESTRIAN, "lw": 1.0}, zorder=2)
+        if dt is not None:
+            _draw_time_marks(ax, trajectory, dt, norm)
 
 
-def _draw_samples(ax, states: np.ndarray, collided: np.ndarray, max_samples: int) -> None:
+def _draw_samples(ax, states: np.ndarray, collided: np.ndarray, max_samples: int,
+                  dt: float | None = None, norm: Normalize | None = None) -> None:
+    """The robot samples (colliding ones red); time marks on the first one drawn on top."""
     order = np.argsort(collided, kind="stable")[::-1]  # colliding first, so they stay in view
     shown = order[:max_samples] if max_samples else order
     for i in shown[::-1]:
         ax.plot(states[i, 0], states[i, 1], color=COLLIDED if collided[i] else ROBOT, lw=1.2, alpha=0.7, zorder=3)
+    if dt is not None and len(shown):
+        _draw_time_marks(ax, states[shown[0]], dt, norm)
+
+
+def _legend(fig, radius: float | None, barrier_radius: float | None, collided: bool, time_marks: bool) -> None:
+    """One legend for the figure: what each colour, marker and circle means."""
+    handles = [Line2D([], [], color=ROBOT, lw=1.5, label="robot")]
+    if collided:
+        handles.append(Line2D([], [], color=COLLIDED, lw=1.5, label="robot, collides"))
+    handles.append(Line2D([], [], color=PEDESTRIAN, lw=2.0, alpha=0.5, label="person / obstacle"))
+    if radius is not None:
+        handles.append(Line2D([], [], color=PEDESTRIAN, lw=1.0, marker="o", ms=9, mfc="none", ls="none",
+                              label=f"collision radius {radius:g} m"))
+    if barrier_radius is not None:
+        handles.append(Line2D([], [], color=PEDESTRIAN, lw=0.8, ls="--", label=f"barrier radius {barrier_radius:g} m"))
+    handles += [Line2D([], [], color=START, marker="o", ls="none", label="start"),
+                Line2D([], [], color=GOAL, marker="*", ms=10, ls="none", label="goal")]
+    if time_marks:
+        handles.append(Line2D([], [], color="grey", marker="o", ms=4, mec="black", mew=0.3, ls="none",
+                              label=f"every {TIME_MARK_S:g} s (colour: time)"))
+    fig.legend(handles=handles, loc="lower center", ncol=min(4, len(handles)), fontsize=7, frameon=False)
+
+
+def _time_bar(fig, axes, norm: Normalize) -> None:
+    bar = fig.colorbar(ScalarMappable(norm=norm, cmap=TIME_MAP), ax=axes, shrink=0.8, pad=0.02)
+    bar.set_label("time [s]", fontsize=8)
+    bar.ax.tick_params(labelsize=7)
 
 
 def plot_trajectories(
@@ -115,10 +169,12 @@ def plot_trajectories(
         start, goal: ``[2]`` m markers, override the scenario's.
         max_samples: at most this many samples drawn per panel (colliding ones first).
     """
+    barrier_radius, dt = None, None
     if isinstance(scenario_or_obstacles, Scenario):
         scenario = scenario_or_obstacles
         obstacles = scenario.obstacles
         radius = scenario.collision_radius if collision_radius is None else collision_radius
+        barrier_radius, dt = scenario.barrier_radius, scenario.dt
         start = scenario.start if start is None else start
         goal = scenario.goal if goal is None else goal
     else:
@@ -128,16 +184,17 @@ def plot_trajectories(
     if not named:
         raise ValueError("plot_trajectories needs at least one plan")
     flags = _flags(collided, [plan for _, plan in named])
+    norm = None if dt is None else _time_norm(named[0][1].states.shape[-1] - 1, dt)
     cols = min(3, len(named))
     rows = -(-len(named) // cols)
-    fig = _new_figure(panel_size * cols, panel_size * rows)
+    fig = _new_figure(panel_size * cols + 0.8, panel_size * rows + 0.6)
     axes = fig.subplots(rows, cols, squeeze=False)
     for ax in axes.flat[len(named):]:
         ax.set_visible(False)
     for ax, (name, plan), flag in zip(axes.flat, named, flags):
         hit = np.zeros(plan.n_samples, bool) if flag is None else flag
-        _draw_obstacles(ax, obstacles, radius, label="obstacle")
-        _draw_samples(ax, plan.states, hit, max_samples)
+        _draw_obstacles(ax, obstacles, radius, label="obstacle", barrier_radius=barrier_radius, dt=dt, norm=norm)
+        _draw_samples(ax, plan.states, hit, max_samples, dt, norm)
         if start is not None:
             ax.plot(*np.asarray(start), "o", color=START, ms=6, zorder=5)
         if goal is not None:
@@ -151,7 +208,39 @@ def plot_trajectories(
         ax.tick_params(labelsize=7)
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.1 / rows, 1, 1))
+    if norm is not None:
+        _time_bar(fig, axes.ravel().tolist(), norm)
+    _legend(fig, radius, barrier_radius, any(f is not None and f.any() for f in flags), dt is not None)
+    return fig
+
+
+def plot_episode(robot: np.ndarray, people: np.ndarray, start: Sequence[float], goal: Sequence[float], dt: float,
+                 *, person_radius: float | None = None, title: str | None = None, size: float = 6.0) -> Figure:
+    """One closed-loop episode: the robot's executed path ``robot [2, N+1]`` m and the people's
+    ``people [P, 2, N+1]`` m (NaN where absent), with time marks every :data:`TIME_MARK_S`
+    coloured by time (the same colour is the same moment for the robot and the people, so who
+    passed whom first can be read off) and ``person_radius`` circles at each person's first
+    position."""
+    robot = np.asarray(robot, dtype=np.float64)
+    people = np.asarray(people, dtype=np.float64).reshape(-1, 2, robot.shape[1])
+    norm = _time_norm(robot.shape[1] - 1, dt)
+    fig = _new_figure(size + 1.0, size + 0.6)
+    ax = fig.add_subplot(1, 1, 1)
+    _draw_obstacles(ax, people, person_radius, dt=dt, norm=norm)
+    ax.plot(robot[0], robot[1], color=ROBOT, lw=1.8, zorder=3)
+    _draw_time_marks(ax, robot, dt, norm)
+    ax.plot(*np.asarray(start), "o", color=START, ms=7, zorder=5)
+    ax.plot(*np.asarray(goal), "*", color=GOAL, ms=12, zorder=5)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, lw=0.3, alpha=0.5)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    if title:
+        ax.set_title(title, fontsize=10)
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
+    _time_bar(fig, [ax], norm)
+    _legend(fig, person_radius, None, False, True)
     return fig
 
 

@@ -1,0 +1,35 @@
+"""Optional dependencies: the packages of the extras (``pip install 'cobl[sim]'``), imported where
+they are used, with one clear error where one is missing.
+
+The core install plans (``cobl demo``, ``plan``, ``benchmark``, ``train``, ``reproduce``);
+``[sim]`` adds the reacting people of the closed loop, ``[gym]`` the Gymnasium environment.
+"""
+
+from __future__ import annotations
+
+import importlib
+from types import ModuleType
+
+from cobl.errors import CoblError
+
+# module -> (extra, what needs it)
+EXTRAS: dict[str, tuple[str, str]] = {
+    "pyrvo": ("sim", "ORCA (people and the orca robot policy)"),
+    "pysocialforce": ("sim", "social-force people"),
+    "gymnasium": ("gym", "the Gymnasium environment cobl/CrowdNav-v0"),
+}
+
+
+class MissingExtraError(CoblError, ImportError):
+    """A package of an optional extra is not installed; the message names the extra."""
+
+
+def require(module: str) -> ModuleType:
+    """``import module``, or :class:`MissingExtraError` saying which extra installs it."""
+    try:
+        return importlib.import_module(module)
+    except ImportError as error:
+        if error.name != module:  # installed, but broken inside: a real error, keep it
+            raise
+        extra, purpose = EXTRAS[module]
+        raise MissingExtraError(f"{purpose} needs the {module} package: pip install 'cobl[{extra}]'") from None
