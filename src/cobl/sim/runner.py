@@ -9,6 +9,8 @@ every replan; ``[R, 2, 0]`` for per-tick policies) and ``NAME/i/replan_ticks [R]
 
 from __future__ import annotations
 
+import csv
+import io
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -17,10 +19,10 @@ import numpy as np
 from cobl.output import strict_json_data, write_json, write_npz, write_text
 from cobl.sim.config import SimConfig
 from cobl.sim.episode import run_episode
-from cobl.sim.metrics import summarize
+from cobl.sim.metrics import episode_metrics, summarize
 from cobl.sim.records import Episode
 
-RESULT_FILES = ("results.json", "table.md", "episodes.npz")
+RESULT_FILES = ("results.json", "table.md", "episodes.npz", "episodes.csv")
 
 
 @dataclass
@@ -82,6 +84,13 @@ def _cell(stats: dict | None, digits: int = 2) -> str:
     return f"{stats['mean']:.{digits}f} ± {stats['std']:.{digits}f}"
 
 
+TABLE_KEY = (
+    "Key: rates in % of episodes (failure: a replan raised or returned NaN); time to goal and path of successful "
+    "episodes; min dist: closest centre distance to anyone; intrusion: % of time within 1.2 m of someone; jerk: "
+    "mean of the executed velocities' jerk; backtrack: the most the distance to the goal grew again after first "
+    "coming within 1 m; replan: wall time per replan, median / 95th percentile; RTF: simulated / wall time.")
+
+
 def table_markdown(results: dict) -> str:
     """One row per planner with the headline metrics of ``results`` (:func:`results_json`)."""
     header = ("| Planner | Success (%) | Collision (%) | Timeout (%) | Failure (%) | Time to goal (s) | Path (m) "
@@ -98,6 +107,7 @@ def table_markdown(results: dict) -> str:
             f"| {_cell(r['min_distance'])} | {_cell(r['intrusion'], 1)} | {_cell(r['jerk'], 1)} "
             f"| {'–' if backtrack is None else f'{backtrack:.3f}'} | {timing} | {rtf} |"
         )
+    lines += ["", TABLE_KEY]
     overlaps = {name: r.get("appearance_overlaps", 0) for name, r in results["planners"].items()}
     if any(overlaps.values()):
         lines.append("")
@@ -121,15 +131,39 @@ def episode_arrays(result: SimulationResult) -> dict[str, np.ndarray]:
     return arrays
 
 
+def episodes_csv(result: SimulationResult) -> str:
+    """One row per episode: ``planner`` and :func:`cobl.sim.metrics.episode_metrics` (floats
+    to 6 significant digits, empty cells where a value is undefined)."""
+    buffer = io.StringIO()
+    writer = None
+    for name, episodes in result.episodes.items():
+        for ep in episodes:
+            row = {"planner": name, **episode_metrics(ep)}
+            if writer is None:
+                writer = csv.DictWriter(buffer, fieldnames=list(row), lineterminator="\n")
+                writer.writeheader()
+            writer.writerow({k: "" if v is None else f"{v:.6g}" if isinstance(v, float) else v for k, v in row.items()})
+    return buffer.getvalue()
+
+
 def save_simulation(result: SimulationResult, folder: str | Path, animate: bool = False) -> list[str]:
-    """Write the outputs into ``folder`` (a staging folder of :func:`cobl.output.staged_output`);
-    returns the names written."""
+    """Write the outputs into ``folder`` (a staging folder of :func:`cobl.output.staged_output`):
+    ``results.json``, ``table.md``, ``episodes.npz``, ``episodes.csv``, a PNG of each planner's
+    first episode and, with ``animate``, its animation; returns the names written."""
+    from cobl.viz import plot_episode, save_figure
+
     folder = Path(folder)
     results = results_json(result)
     write_json(folder / "results.json", results)
     write_text(folder / "table.md", table_markdown(results) + "\n")
     write_npz(folder / "episodes.npz", episode_arrays(result))
+    write_text(folder / "episodes.csv", episodes_csv(result))
     names = list(RESULT_FILES)
+    for planner, episodes in result.episodes.items():
+        ep = episodes[0]
+        title = f"{planner}, {ep.scene}: {ep.outcome.replace('_', ' ')} after {ep.duration_s:.1f} s"
+        figure = plot_episode(ep.robot, ep.people, ep.start, ep.goal, ep.dt, person_radius=ep.human_radius, title=title)
+        names.append(save_figure(figure, folder / f"episode_{planner}.png").name)
     if animate:
         from cobl.sim.animate import animate_episode
 

@@ -119,7 +119,8 @@ def _draw_samples(ax, states: np.ndarray, collided: np.ndarray, max_samples: int
         _draw_time_marks(ax, states[shown[0]], dt, norm)
 
 
-def _legend(fig, radius: float | None, barrier_radius: float | None, collided: bool, time_marks: bool) -> None:
+def _legend(fig, radius: float | None, barrier_radius: float | None, collided: bool, time_marks: bool,
+            radius_name: str = "collision radius") -> None:
     """One legend for the figure: what each colour, marker and circle means."""
     handles = [Line2D([], [], color=ROBOT, lw=1.5, label="robot")]
     if collided:
@@ -127,7 +128,7 @@ def _legend(fig, radius: float | None, barrier_radius: float | None, collided: b
     handles.append(Line2D([], [], color=PEDESTRIAN, lw=2.0, alpha=0.5, label="person / obstacle"))
     if radius is not None:
         handles.append(Line2D([], [], color=PEDESTRIAN, lw=1.0, marker="o", ms=9, mfc="none", ls="none",
-                              label=f"collision radius {radius:g} m"))
+                              label=f"{radius_name} {radius:g} m"))
     if barrier_radius is not None:
         handles.append(Line2D([], [], color=PEDESTRIAN, lw=0.8, ls="--", label=f"barrier radius {barrier_radius:g} m"))
     handles += [Line2D([], [], color=START, marker="o", ls="none", label="start"),
@@ -240,7 +241,7 @@ def plot_episode(robot: np.ndarray, people: np.ndarray, start: Sequence[float], 
         ax.set_title(title, fontsize=10)
     fig.tight_layout(rect=(0, 0.08, 1, 1))
     _time_bar(fig, [ax], norm)
-    _legend(fig, person_radius, None, False, True)
+    _legend(fig, person_radius, None, False, True, radius_name="person radius")
     return fig
 
 
