@@ -388,7 +388,9 @@ def knowledge_table_markdown(by_level: Mapping[str, Mapping[str, dict]], label: 
     return (
         f"# knowledge ({label})\n\n"
         + format_knowledge_table(by_level, PAPER_TABLE2)
-        + "\nCells: ours (paper Table II, CoBL only). Collision and Invalid in % of episodes.\n"
+        + "\nCells: ours (paper Table II, CoBL only). FullTraj: the people's whole future is known; FourSec / TwoSec: "
+        "the first 4 s / 2 s, then extrapolated at constant velocity; InitTraj: only the current position and velocity. "
+        "Collision and Invalid in % of episodes; goal error in m; smoothness in m/s.\n"
     )
 
 
