@@ -207,9 +207,9 @@ def test_config_files_are_type_checked(tmp_path, capsys, text, fragment):
 
 def test_config_values_are_converted_where_safe(tmp_path):
     path = tmp_path / "ok.yaml"
-    path.write_text("train: {lr: 1, betas: [0, 1]}\nmodel: {channel_mults: [1, 2]}\n")
+    path.write_text("train: {lr: 1, betas: [0, 0.5]}\nmodel: {channel_mults: [1, 2]}\n")
     config = load_config(path)
-    assert type(config.train.lr) is float and config.train.betas == (0.0, 1.0) and config.model.channel_mults == (1, 2)
+    assert type(config.train.lr) is float and config.train.betas == (0.0, 0.5) and config.model.channel_mults == (1, 2)
     with pytest.raises(ConfigError, match="cannot read config .*missing.yaml"):
         load_config(tmp_path / "missing.yaml")
     assert load_config(path, TrainRunConfig) == config

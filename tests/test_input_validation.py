@@ -7,15 +7,20 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from cobl.cli import main
 from cobl.data.eth_ucy import MAX_LINE_BYTES, DataFormatError, read_tracks
 from cobl.data.paths import DataUnreadableError, require_file
-from cobl.errors import CoblError
+from cobl.errors import CoblError, ConfigError
+from cobl.planners.base import MAX_SAMPLES
+from cobl.planners.registry import make_planner
+from cobl.scenarios import single_agent_scenario
 from cobl.scenarios.human import human_scenarios
 from cobl.scenarios.io import ScenarioFormatError, load_scenario
 from cobl.scenarios.ucy import DataChecksumError
@@ -73,15 +78,22 @@ def test_data_check_reports_bad_data_and_exits_1(tmp_path, capsys, content, line
 
 
 def _deny_reading(monkeypatch, name: str) -> None:
-    """Make ``Path.open`` fail for files called ``name`` (chmod 000 does not stop root)."""
-    original = Path.open
+    """Make ``Path.open`` and ``os.open`` (:mod:`cobl.files`) fail for files called ``name``
+    (chmod 000 does not stop root)."""
+    original, original_os = Path.open, os.open
 
     def fake_open(self, *args, **kwargs):
         if self.name == name:
             raise PermissionError(13, "Permission denied", str(self))
         return original(self, *args, **kwargs)
 
+    def fake_os_open(path, *args, **kwargs):
+        if Path(path).name == name:
+            raise PermissionError(13, "Permission denied", str(path))
+        return original_os(path, *args, **kwargs)
+
     monkeypatch.setattr(Path, "open", fake_open)
+    monkeypatch.setattr(os, "open", fake_os_open)
 
 
 @pytest.mark.parametrize("how", ["chmod", "monkeypatch"])
@@ -254,3 +266,56 @@ def test_human_suite_checks_the_data_checksum(data_dir, tmp_path, capsys, change
 def test_human_suite_accepts_the_standard_file(data_dir, tmp_path):
     shutil.copyfile(data_dir / "students003.txt", tmp_path / "students003.txt")
     assert len(human_scenarios(tmp_path, n=3)) == 3
+
+
+# ---------------------------------------------------------------- FIFOs and devices
+def _returns_within(call, seconds: float = 30.0):
+    """``call()``'s exception, failing the test if it blocks for ``seconds``."""
+    result = {}
+
+    def run():
+        try:
+            call()
+        except Exception as error:  # noqa: BLE001 - handed to the test
+            result["error"] = error
+
+    worker = threading.Thread(target=run, daemon=True)
+    worker.start()
+    worker.join(seconds)
+    assert not worker.is_alive(), "blocked on a FIFO or device"
+    return result.get("error")
+
+
+@pytest.mark.parametrize("kind", ["fifo", "device"])
+def test_scenario_and_data_loaders_refuse_fifos_and_devices_at_once(tmp_path, kind):
+    if kind == "fifo":
+        path = tmp_path / "students001.txt"
+        os.mkfifo(path)
+        expected = "not a regular file (a FIFO)"
+    else:
+        path, expected = Path("/dev/zero"), "not a regular file (a character device)"
+    error = _returns_within(lambda: load_scenario(path))
+    assert isinstance(error, ScenarioFormatError) and str(error) == f"{path}: (file): {expected}"
+    error = _returns_within(lambda: read_tracks(path))
+    assert isinstance(error, DataUnreadableError) and str(error) == f"{path}: {expected}"
+
+
+# ---------------------------------------------------------------- planner sample counts
+@pytest.mark.parametrize("n_samples", [10**6, MAX_SAMPLES + 1, 0, -3, 1.5, 2.0, True, "3", None,
+                                       pytest.param(10**5000, id="5001-digits")])
+@pytest.mark.parametrize("call", ["plan", "plan_many"])
+def test_planners_refuse_a_sample_count_outside_1_to_the_limit_at_once(n_samples, call):
+    planner, scenario = make_planner("straight"), single_agent_scenario()
+    t0 = time.perf_counter()
+    with pytest.raises(ConfigError, match=rf"^n_samples must be an integer in \[1, 100000\], got "):
+        if call == "plan":
+            planner.plan(scenario, n_samples=n_samples)
+        else:
+            planner.plan_many([scenario, scenario], n_samples=n_samples)
+    assert time.perf_counter() - t0 < 0.5  # refused before any work (10**6 samples took 5 GB)
+
+
+@pytest.mark.parametrize("n_samples", [1, 3, np.int64(2), MAX_SAMPLES])
+def test_planners_take_integer_sample_counts_up_to_the_limit(n_samples):
+    plan = make_planner("straight").plan(single_agent_scenario(), n_samples=n_samples)
+    assert plan.controls.shape == (int(n_samples), 2, 80)

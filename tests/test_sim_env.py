@@ -84,3 +84,60 @@ def test_render_rgb_array():
     env.reset(seed=0)
     image = env.render()
     assert image.ndim == 3 and image.shape[2] == 3
+
+
+@pytest.mark.parametrize("action, velocity", [
+    ([1e10, 0.0], [2.0, 0.0]),
+    ([1e200, 0.0], [2.0, 0.0]),  # its norm overflows to inf: the robot used to stand still
+    ([-1e308, 0.0], [-2.0, 0.0]),
+    ([0.0, 1.0], [0.0, 1.0]),
+])
+def test_huge_actions_are_clipped_to_the_speed_limit_keeping_their_direction(action, velocity):
+    env = CrowdNavEnv(people=0)
+    env.reset(seed=0)
+    obs, *_ = env.step(np.array(action))
+    np.testing.assert_allclose(obs["robot"][2:], velocity, rtol=1e-6)
+
+
+@pytest.mark.parametrize("action", [[np.inf, 0.0], [0.0, -np.inf], [np.nan, 0.0], [1.0, 2.0, 3.0], "fast"])
+def test_non_finite_or_malformed_actions_are_one_line_errors(action):
+    env = CrowdNavEnv(people=0)
+    env.reset(seed=0)
+    with pytest.raises(ConfigError, match=r"^action: expected 2 finite numbers \(m/s\), got "):
+        env.step(action)
+    assert env.world.tick == 0  # nothing was executed
+
+
+def test_stepping_a_finished_episode_asks_for_reset():
+    env = CrowdNavEnv(people=0, config={"timeout_s": 0.2})
+    env.reset(seed=0)
+    env.step(np.zeros(2))
+    *_, truncated, info = env.step(np.zeros(2))
+    assert truncated and info["outcome"] == "timeout"
+    with pytest.raises(RuntimeError, match=r"^the episode has ended \(timeout\); call reset\(\) to start a new one$"):
+        env.step(np.zeros(2))
+    env.reset(seed=1)
+    env.step(np.zeros(2))  # a new episode steps again
+
+
+@pytest.mark.parametrize("config, fragment", [
+    ({"bogus": 1}, r"unknown sim config field\(s\) \['bogus'\]; known: dt, horizon, "),
+    ({"bogus": 1, "dt": 0.1}, r"unknown sim config field\(s\) \['bogus'\]"),
+    ({"dt": "0.1"}, r"sim config dt: expected a positive number, got '0.1'"),
+    ({"max_speed": True}, r"sim config max_speed: expected a positive number, got True"),
+    ({"invisible": "no"}, r"sim config invisible: expected true or false, got 'no'"),
+    ({"position_noise": "x"}, r"sim config position_noise: expected a number >= 0, got 'x'"),
+    ({"timeout_s": True}, r"sim config timeout_s: expected a positive number or None, got True"),
+    (5, r"config must be a SimConfig or a dict of its fields, got int"),
+])
+def test_env_config_errors_name_the_field(config, fragment):
+    with pytest.raises(ConfigError, match=fragment):
+        CrowdNavEnv(config=config)
+
+
+def test_env_reset_refuses_a_robot_starting_inside_a_person():
+    env = CrowdNavEnv(people=1)
+    scene = make_scenes("circle", 1, people=1)[0]
+    inside = type(scene)(**{**scene.__dict__, "people_start": scene.start[None] + [[0.3, 0.0]]})
+    with pytest.raises(ConfigError, match=r"invalid start: the robot starts 0.30 m from person 0"):
+        env.reset(seed=0, options={"scene": inside})

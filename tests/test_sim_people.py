@@ -92,3 +92,28 @@ def test_make_people_errors():
         make_people("sf", nan_goal, 0.1)
     with pytest.raises(ConfigError, match="--humans"):
         make_people("boids", scene, 0.1)
+
+
+def test_separate_moves_people_within_half_a_centimetre_by_one_centimetre_steps():
+    from cobl.sim.people import SEPARATION, separate
+
+    # the 2nd and 3rd sit on the 1st, the 4th 4 mm from it: each steps +1 cm until 5 mm clear
+    starts = np.array([[2.0, 0.0], [2.0, 0.0], [2.0, 0.0], [2.004, 0.0], [2.006, 1.0], [5.0, 5.0]])
+    expected = [[2.0, 0.0], [2.01, 0.0], [2.02, 0.0], [2.034, 0.0], [2.006, 1.0], [5.0, 5.0]]
+    np.testing.assert_allclose(separate(starts), expected)
+    assert SEPARATION == 0.01
+    assert separate(np.zeros((0, 2))).shape == (0, 2)
+
+
+@pytest.mark.parametrize("model_cls", [SocialForcePeople, ORCAPeople])
+@pytest.mark.parametrize("visible", [True, False])
+def test_people_starting_at_the_same_point_stay_finite_and_part(model_cls, visible):
+    """Two people at (2, 0), both walking to (−2, 0): pysocialforce used to return NaN for both
+    after one tick (so they vanished) and ORCA moved them as one; now both stay finite and
+    push apart to more than 0.1 m within 3 s."""
+    people = model_cls([[2.0, 0.0], [2.0, 0.0]], [[-2.0, 0.0], [-2.0, 0.0]], [1.0, 1.0], 0.1, visible=visible)
+    robot = RobotState(np.array([0.0, -4.0]), np.zeros(2), 0.3, np.array([0.0, 4.0]))
+    for _ in range(30):
+        positions, velocities = people.step(0.1, robot)
+        assert np.all(np.isfinite(positions)) and np.all(np.isfinite(velocities))
+    assert np.linalg.norm(positions[0] - positions[1]) > 0.1

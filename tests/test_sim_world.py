@@ -209,3 +209,85 @@ def test_config_errors_name_the_field():
         SimConfig(predictor="kalman")
     with pytest.raises(ConfigError, match="goal_tolerance"):
         SimConfig(goal_tolerance=-1.0)
+
+
+@pytest.mark.parametrize("u, expected", [
+    ([30.0, 40.0], [1.2, 1.6]),  # 50 m/s → 2 m/s, same direction
+    ([1e10, 0.0], [2.0, 0.0]),
+    ([1e200, 0.0], [2.0, 0.0]),  # 1e200² overflows: the plain norm is inf and the scale 0
+    ([-1e308, 0.0], [-2.0, 0.0]),
+    ([1e308, 1e308], [2 ** 0.5, 2 ** 0.5]),
+    ([1.0, 1.0], [1.0, 1.0]),  # slower than max_speed: unchanged
+    ([0.0, 0.0], [0.0, 0.0]),
+])
+def test_speed_clipping_keeps_the_direction_of_huge_controls(u, expected):
+    from cobl.sim.world import clip_speed
+
+    np.testing.assert_allclose(clip_speed(np.array(u), 2.0), expected)
+    ep = run_episode(_scene([0, 0], [0, 50]), _constant(u), "replay", SimConfig(timeout_s=0.1))
+    np.testing.assert_allclose(ep.controls[:, 0], expected)
+
+
+@pytest.mark.parametrize("humans", ["replay", "orca", "sf"])
+def test_a_robot_starting_inside_a_person_is_an_invalid_start_not_a_collision(humans):
+    # a person standing 0.2 m from the robot's start (collision distance 0.6 m)
+    tracks = np.repeat(np.array([[0.2, 0.0]])[:, :, None], 400, axis=2)
+    with pytest.raises(ConfigError, match=r"scene 'test': invalid start: the robot starts 0.20 m from person 0, "
+                                          r"closer than the collision distance 0.6 m"):
+        run_episode(_scene([0, 0], [0, 5], tracks), _constant([0.0, 1.0]), humans, SimConfig())
+    # 0.6 m away is outside: the episode runs
+    tracks[0, 0] = 0.6
+    assert run_episode(_scene([0, 0], [0, 5], tracks), _constant([0.0, 1.0]), humans, SimConfig()).ticks > 0
+
+
+def test_an_invalid_start_in_a_scenario_file_is_one_line_naming_the_file(tmp_path, capsys):
+    from cobl.cli import main
+
+    path = tmp_path / "inside.json"
+    path.write_text('{"start": [0, -4], "goal": [0, 4], "obstacles": [{"position": [0.2, -4], "velocity": [0, 0.5]}]}')
+    code = main(["simulate", "--scene", str(path), "--humans", "sf", "--planners", "straight", "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "Traceback" not in err
+    assert err.startswith(f"cobl: error: {path}: invalid start: the robot starts 0.20 m from person 0")
+    assert not (tmp_path / "out").exists()
+
+
+class _LosingPeople:
+    """A reactive people model whose one person becomes NaN in its second tick."""
+
+    kind, reactive, radius = "sf", True, 0.3
+
+    def __init__(self):
+        self.positions, self.velocities, self.ticks = np.array([[3.0, 3.0]]), np.zeros((1, 2)), 0
+
+    def step(self, dt, robot):
+        self.ticks += 1
+        if self.ticks == 2:
+            self.positions = np.full((1, 2), np.nan)
+        return self.positions.copy(), self.velocities.copy()
+
+    def future(self, horizon):
+        return None
+
+
+def test_a_reactive_person_turning_non_finite_is_an_error_not_an_empty_scene():
+    from cobl.sim.people import PeopleModelError
+    from cobl.sim.world import World
+
+    world = World(_scene([0, 0], [0, 5]), _LosingPeople(), SimConfig())
+    world.step(np.array([0.0, 1.0]))
+    with pytest.raises(PeopleModelError, match=r"--humans sf: people \[0\] of scene 'test' got a non-finite "
+                                               r"position or velocity at t = 0.2 s"):
+        world.step(np.array([0.0, 1.0]))
+
+
+def test_coincident_social_force_people_no_longer_vanish_from_the_episode():
+    """Two reactive people starting at the same point with the same goal: both are in every
+    recorded tick, so the robot's minimum distance is to them (not 'nobody was there')."""
+    track = np.stack([np.linspace(3.0, -3.0, 81), np.zeros(81)])
+    scene = _scene([0, -4], [0, 4], np.stack([track, track]))
+    ep = run_episode(scene, _constant([0.0, 1.0]), "sf", SimConfig(timeout_s=3.0))
+    assert np.all(np.isfinite(ep.people))
+    from cobl.sim.metrics import min_distance
+
+    assert min_distance(ep) < 3.5

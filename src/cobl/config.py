@@ -231,7 +231,7 @@ def check_ranges(config: TrainRunConfig) -> None:
             raise ConfigError(f"{name}: must be {wanted}, got {quoted(getattr(getattr(config, section), key))}")
 
 
-def _tree_size(node, sizes: dict[int, int], active: set[int]) -> float:
+def _tree_size(node, sizes: dict[int, float], active: set[int]) -> float:
     """Values of the YAML node graph under ``node`` counted as a tree (every alias expanded),
     counting stops past :data:`MAX_YAML_NODES`; a recursive alias is unbounded (``inf``).
     ``sizes`` memoises shared nodes, ``active`` holds the nodes being counted."""

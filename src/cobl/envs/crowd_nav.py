@@ -13,7 +13,12 @@ Spaces (float32, metres and m/s, scene frame):
   to the robot's, nearest first, zero rows as padding; ``mask`` ``[K]`` (MultiBinary) = 1 for a
   real row.
 * action ``Box(−v_max, v_max, (2,))`` = the velocity command (m/s); its norm is clipped to
-  ``config.max_speed`` (2 m/s) as in the simulator.
+  ``config.max_speed`` (2 m/s) as in the simulator, keeping its direction however large it is
+  (``[1e200, 0]`` runs at 2 m/s along x). An action that is not two finite numbers (NaN, ±inf:
+  an overflowed policy output has no meaningful direction) is a :class:`~cobl.errors.ConfigError`.
+
+``reset`` refuses a scene whose robot starts inside a person (:mod:`cobl.sim.world`); stepping
+a finished episode is an error until the next ``reset``.
 
 Reward (CrowdNav): +1 on reaching the goal, −0.25 on a collision, else
 ``(d − 0.2)·0.5·dt`` when the smallest surface distance d (centre distance − both radii)
@@ -28,7 +33,7 @@ import numpy as np
 import gymnasium as gym
 from gymnasium import spaces
 
-from cobl.errors import ConfigError
+from cobl.errors import ConfigError, quoted
 from cobl.sim.config import SimConfig
 from cobl.sim.episode import controller_seed, make_world, record_episode
 from cobl.sim.scenes import circle_crossing, file_scene, replay_scenes, square_crossing, ucy_scenes
@@ -48,7 +53,8 @@ class CrowdNavEnv(gym.Env):
         people: people in circle / square scenes.
         max_people: K, people rows in the observation (default: ``people`` for generated
             scenes, 10 otherwise).
-        config: :class:`SimConfig` or a dict of its fields.
+        config: :class:`SimConfig` or a dict of its fields (an unknown field or a bad value is a
+            :class:`ConfigError`).
         data_dir: ETH/UCY folder for ``ucy`` / ``replay``.
         render_mode: None or ``"rgb_array"``.
     """
@@ -57,7 +63,16 @@ class CrowdNavEnv(gym.Env):
 
     def __init__(self, scene: str = "circle", humans: str = "orca", people: int = 5, max_people: int | None = None,
                  config: SimConfig | dict | None = None, data_dir=None, render_mode: str | None = None) -> None:
-        self.config = SimConfig(**config) if isinstance(config, dict) else (config or SimConfig())
+        if isinstance(config, dict):
+            config = SimConfig().replace(**config)
+        elif config is None:
+            config = SimConfig()
+        elif not isinstance(config, SimConfig):
+            raise ConfigError(f"config must be a SimConfig or a dict of its fields, got {type(config).__name__}")
+        self.config = config
+        for name, value in (("people", people), ("max_people", max_people)):
+            if value is not None and (isinstance(value, bool) or not isinstance(value, (int, np.integer))):
+                raise ConfigError(f"{name} must be an integer, got {quoted(value)}")
         if humans == "replay" and scene in ("circle", "square"):
             raise ConfigError(f"humans='replay' needs recorded people; scene {scene!r} generates them")
         if render_mode not in (None, "rgb_array"):
@@ -117,8 +132,15 @@ class CrowdNavEnv(gym.Env):
     def step(self, action):
         if self.world is None:
             raise RuntimeError("call reset() before step()")
-        u = np.asarray(action, dtype=np.float64).reshape(2)
-        result = self.world.step(u)
+        if self.world.done:
+            raise RuntimeError(f"the episode has ended ({self.world.outcome}); call reset() to start a new one")
+        try:
+            u = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError, OverflowError):
+            u = None
+        if u is None or u.size != 2 or not np.all(np.isfinite(u)):
+            raise ConfigError(f"action: expected 2 finite numbers (m/s), got {quoted(action)}")
+        result = self.world.step(u.reshape(2))
         outcome = result["outcome"]
         if outcome == "collision":
             reward = COLLISION_PENALTY

@@ -308,7 +308,7 @@ class CoBLPlanner(CheckpointPlanner):
         self.sampler = DiffusionOptions(sampler=sampler, steps=steps, eta=eta).sampler_for(self.process, clip_controls)
         self.sampler_name, self.steps, self.eta, self.clip_controls = sampler, steps, eta, clip_controls
         self.network = network
-        GuidedOptions(warm_start=warm_start)
+        GuidedOptions(warm_start=warm_start)  # an integer >= 0; below the sampler's steps:
         K = len(self.sampler.timesteps)
         if not warm_start < K:
             raise OptionError("warm_start", f"must be an integer number of steps in [0, {K - 1}] "

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cobl.errors import ConfigError
+from cobl.errors import ConfigError, quoted
 
 PREDICTORS: tuple[str, ...] = ("cv", "full")
 GOAL_MODES: tuple[str, ...] = ("carrot", "goal")
@@ -49,24 +49,28 @@ class SimConfig:
                     "preferred_speed", "max_speed")
         for name in positive:
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-                raise ConfigError(f"sim config {name}: expected a positive number, got {value!r}")
+            if not (_number(value) and value > 0):
+                raise ConfigError(f"sim config {name}: expected a positive number, got {quoted(value)}")
         for name in ("horizon", "replan_every", "samples"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise ConfigError(f"sim config {name}: expected a positive integer, got {value!r}")
+                raise ConfigError(f"sim config {name}: expected a positive integer, got {quoted(value)}")
         if self.replan_every > self.horizon:
             raise ConfigError(f"sim config replan_every ({self.replan_every}) exceeds the plan horizon ({self.horizon})")
         if self.predictor not in PREDICTORS:
-            raise ConfigError(f"sim config predictor: expected one of {', '.join(PREDICTORS)}, got {self.predictor!r}")
+            raise ConfigError(f"sim config predictor: expected one of {', '.join(PREDICTORS)}, got {quoted(self.predictor)}")
         if self.goal_mode not in GOAL_MODES:
-            raise ConfigError(f"sim config goal_mode: expected one of {', '.join(GOAL_MODES)}, got {self.goal_mode!r}")
+            raise ConfigError(f"sim config goal_mode: expected one of {', '.join(GOAL_MODES)}, got {quoted(self.goal_mode)}")
         for name in ("timeout_s", "sensing_radius"):
             value = getattr(self, name)
-            if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ConfigError(f"sim config {name}: expected a positive number or None, got {value!r}")
-        if not (math.isfinite(self.position_noise) and self.position_noise >= 0):
-            raise ConfigError(f"sim config position_noise: expected a number >= 0, got {self.position_noise!r}")
+            if value is not None and not (_number(value) and value > 0):
+                raise ConfigError(f"sim config {name}: expected a positive number or None, got {quoted(value)}")
+        if not (_number(self.position_noise) and self.position_noise >= 0):
+            raise ConfigError(f"sim config position_noise: expected a number >= 0, got {quoted(self.position_noise)}")
+        for name in ("stop_on_collision", "invisible", "record_predictions"):
+            value = getattr(self, name)
+            if not isinstance(value, (bool, np.bool_)):
+                raise ConfigError(f"sim config {name}: expected true or false, got {quoted(value)}")
 
     @property
     def collision_distance(self) -> float:
@@ -89,7 +93,20 @@ class SimConfig:
         return max(MIN_TIMEOUT_S, 2.0 * distance / TIMEOUT_REFERENCE_SPEED)
 
     def replace(self, **changes) -> "SimConfig":
-        unknown = sorted(set(changes) - {f.name for f in dataclasses.fields(self)})
+        """This config with ``changes``; :class:`ConfigError` for an unknown field (listing the
+        known ones) or a bad value."""
+        known = [f.name for f in dataclasses.fields(self)]
+        unknown = sorted(set(changes) - set(known))
         if unknown:
-            raise ConfigError(f"unknown sim config field(s) {unknown}")
+            raise ConfigError(f"unknown sim config field(s) {quoted(unknown)}; known: {', '.join(known)}")
         return dataclasses.replace(self, **changes)
+
+
+def _number(value) -> bool:
+    """``value`` is a finite real number (not a bool; an int too large for a float is not)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False

@@ -12,7 +12,7 @@
 
 Positions and velocities are ``[P, 2]`` m and m/s, NaN for a person absent at that tick.
 Reactive people never vanish; people standing at their goal stay there. Reactive people whose
-starts lie closer than :data:`SEPARATION` to an earlier person's are moved apart first
+starts lie within half of :data:`SEPARATION` of an earlier person's are moved apart first
 (:func:`separate`): pysocialforce divides by the distance between two people (coincident
 people become NaN after one tick) and ORCA, in float32, moves coincident agents as one. Should
 a model still return a non-finite position or velocity, the world raises
@@ -32,8 +32,8 @@ from cobl.errors import CoblError, ConfigError
 from cobl.sim.records import RobotState
 
 HUMAN_KINDS: tuple[str, ...] = ("replay", "orca", "sf")
-# m, the smallest distance between two reactive people's starts (module docstring): 1 cm, far
-# below a person's 0.3 m radius, yet 10 float32 steps apart at the ±10 km coordinate bound
+# m, the step by which a reactive person's start is moved off an earlier one (module docstring):
+# 1 cm, far below a person's 0.3 m radius, yet 10 float32 steps at the ±10 km coordinate bound
 SEPARATION = 0.01
 
 # CrowdNav's ORCA parameters (crowd_sim/envs/policy/orca.py defaults).
@@ -138,11 +138,11 @@ class ReplayPeople:
 
 
 def separate(starts: np.ndarray) -> np.ndarray:
-    """``starts [P, 2]`` m with each start closer than :data:`SEPARATION` to an earlier one
-    moved by SEPARATION along +x until it is not (deterministic; others are unchanged)."""
+    """``starts [P, 2]`` m with each start closer than ``SEPARATION / 2`` to an earlier one
+    moved by :data:`SEPARATION` along +x until it is not (deterministic; others unchanged)."""
     out = np.array(starts, dtype=np.float64).reshape(-1, 2)
     for p in range(1, len(out)):
-        while np.any(np.linalg.norm(out[:p] - out[p], axis=1) < SEPARATION):
+        while np.any(np.linalg.norm(out[:p] - out[p], axis=1) < SEPARATION / 2):
             out[p, 0] += SEPARATION
     return out
 

@@ -3,7 +3,9 @@
 :class:`World` holds the robot, the people and the clock; it knows nothing about planners.
 A robot that starts inside a person (centre distance below ``robot_radius + human_radius`` at
 t = 0) is an invalid scene, not a collision of whoever drives it: the world refuses it with a
-:class:`~cobl.errors.ConfigError` naming the scene and the person. A tick k (time k·dt → (k+1)·dt):
+:class:`~cobl.errors.ConfigError` naming the scene and the person.
+
+A tick k (time k·dt → (k+1)·dt):
 
 1. :meth:`World.observe` — the robot's own state, and each person's position (plus Gaussian
    noise of σ = ``position_noise``) and velocity, NaN for people absent or farther than
@@ -11,13 +13,13 @@ t = 0) is an invalid scene, not a collision of whoever drives it: the world refu
 2. the controller turns the observation into a control ``u_k`` (a planner replans every
    ``replan_every`` ticks and executes its plan's next control in between);
 3. :meth:`World.step` — ``u_k``'s speed is clipped to ``max_speed`` (:func:`clip_speed`: a
-   huge finite control keeps its direction); if the robot's motion in
-   this tick passes within ``goal_tolerance`` of the goal it is shortened to end at the point of
-   closest approach (no overshoot, no oscillation about the goal); the robot moves through the
-   ``Dynamics`` object while the people take their own step seeing the robot's state at the
-   tick's start (position and the velocity of the previous tick), simultaneously; a reactive
-   person whose new position or velocity is not finite raises
-   :class:`~cobl.sim.people.PeopleModelError` (reactive people never vanish);
+   huge finite control keeps its direction); if the robot's motion in this tick passes within
+   ``goal_tolerance`` of the goal it is shortened to end at the point of closest approach (no
+   overshoot, no oscillation about the goal); the robot moves through the ``Dynamics`` object
+   while the people take their own step seeing the robot's state at the tick's start (position
+   and the velocity of the previous tick), simultaneously; a reactive person whose new position
+   or velocity is not finite raises :class:`~cobl.sim.people.PeopleModelError` (reactive people
+   never vanish);
 4. collisions: the smallest centre distance during the tick (both moving linearly, closed
    form) below ``robot_radius + human_radius``; the first one's time is the tick's end time.
    A recorded person who *appears* (absent at the tick's start) already inside that distance
@@ -138,8 +140,7 @@ class World:
         people = self.people_positions[0]
         present = np.flatnonzero(np.all(np.isfinite(people), axis=1))
         distance = np.linalg.norm(people[present] - self.position[None], axis=1)
-        inside = np.flatnonzero(distance < self.config.collision_distance)
-        if inside.size:
+        if distance.size and distance.min() < self.config.collision_distance:
             k = int(np.argmin(distance))
             where = self.scene.metadata.get("file") or f"scene {self.scene.name!r}"
             raise ConfigError(
