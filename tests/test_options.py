@@ -167,3 +167,24 @@ def test_the_command_line_seed_follows_the_same_rule(tmp_path, capsys):
             seed(text)
     argv = ["simulate", "--scene", "circle", "--episodes", "1", "--planners", "vo", "--seed", "-1"]
     assert "argument --seed: expected an integer in [0, 2**32)" in _one_line_error(capsys, argv, tmp_path)
+
+
+@pytest.mark.parametrize("name", ["straight", "vo", "human", "cobl", "diffuser"])
+@pytest.mark.parametrize("seed", [1.5, 2**32, -1, True, "3"])
+def test_planners_refuse_the_seeds_the_command_line_refuses(name, seed):
+    from cobl.planners.registry import make_planner
+    from cobl.scenarios import get_suite
+
+    scenario = get_suite("single-agent")[0]
+    planner = make_planner(name)
+    for call in (lambda: planner.plan(scenario, 1, seed), lambda: planner.plan_many([scenario], 1, seed)):
+        with pytest.raises(ConfigError, match=r"seed must be an integer in \[0, 2\*\*32\)"):
+            call()
+
+
+def test_consecutive_seeds_of_plan_many_wrap_at_the_seed_limit():
+    from cobl.planners.registry import make_planner
+    from cobl.scenarios import get_suite
+
+    scenario = get_suite("single-agent")[0]
+    assert len(make_planner("vo").plan_many([scenario, scenario], 1, 2**32 - 1)) == 2

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import json
 import os
 import sys
 from pathlib import Path

@@ -7,8 +7,7 @@ The core install plans (``cobl demo``, ``plan``, ``benchmark``, ``train``, ``rep
 
 from __future__ import annotations
 
-import importlib
-from types import ModuleType
+import importlib.util
 
 from cobl.errors import CoblError
 
@@ -16,6 +15,7 @@ from cobl.errors import CoblError
 EXTRAS: dict[str, tuple[str, str]] = {
     "pyrvo": ("sim", "ORCA (people and the orca robot policy)"),
     "pysocialforce": ("sim", "social-force people"),
+    "numba": ("sim", "social-force people (pysocialforce)"),
     "gymnasium": ("gym", "the Gymnasium environment cobl/CrowdNav-v0"),
 }
 
@@ -24,12 +24,10 @@ class MissingExtraError(CoblError, ImportError):
     """A package of an optional extra is not installed; the message names the extra."""
 
 
-def require(module: str) -> ModuleType:
-    """``import module``, or :class:`MissingExtraError` saying which extra installs it."""
-    try:
-        return importlib.import_module(module)
-    except ImportError as error:
-        if error.name != module:  # installed, but broken inside: a real error, keep it
-            raise
-        extra, purpose = EXTRAS[module]
-        raise MissingExtraError(f"{purpose} needs the {module} package: pip install 'cobl[{extra}]'") from None
+def check_installed(*modules: str) -> None:
+    """:class:`MissingExtraError` for the first of ``modules`` that is not installed (found
+    without importing it), saying which extra installs it."""
+    for module in modules:
+        if importlib.util.find_spec(module) is None:
+            extra, purpose = EXTRAS[module]
+            raise MissingExtraError(f"{purpose} needs the {module} package: pip install 'cobl[{extra}]'")

@@ -31,7 +31,6 @@ import contextlib
 import copy
 import dataclasses
 import math
-import os
 import time
 from pathlib import Path
 
@@ -39,9 +38,8 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from cobl.config import TrainRunConfig
+from cobl.config import TrainRunConfig, check_ranges
 from cobl.data.cache import cached_windows
-from cobl.data.eth_ucy import INTERPOLATION
 from cobl.data.paths import KNOWN_FILES, resolve_data_dir
 from cobl.data.synthetic import synthetic_states
 from cobl.data.windows import rotate
@@ -75,36 +73,8 @@ def check_config(config: TrainRunConfig) -> None:
     """Raise :class:`ConfigError` (naming the field) for values a run would fail on later; the
     types were checked when the config was loaded, this checks ranges and choices and builds the
     network and forward process once (cheap next to loading the data)."""
-    d, m, t = config.data, config.model, config.train
-    levels = len(m.channel_mults)
-    rules = [
-        ("data.source", d.source in ("eth_ucy", "synthetic"), "'eth_ucy' or 'synthetic'"),
-        ("data.interpolation", d.interpolation in INTERPOLATION, " or ".join(map(repr, INTERPOLATION))),
-        ("data.horizon", d.horizon >= 1 and d.horizon % 2 ** max(levels - 1, 0) == 0,
-         f"a positive multiple of {2 ** max(levels - 1, 0)} (model.channel_mults has {levels} levels)"),
-        ("data.stride", d.stride >= 1, ">= 1"),
-        ("data.dt", d.dt > 0, "> 0"),
-        ("data.synthetic_windows", d.synthetic_windows >= 2, ">= 2"),
-        ("model.channel_mults", levels >= 1 and min(m.channel_mults, default=0) >= 1, "a non-empty list of integers >= 1"),
-        ("train.steps", t.steps >= 1, ">= 1"),
-        ("train.batch_size", t.batch_size >= 1, ">= 1"),
-        ("train.lr", t.lr > 0 and math.isfinite(t.lr), "a finite number > 0"),
-        ("train.betas", all(0 <= b < 1 for b in t.betas), "two numbers in [0, 1)"),
-        ("train.ema_decay", 0 <= t.ema_decay <= 1, "in [0, 1]"),
-        ("train.ema_start", t.ema_start >= 0, ">= 0"),
-        ("train.grad_clip", t.grad_clip >= 0, ">= 0 (0 disables clipping)"),
-        ("train.val_fraction", 0 < t.val_fraction < 1, "in (0, 1)"),
-        ("train.val_every", t.val_every >= 1, ">= 1"),
-        ("train.checkpoint_every", t.checkpoint_every >= 1, ">= 1"),
-        ("train.log_every", t.log_every >= 1, ">= 1"),
-        ("train.num_threads", t.num_threads >= 0, ">= 0 (0 = torch's default)"),
-        ("train.precision", t.precision in PRECISIONS, " or ".join(map(repr, PRECISIONS))),
-    ]
-    for name, ok, wanted in rules:
-        if not ok:
-            section, key = name.split(".")
-            raise ConfigError(f"{name}: must be {wanted}, got {getattr(getattr(config, section), key)!r}")
-    _device(t.device)
+    check_ranges(config)
+    _device(config.train.device)
     build_model(config)
     build_process(config)
 

@@ -5,9 +5,13 @@
     env = gym.make("cobl/CrowdNav-v0", scene="circle", humans="orca", people=10)
 """
 
-from gymnasium.envs.registration import register, registry
+from cobl.extras import check_installed
 
-from cobl.envs.crowd_nav import ControllerPolicy, CrowdNavEnv
+check_installed("gymnasium")
+
+from gymnasium.envs.registration import register, registry  # noqa: E402
+
+from cobl.envs.crowd_nav import ControllerPolicy, CrowdNavEnv  # noqa: E402
 
 ENV_ID = "cobl/CrowdNav-v0"
 

@@ -28,11 +28,19 @@ Progress = Callable[[int], None]
 
 def check_n_samples(n_samples) -> int:
     """``n_samples`` as an int, or :class:`ConfigError` unless it is an integer (not a bool
-    or a float) in [1, :data:`MAX_SAMPLES`]; every planner's ``plan`` and ``plan_many`` check
-    it before any work."""
+    or a float) in [1, :data:`MAX_SAMPLES`]."""
     if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) or not 1 <= n_samples <= MAX_SAMPLES:
         raise ConfigError(f"n_samples must be an integer in [1, {MAX_SAMPLES}], got {quoted(n_samples)}")
     return int(n_samples)
+
+
+def check_request(n_samples, seed) -> tuple[int, int]:
+    """``(n_samples, seed)`` as ints after :func:`check_n_samples` and
+    :func:`cobl.options.check_seed` (the rule of ``--seed``); every planner's ``plan`` and
+    ``plan_many`` check them before any work."""
+    from cobl.options import check_seed  # cobl.options reads the planner registry
+
+    return check_n_samples(n_samples), check_seed(seed)
 
 
 class Planner(Protocol):
@@ -64,7 +72,7 @@ class BasePlanner:
     deterministic: bool = True
 
     def plan(self, scenario: Scenario, n_samples: int = 1, seed: int = 0) -> Plan:
-        n_samples = check_n_samples(n_samples)
+        n_samples, seed = check_request(n_samples, seed)
         rng = np.random.default_rng(seed)
         t0 = time.perf_counter()
         controls = np.asarray(self._plan(scenario, n_samples, rng), dtype=np.float64)
@@ -77,12 +85,12 @@ class BasePlanner:
 
     def plan_many(self, scenarios: Sequence[Scenario], n_samples: int = 1, seed: int = 0,
                   progress: Progress | None = None) -> list[Plan]:
-        """``plan(scenarios[i], n_samples, seed + i)`` for every i; ``progress(n_samples)``
-        after each."""
-        n_samples = check_n_samples(n_samples)
+        """``plan(scenarios[i], n_samples, (seed + i) mod 2**32)`` for every i;
+        ``progress(n_samples)`` after each."""
+        n_samples, seed = check_request(n_samples, seed)
         plans = []
         for i, s in enumerate(scenarios):
-            plans.append(self.plan(s, n_samples, seed + i))
+            plans.append(self.plan(s, n_samples, (seed + i) % 2**32))
             if progress is not None:
                 progress(n_samples)
         return plans

@@ -24,7 +24,7 @@ from cobl.errors import ConfigError, OptionError
 from cobl.guidance import Guidance, ObstacleSet
 from cobl.models.unet1d import InferenceUnet
 from cobl.options import DiffusionOptions, GuidedOptions, guidance_config
-from cobl.planners.base import Progress, check_n_samples
+from cobl.planners.base import Progress, check_request
 from cobl.planners.diffusion_common import CheckpointPlanner, check_scenario, plans_in_chunks
 from cobl.planners.selection import best_of
 from cobl.threads import onednn_convolutions, torch_threads
@@ -388,7 +388,7 @@ class CoBLPlanner(CheckpointPlanner):
         """``n_samples`` plans of one scenario. ``previous_plan``: with :attr:`warm_start` > 0,
         the plan to start from (controls ``[m, 2, T]`` m/s, already shifted to this scenario's
         start time; sample j starts from row j mod m); ignored when ``warm_start`` is 0."""
-        n_samples = check_n_samples(n_samples)
+        n_samples, seed = check_request(n_samples, seed)
         if previous_plan is None or not self.warm_start:
             return self.plan_many([scenario], n_samples, seed)[0]
         check_scenario(self.train_config, scenario)
@@ -415,7 +415,7 @@ class CoBLPlanner(CheckpointPlanner):
         (:meth:`candidates_for`) are batched together. Sample j of scenario s depends only on
         (seed, s.name, j) (:mod:`cobl.diffusion.noise`; with K candidates, its candidates are the
         draws j·K … j·K + K − 1)."""
-        n_samples = check_n_samples(n_samples)
+        n_samples, seed = check_request(n_samples, seed)
         for s in scenarios:
             check_scenario(self.train_config, s)
         groups: dict[tuple[GuidanceConfig, int], list[int]] = {}

@@ -21,7 +21,7 @@ from cobl.diffusion.forward import diffuser_inpaint
 from cobl.diffusion.noise import sample_noise
 from cobl.errors import ConfigError
 from cobl.options import DiffusionOptions
-from cobl.planners.base import Progress
+from cobl.planners.base import Progress, check_request
 from cobl.planners.cbf_qp import CBFQPPlanner
 from cobl.planners.diffusion_common import CheckpointPlanner, check_scenario, plans_in_chunks
 from cobl.types import Plan, Scenario
@@ -110,6 +110,7 @@ class DiffuserPlanner(CheckpointPlanner):
     def plan_many(self, scenarios: Sequence[Scenario], n_samples: int = 1, seed: int = 0,
                   progress: Progress | None = None) -> list[Plan]:
         """All ``n_samples × len(scenarios)`` plans in chunks of ``batch_size`` samples."""
+        n_samples, seed = check_request(n_samples, seed)
         for s in scenarios:
             check_scenario(self.train_config, s)
         return plans_in_chunks(self.name, scenarios, n_samples, self.batch_size,

@@ -13,7 +13,7 @@ from cobl.checkpoints import shipped
 from cobl.devices import AutocastNetwork, autocast_dtype, resolve_device
 from cobl.diffusion.checkpoint import CheckpointError, load_checkpoint
 from cobl.errors import ConfigError
-from cobl.planners.base import BasePlanner, Progress, check_n_samples, rollout_np
+from cobl.planners.base import MAX_SAMPLES, BasePlanner, Progress, rollout_np
 from cobl.types import Plan, Scenario
 
 # ``sample(batch, indices) -> (controls [B, 2, T] m/s, counts {key: [B] int})`` for a batch of
@@ -78,8 +78,12 @@ def plans_in_chunks(name: str, scenarios: Sequence[Scenario], n_samples: int, ba
 
     Each chunk's wall time is shared equally by its samples; ``counts`` are summed per
     scenario into ``Plan.info``; ``progress(k)`` is called after each chunk of k samples.
+    ``n_samples`` (the draws: samples × candidates of a selecting planner) is bounded by
+    :data:`~cobl.planners.base.MAX_SAMPLES`, like the samples a caller asks for.
     """
-    n_samples = check_n_samples(n_samples)
+    if n_samples > MAX_SAMPLES:
+        raise ConfigError(f"{name}: {n_samples} draws per scenario (samples × candidates) are more than "
+                          f"{MAX_SAMPLES}; ask for fewer samples")
     owners = np.repeat(np.arange(len(scenarios)), n_samples)
     indices = np.tile(np.arange(n_samples), len(scenarios))
     controls = np.zeros((len(owners), 2, scenarios[0].horizon)) if len(owners) else np.zeros((0, 2, 1))

@@ -7,7 +7,7 @@ import time
 import numpy as np
 
 from cobl.errors import ConfigError
-from cobl.planners.base import BasePlanner, check_n_samples
+from cobl.planners.base import BasePlanner, check_request
 from cobl.types import Plan, Scenario
 
 
@@ -28,7 +28,7 @@ class HumanReplayPlanner(BasePlanner):
     deterministic = True
 
     def plan(self, scenario: Scenario, n_samples: int = 1, seed: int = 0) -> Plan:
-        n_samples = check_n_samples(n_samples)
+        n_samples, seed = check_request(n_samples, seed)
         t0 = time.perf_counter()
         reference = self._reference(scenario)
         controls = np.broadcast_to(np.diff(reference, axis=-1) / scenario.dt, (n_samples, 2, scenario.horizon)).copy()

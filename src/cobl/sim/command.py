@@ -86,6 +86,7 @@ def _validate(args) -> tuple[str, str]:
 
 def run(args) -> int:
     from cobl.sim.config import SimConfig
+    from cobl.extras import check_installed
     from cobl.output import staged_output
     from cobl.sim.controllers import make_controller
     from cobl.sim.runner import run_simulation, save_simulation
@@ -103,6 +104,8 @@ def run(args) -> int:
     episodes = args.episodes or DEFAULT_EPISODES.get(scene, 1)
     people = DEFAULT_PEOPLE if args.people is None else args.people
     options = planner_options(args.planners, args, replanning=True)  # checked before any work
+    check_installed(*(["pyrvo"] if humans == "orca" or "orca" in args.planners else [])
+                    + (["pysocialforce", "numba"] if humans == "sf" else []))
     with staged_output(out, "simulate") as staging:
         scenes = make_scenes(scene, episodes, seed=args.seed, people=people, data_dir=args.data_dir, config=config)
         controllers = [make_controller(name, options[name]) for name in args.planners]

@@ -29,6 +29,7 @@ import time
 
 import numpy as np
 
+from cobl.extras import check_installed
 from cobl.planners.selection import select_sample
 from cobl.sim.config import SimConfig
 from cobl.sim.predictors import make_predictor
@@ -180,6 +181,7 @@ class ORCAPolicy(_Stats):
         self._reset_stats()
 
     def act(self, obs: Observation) -> np.ndarray:
+        check_installed("pyrvo")
         import pyrvo
 
         from cobl.sim.people import ORCA_RADIUS_MARGIN

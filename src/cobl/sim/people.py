@@ -29,6 +29,7 @@ from typing import Protocol
 import numpy as np
 
 from cobl.errors import CoblError, ConfigError
+from cobl.extras import check_installed
 from cobl.sim.records import RobotState
 
 HUMAN_KINDS: tuple[str, ...] = ("replay", "orca", "sf")
@@ -172,6 +173,7 @@ class ORCAPeople:
     reactive = True
 
     def __init__(self, starts, goals, speeds, dt: float, radius: float = 0.3, visible: bool = True) -> None:
+        check_installed("pyrvo")
         import pyrvo
 
         _set_walkers(self, starts, goals, speeds, radius, visible)
@@ -235,6 +237,7 @@ def import_pysocialforce():
     """
     global _PYSOCIALFORCE
     if _PYSOCIALFORCE is None:
+        check_installed("pysocialforce", "numba")
         root = logging.getLogger()
         level, handlers = root.level, list(root.handlers)
         disabled = logging.root.manager.disable
