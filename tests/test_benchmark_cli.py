@@ -102,7 +102,8 @@ def test_format_table_layout_and_paper_values():
 def test_figures_are_returned():
     result = run_benchmark("x", _two_scenarios(), ["straight", NoisyPlanner()], episodes=3, progress=False)
     fig = plot_trajectories({n: r.plans[0] for n, r in result.planners.items()}, result.scenarios[0])
-    assert isinstance(fig, Figure) and len([a for a in fig.axes if a.get_visible()]) == 2
+    panels = [a for a in fig.axes if a.get_visible() and a.get_label() != "<colorbar>"]
+    assert isinstance(fig, Figure) and len(panels) == 2
     fig = plot_trajectories(result.planners["noisy"].plans[1], result.scenarios[1].obstacles, collision_radius=0.7)
     assert isinstance(fig, Figure)
     shared = [single_agent_scenario(), single_agent_scenario()]

@@ -69,7 +69,8 @@ def test_two_gloo_processes_match_one_process_and_resume(single, tmp_path):
     again = torchrun(tmp_path, "--out", "resumed", "--resume")
     assert again.returncode == 0, again.stderr[-3000:]
     assert_same_run(tmp_path / "resumed", single)
-    assert sorted(p.name for p in (tmp_path / "resumed").iterdir()) == ["checkpoint.json", "run.json", "steps", "weights.safetensors"]
+    assert sorted(p.name for p in (tmp_path / "resumed").iterdir()) == [".cobl-output", "checkpoint.json", "run.json", "steps",
+                                                                         "weights.safetensors"]
 
 
 @pytest.mark.slow

@@ -220,11 +220,11 @@ def test_resolve_scenarios(tmp_path):
         resolve_scenarios(str(tmp_path / "absent.json"))
 
 
-def test_readme_example_is_valid(tmp_path):
+def test_documented_example_is_valid(tmp_path):
     from pathlib import Path
 
-    readme = Path(__file__).resolve().parents[1] / "README.md"
-    text = readme.read_text(encoding="utf-8")
+    guide = Path(__file__).resolve().parents[1] / "docs" / "guide" / "scenarios.md"
+    text = guide.read_text(encoding="utf-8")
     block = text.split("```json", 1)[1].split("```", 1)[0]
     s = load_scenario(_write(tmp_path, block))
     assert s.name == "crossing" and s.num_obstacles == 2 and s.horizon == 4

@@ -48,7 +48,7 @@ def test_animate_writes_a_gif(tmp_path):
     out = tmp_path / "anim"
     assert main(["simulate", "--scene", "circle", "--people", "1", "--planners", "orca", "--episodes", "1",
                  "--timeout", "1", "--out", str(out), "--animate", "--no-progress"]) == 0
-    assert [p.suffix for p in out.glob("episode_orca.*")] in ([".gif"], [".mp4"])
+    assert sorted(p.suffix for p in out.glob("episode_orca.*")) in ([".gif", ".png"], [".mp4", ".png"])
 
 
 @pytest.mark.parametrize("argv, message", [

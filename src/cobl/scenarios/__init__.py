@@ -47,7 +47,7 @@ from cobl.scenarios.crossing import crossing_scenarios
 from cobl.scenarios.crowd_dev import crowd_dev_scenarios, dense_crowd_dev_scenarios
 from cobl.scenarios.crowd_test import crowd_test_scenarios, dense_crowd_test_scenarios
 from cobl.scenarios.human import human_scenarios
-from cobl.scenarios.io import ScenarioFormatError, load_scenario, save_scenario
+from cobl.scenarios.io import ScenarioFormatError, load_scenario, save_scenario, scenario_from_dict, scenario_schema
 from cobl.scenarios.knowledge import LEVELS, with_knowledge
 from cobl.scenarios.single_agent import single_agent_scenario
 from cobl.scenarios.ucy import ucy_scenarios
@@ -117,6 +117,9 @@ __all__ = [
     "load_scenario",
     "resolve_scenarios",
     "save_scenario",
+    "scenario_from_dict",
+    "scenario_schema",
+    "with_knowledge",
 ]
 
 
