@@ -16,7 +16,7 @@ from test_scenario_fuzz import VALUES, _valid, mutated_scenarios
 
 VALIDATOR = jsonschema.Draft202012Validator(scenario_schema())
 # What a JSON Schema cannot say, and the validator checks (scenario_schema's docstring).
-BEYOND_THE_SCHEMA = ("points, got", "speed", "leaves the")
+BEYOND_THE_SCHEMA = ("points, got", "speed", "leaves the", "the two ends are the same point", "has zero area", "map: ")
 
 
 def test_the_shipped_schema_file_is_the_generated_one():

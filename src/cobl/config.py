@@ -274,17 +274,17 @@ def _parse(raw: bytes, yaml_file: bool):
     return yaml.load(text, Loader=_ConfigLoader) if yaml_file else json.loads(text)
 
 
-def load_config(path: str | Path, cls=TrainRunConfig):
-    """Read a YAML or JSON file into ``cls`` (a :class:`TrainRunConfig` is also checked by
-    :func:`check_ranges`).
+def read_data_file(path: str | Path) -> Any:
+    """The plain data of a small YAML (``.yaml`` / ``.yml``) or JSON file: a config, or a map's
+    metadata (:mod:`cobl.geometry.occupancy`).
 
     Raises:
         ConfigError: the file cannot be read or parsed, is not a regular file, is larger than
-            :data:`MAX_CONFIG_BYTES` or expands beyond :data:`MAX_YAML_NODES`, or a key or value
-            is invalid (the message starts with the file name).
+            :data:`MAX_CONFIG_BYTES` or expands beyond :data:`MAX_YAML_NODES` (the message
+            starts with the file name).
     """
     try:
-        data = _parse(read_bounded(path, MAX_CONFIG_BYTES), str(path).endswith((".yaml", ".yml")))
+        return _parse(read_bounded(path, MAX_CONFIG_BYTES), str(path).endswith((".yaml", ".yml")))
     except FileLimitError as error:
         raise ConfigError(f"{path}: {error}") from None
     except OSError as error:
@@ -295,6 +295,17 @@ def load_config(path: str | Path, cls=TrainRunConfig):
         raise ConfigError(f"{path}: not a valid config file: nested too deeply") from None
     except (yaml.YAMLError, ValueError) as error:  # ValueError: JSON and text decoding errors
         raise ConfigError(f"{path}: not a valid config file: {error}") from None
+
+
+def load_config(path: str | Path, cls=TrainRunConfig):
+    """Read a YAML or JSON file (:func:`read_data_file`) into ``cls`` (a :class:`TrainRunConfig`
+    is also checked by :func:`check_ranges`).
+
+    Raises:
+        ConfigError: the file cannot be read or parsed, or a key or value is invalid (the
+            message starts with the file name).
+    """
+    data = read_data_file(path)
     try:
         config = config_from_dict(cls, {} if data is None else data)
         if isinstance(config, TrainRunConfig):

@@ -12,8 +12,12 @@ converts at the planner boundary.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from cobl.geometry import StaticGeometry
 
 DT = 0.1  # s, control period used throughout the paper
 HORIZON = 80  # steps, 8 s plans
@@ -47,6 +51,8 @@ class Scenario:
         barrier_radius: m radius r in the barrier h = ‖x − x_q‖² − r² used by planners.
         collision_radius: m centre distance below which an episode counts as a collision.
         reference_states: optional ``[2, T+1]`` m a recorded trajectory (the ``human`` rows).
+        static: the walls, polygons and maps of the place
+            (:class:`~cobl.geometry.StaticGeometry`); ``None`` in open space.
     """
 
     name: str
@@ -59,6 +65,7 @@ class Scenario:
     barrier_radius: float = 1.0
     collision_radius: float = 1.0
     reference_states: np.ndarray | None = None
+    static: "StaticGeometry | None" = field(default=None, compare=False)
     metadata: dict = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:

@@ -10,6 +10,9 @@ Schema (metres, seconds, m/s)::
       "goal": [x, y],                        required
       "barrier_radius": 1.0,                 optional, in (0, MAX_RADIUS], default 1.0
       "collision_radius": 0.7,               optional, in (0, MAX_RADIUS], default 1.0
+      "walls": [[[x1, y1], [x2, y2]], ...],  optional, wall segments (at most MAX_WALLS)
+      "polygons": [[[x, y], ...], ...],       optional, solid polygons of >= 3 vertices
+      "map": "floor.yaml",                   optional, a ROS map_server map, relative to this file
       "obstacles": [                         required (may be empty, at most MAX_OBSTACLES)
         {"trajectory": [[x, y], ...]},       horizon + 1 points; a point may be null
                                              (the obstacle is absent at that step)
@@ -40,11 +43,14 @@ from pathlib import Path
 
 import numpy as np
 
-from cobl.errors import CoblError
+from cobl.errors import CoblError, ConfigError
+from cobl.geometry import Polygons, Segments, StaticGeometry
+from cobl.geometry.occupancy import OccupancyGrid
 from cobl.files import FileLimitError, read_bounded
 from cobl.types import DT, HORIZON, MAX_COORDINATE, Scenario
 
-TOP_LEVEL_KEYS = ("name", "dt", "horizon", "start", "goal", "barrier_radius", "collision_radius", "obstacles")
+TOP_LEVEL_KEYS = ("name", "dt", "horizon", "start", "goal", "barrier_radius", "collision_radius", "obstacles",
+                  "walls", "polygons", "map")
 REQUIRED_KEYS = ("start", "goal", "obstacles")
 DEFAULTS = {"dt": DT, "horizon": HORIZON, "barrier_radius": 1.0, "collision_radius": 1.0}
 
@@ -57,6 +63,10 @@ MAX_OBSTACLE_SPEED = 10.0  # m/s, ‖velocity‖ of a constant-velocity obstacle
 # obstacles per scenario; 1000 × (MAX_HORIZON + 1) points × 2 float64 = 160 MB at most
 MAX_OBSTACLES = 1000
 MAX_NAME_LENGTH = 200  # characters
+# wall segments, and polygon vertices over all polygons, per scenario (a floor of an office
+# building drawn by hand has a few hundred)
+MAX_WALLS = 10_000
+MAX_POLYGON_VERTICES = 10_000
 
 SCHEMA_FILE = Path(__file__).with_name("scenario.schema.json")
 
@@ -165,6 +175,55 @@ def _obstacle(entry, index: int, dt: float, horizon: int) -> np.ndarray:
     raise ScenarioFormatError(field, "expected a 'trajectory' or a 'position' and 'velocity'")
 
 
+def _walls(value) -> np.ndarray:
+    """``[[[x1, y1], [x2, y2]], ...]`` -> ``[K, 2, 2]`` m."""
+    if not isinstance(value, list):
+        raise ScenarioFormatError("walls", "expected a list of segments [[x1, y1], [x2, y2]]")
+    if len(value) > MAX_WALLS:
+        raise ScenarioFormatError("walls", f"{len(value)} segments; at most {MAX_WALLS} are allowed")
+    ends = []
+    for k, segment in enumerate(value):
+        if not isinstance(segment, list) or len(segment) != 2:
+            raise ScenarioFormatError(f"walls[{k}]", f"expected [[x1, y1], [x2, y2]], got {_show(segment)}")
+        ends.append(np.stack([_point(p, f"walls[{k}][{i}]") for i, p in enumerate(segment)]))
+        if np.allclose(ends[-1][0], ends[-1][1]):
+            raise ScenarioFormatError(f"walls[{k}]", "the two ends are the same point")
+    return np.stack(ends) if ends else np.zeros((0, 2, 2))
+
+
+def _polygons(value) -> list[np.ndarray]:
+    """``[[[x, y], ...], ...]`` -> one ``[V, 2]`` m array per polygon."""
+    if not isinstance(value, list):
+        raise ScenarioFormatError("polygons", "expected a list of polygons, each a list of [x, y] vertices")
+    polygons, total = [], 0
+    for k, vertices in enumerate(value):
+        if not isinstance(vertices, list) or len(vertices) < 3:
+            raise ScenarioFormatError(f"polygons[{k}]", f"expected at least 3 [x, y] vertices, got {_show(vertices)}")
+        total += len(vertices)
+        if total > MAX_POLYGON_VERTICES:
+            raise ScenarioFormatError("polygons", f"more than {MAX_POLYGON_VERTICES} vertices in all")
+        polygon = np.stack([_point(p, f"polygons[{k}][{i}]") for i, p in enumerate(vertices)])
+        x, y = polygon[:, 0], polygon[:, 1]
+        if abs(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)) < 1e-12:
+            raise ScenarioFormatError(f"polygons[{k}]", "has zero area")
+        polygons.append(polygon)
+    return polygons
+
+
+def _map(value, path: str | Path | None):
+    """A map_server YAML path (relative to the scenario file's folder) -> its
+    :class:`~cobl.geometry.OccupancyGrid`."""
+    from cobl.geometry import OccupancyGrid
+
+    if not isinstance(value, str) or not value:
+        raise ScenarioFormatError("map", f"expected the path of a map YAML file, got {_show(value)}")
+    where = Path(value) if path is None else Path(path).parent / value
+    try:
+        return OccupancyGrid.load(where)
+    except ConfigError as error:
+        raise ScenarioFormatError("map", str(error)) from None
+
+
 def _horizon(value) -> int:
     if isinstance(value, float) and value.is_integer():  # 80.0 is an integer to JSON Schema too
         value = int(value)
@@ -208,6 +267,11 @@ def scenario_from_dict(data, name: str = "scenario", path: str | Path | None = N
             raise ScenarioFormatError("obstacles", f"{count} obstacles; at most {MAX_OBSTACLES} are allowed")
         obstacles = [_obstacle(entry, i, dt, horizon) for i, entry in enumerate(data["obstacles"])]
         label = _name(data.get("name", name))
+        static = StaticGeometry.build(
+            walls=_walls(data["walls"]) if "walls" in data else None,
+            polygons=_polygons(data["polygons"]) if "polygons" in data else None,
+            maps=[_map(data["map"], path)] if "map" in data else (),
+        )
         return Scenario(
             name=label,
             start=start,
@@ -216,6 +280,7 @@ def scenario_from_dict(data, name: str = "scenario", path: str | Path | None = N
             dt=dt,
             horizon=horizon,
             metadata={"suite": "file", "source": None if path is None else str(path)},
+            static=static,
             **radii,
         )
     except ScenarioFormatError as err:
@@ -229,7 +294,8 @@ def scenario_schema() -> dict:
     validator (:func:`scenario_from_dict`) enforces; shipped as :data:`SCHEMA_FILE` (rewrite it
     with ``python -m cobl.scenarios.io``) and shown in the documentation. What a schema cannot say is in the
     descriptions: a trajectory has ``horizon + 1`` points, a constant-velocity obstacle's speed
-    and extrapolated path are bounded too."""
+    and extrapolated path are bounded too, a wall's ends differ, a polygon has an area, a map
+    file exists and is valid."""
     point = {"type": "array", "items": {"type": "number", "minimum": -MAX_COORDINATE, "maximum": MAX_COORDINATE},
              "minItems": 2, "maxItems": 2, "description": "[x, y] m"}
     velocity = {"type": "array", "items": {"type": "number", "minimum": -MAX_OBSTACLE_SPEED, "maximum": MAX_OBSTACLE_SPEED},
@@ -257,6 +323,15 @@ def scenario_schema() -> dict:
                                "description": "m, the distance the planners keep"},
             "collision_radius": {**radius, "default": DEFAULTS["collision_radius"],
                                  "description": "m, a centre distance below it is a collision"},
+            "walls": {"type": "array", "maxItems": MAX_WALLS, "items": {"type": "array", "items": point,
+                                                                         "minItems": 2, "maxItems": 2},
+                      "description": "wall segments [[x1, y1], [x2, y2]] m (zero thickness; two different ends)"},
+            "polygons": {"type": "array", "items": {"type": "array", "items": point, "minItems": 3},
+                         "description": f"solid polygons (furniture, pillars), each its [x, y] m vertices; "
+                                        f"non-zero area, at most {MAX_POLYGON_VERTICES} vertices in all"},
+            "map": {"type": "string", "minLength": 1,
+                    "description": "a ROS map_server YAML file (image, resolution, origin, negate, occupied_thresh, "
+                                   "free_thresh), relative to the scenario file"},
             "obstacles": {
                 "type": "array", "maxItems": MAX_OBSTACLES,
                 "items": {"oneOf": [
@@ -330,6 +405,15 @@ def scenario_to_dict(scenario: Scenario) -> dict:
             for x, y in trajectory.T
         ]
         obstacles.append({"trajectory": points})
+    static = {}
+    if scenario.static is not None:
+        walls, polygons, grid = (scenario.static.part(kind) for kind in (Segments, Polygons, OccupancyGrid))
+        if walls is not None:
+            static["walls"] = walls.ends.tolist()
+        if polygons is not None:
+            static["polygons"] = [v.tolist() for v in polygons.vertices]
+        if grid is not None and grid.source is not None:
+            static["map"] = str(Path(grid.source).absolute())
     return {
         "name": scenario.name,
         "dt": float(scenario.dt),
@@ -339,6 +423,7 @@ def scenario_to_dict(scenario: Scenario) -> dict:
         "barrier_radius": float(scenario.barrier_radius),
         "collision_radius": float(scenario.collision_radius),
         "obstacles": obstacles,
+        **static,
     }
 
 
