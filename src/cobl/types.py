@@ -36,6 +36,27 @@ def _as_points(value, name: str, length: int | None = None) -> np.ndarray:
 
 
 @dataclass(frozen=True)
+class Robot:
+    """The robot a scenario plans for.
+
+    Attributes:
+        radius: m, the disc around the robot's centre that must not touch a wall, a polygon or
+            an occupied map cell (people keep the scenario's barrier and collision radii, which
+            are centre distances).
+        max_speed: m/s, the speed limit ‖u‖ of the classical planners.
+    """
+
+    radius: float = 0.3
+    max_speed: float = 2.0
+
+    def __post_init__(self) -> None:
+        for name in ("radius", "max_speed"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (np.isfinite(value) and value > 0):
+                raise ValueError(f"robot {name} must be a positive number, got {value!r}")
+
+
+@dataclass(frozen=True)
 class Scenario:
     """One planning problem.
 
@@ -51,6 +72,7 @@ class Scenario:
         barrier_radius: m radius r in the barrier h = ‖x − x_q‖² − r² used by planners.
         collision_radius: m centre distance below which an episode counts as a collision.
         reference_states: optional ``[2, T+1]`` m a recorded trajectory (the ``human`` rows).
+        robot: the :class:`Robot` (radius, speed limit).
         static: the walls, polygons and maps of the place
             (:class:`~cobl.geometry.StaticGeometry`); ``None`` in open space.
     """
@@ -65,6 +87,7 @@ class Scenario:
     barrier_radius: float = 1.0
     collision_radius: float = 1.0
     reference_states: np.ndarray | None = None
+    robot: Robot = field(default_factory=Robot)
     static: "StaticGeometry | None" = field(default=None, compare=False)
     metadata: dict = field(default_factory=dict, compare=False)
 

@@ -19,6 +19,7 @@ controls in every mode (they are piecewise constant, so they carry no gradient).
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from dataclasses import dataclass
 
@@ -48,23 +49,57 @@ NORM_EPS = 1e-8  # m/s, guards the per-step normalisation against zero gradients
 
 
 @dataclass(frozen=True)
+class StaticField:
+    """The static geometry a batch is guided away from (one geometry for the whole batch).
+
+    Attributes:
+        geometry: a :class:`~cobl.geometry.SignedDistance` in world coordinates, m.
+        offsets: ``[B, 2]`` m, world position of each sample's planning frame origin (the
+            sampler plans with the start at the origin: world = frame + offset).
+        radius: m, the distance the robot's centre keeps from it (robot radius + margin).
+    """
+
+    geometry: object
+    offsets: torch.Tensor
+    radius: float
+
+    def to(self, device) -> "StaticField":
+        return StaticField(self.geometry, self.offsets.to(device), self.radius)
+
+    def distance_and_gradient(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``x [B, 2, T]`` m (planning frame) -> ``(d [B, T] m, ∇d [B, 2, T])`` in closed form."""
+        d, g = self.geometry.distance_and_gradient((x + self.offsets[:, :, None]).transpose(1, 2))
+        return d, g.transpose(1, 2)
+
+    def distance(self, x: torch.Tensor) -> torch.Tensor:
+        """``x [B, 2, T]`` m -> ``d [B, T]`` m, differentiable by autograd (the reference)."""
+        return self.geometry.distance((x + self.offsets[:, :, None]).transpose(1, 2))
+
+
+@dataclass(frozen=True)
 class ObstacleSet:
-    """Per-sample obstacles for a batch.
+    """Per-sample obstacles for a batch: the people and, optionally, the static geometry.
 
     Attributes:
         positions: ``[B, Q, 2, T+1]`` m, absent entries replaced by ``FAR``.
         velocities: ``[B, Q, 2, T]`` m/s forward differences, 0 where undefined.
         present: ``[B, Q, T+1]`` bool.
         radius: ``[B, T+1]`` m barrier radius r at every step.
+        static: the walls, polygons and maps (:class:`StaticField`), or ``None``.
     """
 
     positions: torch.Tensor
     velocities: torch.Tensor
     present: torch.Tensor
     radius: torch.Tensor
+    static: StaticField | None = None
 
     def to(self, device) -> "ObstacleSet":
-        return ObstacleSet(*(t.to(device) for t in (self.positions, self.velocities, self.present, self.radius)))
+        return ObstacleSet(*(t.to(device) for t in (self.positions, self.velocities, self.present, self.radius)),
+                           static=None if self.static is None else self.static.to(device))
+
+    def with_static(self, static: StaticField | None) -> "ObstacleSet":
+        return dataclasses.replace(self, static=static)
 
     @classmethod
     def from_arrays(cls, positions: np.ndarray, radius, dt: float, dtype=torch.float32) -> "ObstacleSet":
@@ -104,7 +139,7 @@ def check_guidance(config: GuidanceConfig) -> None:
     ):
         if value not in allowed:
             raise OptionError("guidance", f"must be one of {allowed}, got {value!r}", key=name)
-    for name, low in (("radius_growth", 0.0), ("safety_coef", 0.0), ("goal_coef", 0.0), ("alpha", 0.0),
+    for name, low in (("radius_growth", 0.0), ("static_margin", 0.0), ("safety_coef", 0.0), ("goal_coef", 0.0), ("alpha", 0.0),
                       ("clf_alpha", 0.0), ("iterations", 0)):
         value = getattr(config, name)
         if not value >= low:  # also rejects NaN
@@ -162,6 +197,14 @@ class Guidance:
         ranks = dist.argsort(dim=1).argsort(dim=1)
         return ((ranks < k) & present).to(x.dtype)
 
+    def static_terms(self, x, u, static: StaticField):
+        """The wall barrier ``W_t = n_t·u_t + α·(d(x_t) − r)`` for t < T (h = d − r, the signed
+        distance less the robot's radius and margin; ``n = ∇d``, held constant under
+        differentiation like the masks, which makes the closed form exact): values ``[B, T]``
+        and the normals ``[B, 2, T]`` (its direct gradient)."""
+        d, normal = static.distance_and_gradient(x[..., :-1])
+        return (normal * u).sum(dim=1) + self.config.alpha * (d - static.radius), normal
+
     def goal_terms(self, x, u, goal):
         c = self.config
         if c.goal == "clf":
@@ -181,6 +224,8 @@ class Guidance:
         if not (c.gradient == "dynamics" and isinstance(integrator, SingleIntegrator) and c.normalize == "none"
                 and c.safety in ("cbf", "none") and c.goal in ("clf", "none") and c.obstacles == "all"):
             return None
+        if obstacles is not None and obstacles.static is not None:
+            return None  # walls go through the unfused closed form (Guidance.gradient)
         use_safety = c.safety != "none" and obstacles is not None and obstacles.positions.shape[1] > 0
         if use_safety:
             xq, uq = obstacles.positions[..., :-1].contiguous(), obstacles.velocities
@@ -213,13 +258,14 @@ class Guidance:
         c = self.config
         use_safety = c.safety != "none" and obstacles is not None and obstacles.positions.shape[1] > 0
         use_goal = c.goal != "none"
+        static = obstacles.static if c.safety != "none" and obstacles is not None else None
         integrator = getattr(rollout, "__self__", None)
         if c.gradient == "dynamics" and isinstance(integrator, SingleIntegrator):
-            terms = self._closed_form(integrator.dt, rollout, start, u, goal, obstacles, use_safety, use_goal)
+            terms = self._closed_form(integrator.dt, rollout, start, u, goal, obstacles, use_safety, use_goal, static)
         elif c.gradient in ("dynamics", "autograd"):
-            terms = self._autograd(rollout, start, u, goal, obstacles, use_safety, use_goal)
+            terms = self._autograd(rollout, start, u, goal, obstacles, use_safety, use_goal, static)
         else:
-            terms = self._direct(rollout, start, u, goal, obstacles, use_safety, use_goal)
+            terms = self._direct(rollout, start, u, goal, obstacles, use_safety, use_goal, static)
         g = torch.zeros_like(u)
         for coef, term in terms:
             if c.normalize == "per-step":
@@ -234,7 +280,7 @@ class Guidance:
         keep = torch.ones_like(value) if select is None else select
         return keep * (value.detach() < 0).to(value.dtype) if self.config.mask else keep
 
-    def _direct(self, rollout, start, u, goal, obstacles, use_safety: bool, use_goal: bool) -> list:
+    def _direct(self, rollout, start, u, goal, obstacles, use_safety: bool, use_goal: bool, static=None) -> list:
         """``[(coef, ∇ [B, 2, T])]`` per reward from the closed-form direct gradients."""
         c = self.config
         x = rollout(start, u)
@@ -243,13 +289,17 @@ class Guidance:
             value, grad, select = self.safety_terms(x, u, obstacles)
             weight = self._weight(value, select)
             terms.append((c.safety_coef, (weight[:, :, None] * grad).sum(dim=1)))
+        if static is not None:
+            value, normal = self.static_terms(x, u, static)
+            terms.append((c.safety_coef, self._weight(value)[:, None] * normal))
         if use_goal:
             value, grad = self.goal_terms(x, u, goal)
             weight = self._weight(value)
             terms.append((c.goal_coef, weight[:, None] * grad))
         return terms
 
-    def _closed_form(self, dt: float, rollout, start, u, goal, obstacles, use_safety: bool, use_goal: bool) -> list:
+    def _closed_form(self, dt: float, rollout, start, u, goal, obstacles, use_safety: bool, use_goal: bool,
+                     static=None) -> list:
         """As :meth:`_autograd` for the single integrator with step ``dt``, without autograd:
         each reward's ``∂S/∂x [B, 2, T+1]`` and direct ``∂S/∂u [B, 2, T]`` in closed form, then
         :func:`closed_form_gradient`."""
@@ -261,6 +311,12 @@ class Guidance:
             weight = self._weight(value, select)
             gx, gu = _safety_partials(c, self.dt, x, u, obstacles, weight)
             terms.append((c.safety_coef, closed_form_gradient(gx, gu, dt)))
+        if static is not None:
+            # W_t = n_t·u_t + α(d(x_t) − r), n held constant: ∂W/∂x_t = α·n_t, ∂W/∂u_t = n_t
+            value, normal = self.static_terms(x, u, static)
+            wn = self._weight(value)[:, None] * normal
+            gx = torch.cat([c.alpha * wn, torch.zeros_like(wn[..., :1])], dim=-1)
+            terms.append((c.safety_coef, closed_form_gradient(gx, wn, dt)))
         if use_goal:
             value, _ = self.goal_terms(x, u, goal)
             weight = self._weight(value)
@@ -270,7 +326,7 @@ class Guidance:
             terms = [(1.0, sum(coef * t for coef, t in terms))]
         return terms
 
-    def _autograd(self, rollout, start, u, goal, obstacles, use_safety: bool, use_goal: bool) -> list:
+    def _autograd(self, rollout, start, u, goal, obstacles, use_safety: bool, use_goal: bool, static=None) -> list:
         """``[(coef, ∇ [B, 2, T])]`` per reward, differentiated through the rollout; one
         backward pass for the weighted sum unless the rewards are normalised separately."""
         c = self.config
@@ -282,6 +338,10 @@ class Guidance:
                 value, _, select = self.safety_terms(x, u, obstacles)
                 weight = self._weight(value, select)
                 sums.append((c.safety_coef, (weight * value).sum()))
+            if static is not None:
+                _, normal = static.distance_and_gradient(x[..., :-1].detach())  # held constant
+                value = (normal * u).sum(dim=1) + c.alpha * (static.distance(x[..., :-1]) - static.radius)
+                sums.append((c.safety_coef, (self._weight(value) * value).sum()))
             if use_goal:
                 value, _ = self.goal_terms(x, u, goal)
                 weight = self._weight(value)

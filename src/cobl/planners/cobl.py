@@ -21,7 +21,7 @@ from cobl.diffusion.forward import ForwardProcess
 from cobl.diffusion.noise import sample_noise
 from cobl.dynamics import SingleIntegrator
 from cobl.errors import ConfigError, OptionError
-from cobl.guidance import Guidance, ObstacleSet
+from cobl.guidance import Guidance, ObstacleSet, StaticField
 from cobl.models.unet1d import InferenceUnet
 from cobl.options import DiffusionOptions, GuidedOptions, guidance_config
 from cobl.planners.base import Progress, check_request
@@ -418,11 +418,11 @@ class CoBLPlanner(CheckpointPlanner):
         n_samples, seed = check_request(n_samples, seed)
         for s in scenarios:
             check_scenario(self.train_config, s)
-        groups: dict[tuple[GuidanceConfig, int], list[int]] = {}
-        for j, s in enumerate(scenarios):
-            groups.setdefault((self._guidance_for(s).config, self.candidates_for(s)), []).append(j)
+        groups: dict[tuple[GuidanceConfig, int, int], list[int]] = {}
+        for j, s in enumerate(scenarios):  # a batch shares its guidance, candidates and static geometry
+            groups.setdefault((self._guidance_for(s).config, self.candidates_for(s), id(s.static)), []).append(j)
         plans: list[Plan | None] = [None] * len(scenarios)
-        for (config, candidates), members in groups.items():
+        for (config, candidates, _), members in groups.items():
             guidance = Guidance(config, scenarios[members[0]].dt)
 
             def sample(batch, indices, guidance=guidance, candidates=candidates):
@@ -459,7 +459,13 @@ class CoBLPlanner(CheckpointPlanner):
         for b, s in enumerate(scenarios):
             positions[b, : s.num_obstacles] = s.known_obstacles - starts[b][None, :, None]
         radius = np.stack([self._barrier_radius(s, g) for s, g in zip(scenarios, growths)])  # [B, T+1]
-        obstacles = ObstacleSet.from_arrays(positions, radius, scenarios[0].dt).to(self.device)
+        obstacles = ObstacleSet.from_arrays(positions, radius, scenarios[0].dt)
+        static = scenarios[0].static  # one per batch (plan_many groups by it)
+        if static is not None:
+            margin = guidance.config.static_margin
+            obstacles = obstacles.with_static(StaticField(static, torch.as_tensor(starts, dtype=torch.float32),
+                                                          scenarios[0].robot.radius + margin))
+        obstacles = obstacles.to(self.device)
         noise = sample_noise(seed, [s.name for s in scenarios], indices, (len(self.sampler.timesteps) + 1, 2, T1 - 1))
         small = self.device.type == "cpu" and len(scenarios) < SINGLE_THREAD_BELOW
         tiny = self.device.type == "cpu" and len(scenarios) <= IM2COL_UP_TO
