@@ -118,6 +118,17 @@ def test_the_shipped_fit_is_the_training_files_at_10_hz():
     assert model.hypotheses(np.zeros((2, 2, 81)), 0, DT).shape == (2, HYPOTHESES, 2, 81)
 
 
+def _assert_same_directions(fitted: np.ndarray, shipped: np.ndarray) -> None:
+    """Principal directions ``[bands, K, 2, T+1]`` equal up to the sign of each direction,
+    which the eigendecomposition leaves open (it differs between machines' LAPACK builds for a
+    few directions; the model draws N(0, 1) coefficients, so either sign is the same model)."""
+    assert fitted.shape == shipped.shape
+    for band in range(fitted.shape[0]):
+        for k in range(fitted.shape[1]):
+            a, b = fitted[band, k], shipped[band, k]
+            assert np.allclose(a, b, atol=1e-6) or np.allclose(a, -b, atol=1e-6), (band, k)
+
+
 @pytest.mark.data
 def test_the_shipped_fit_is_what_the_fit_command_writes(data_dir, tmp_path, capsys):
     from cobl.cli import main
@@ -127,11 +138,11 @@ def test_the_shipped_fit_is_what_the_fit_command_writes(data_dir, tmp_path, caps
     fitted, shipped = DeviationModel.load(tmp_path), shipped_deviations()
     np.testing.assert_array_equal(fitted.counts, shipped.counts)
     np.testing.assert_allclose(fitted.mean, shipped.mean, atol=1e-6)
-    np.testing.assert_allclose(fitted.components, shipped.components, atol=1e-6)
+    _assert_same_directions(fitted.components, shipped.components)
     assert fitted.metadata == shipped.metadata
     for name in shipped.metadata["files"]:  # and the fits that leave one file out
         fitted, shipped_without = DeviationModel.load(tmp_path / "held-out" / Path(name).stem), shipped_deviations(name)
-        np.testing.assert_allclose(fitted.components, shipped_without.components, atol=1e-6)
+        _assert_same_directions(fitted.components, shipped_without.components)
         assert fitted.metadata == shipped_without.metadata
 
 
