@@ -1,5 +1,6 @@
 """Metrics against hand-computed 3-step episodes (dt = 1 s so that controls = displacements)."""
 
+import dataclasses
 import json
 import math
 
@@ -100,8 +101,10 @@ def test_aggregate_numbers_and_json():
     assert agg["min_clearance"] == pytest.approx({"mean": 0.75, "std": 0.25})
     assert agg["path_length"]["mean"] == pytest.approx((3.0 + 2.0 * math.sqrt(1.25)) / 2)
     assert agg["plan_time_s"] == pytest.approx({"mean": 1.0, "std": 0.5})
-    assert set(agg) == {"episodes", "invalid", "invalid_rate", "collision_rate", "goal_error", "smoothness",
-                        "min_clearance", "path_length", "path_length_ratio", "turning", "loops", "plan_time_s"}
+    assert set(agg) == {"episodes", "invalid", "invalid_rate", "collision_rate", "wall_collision_rate", "goal_error",
+                        "smoothness", "min_clearance", "wall_clearance", "path_length", "path_length_ratio", "turning",
+                        "loops", "plan_time_s"}
+    assert agg["wall_collision_rate"] == 0.0 and agg["wall_clearance"] == {"mean": None, "std": None}
     assert agg["invalid"] == 0 and agg["invalid_rate"] == 0.0
     assert json.loads(json.dumps(agg, allow_nan=False)) == agg
 
@@ -253,3 +256,21 @@ def test_across_seeds_summarises_rates_and_means():
     assert summary["goal_error"]["std"] == pytest.approx(0.0)
     single = across_seeds(runs[:1])
     assert single["collision_rate"] == {"mean": 50.0, "std": None, "per_seed": [50.0]}
+
+
+def test_wall_collisions_and_clearance_by_hand():
+    """Two paths along y = 0.5 and y = 0.1 beside a wall on y = 0 (robot radius 0.3 m): the
+    first keeps 0.2 m of clearance, the second touches (0.1 − 0.3 = −0.2 m); people collisions
+    are not wall collisions."""
+    from cobl.geometry import StaticGeometry
+    from cobl.types import Robot
+
+    T = 3
+    states = np.stack([np.stack([np.linspace(0, 2, T + 1), np.full(T + 1, y)]) for y in (0.5, 0.1)])
+    wall = StaticGeometry.build(walls=[[[-5.0, 0.0], [5.0, 0.0]]])
+    s = dataclasses.replace(scenario(obstacles=np.zeros((0, 2, T + 1))), static=wall, robot=Robot(radius=0.3))
+    m = episode_metrics(make_plan(states), s)
+    assert m["wall_clearance"] == pytest.approx([0.2, -0.2])
+    assert m["wall_collision"].tolist() == [False, True] and not m["collision"].any()
+    agg = aggregate(m)
+    assert agg["wall_collision_rate"] == 50.0 and agg["wall_clearance"]["mean"] == pytest.approx(0.0)

@@ -18,6 +18,11 @@ key                    unit    definition
 ``smoothness``         m/s     max_t ‖u_{t+1} − u_t‖, t = 0..T−2 (paper: "worst-case root squared
                                difference in control inputs"); 0 when T = 1
 ``min_clearance``      m       min over t, present q of ‖x_t − x_{q,t}‖; ``inf`` if none is present
+``wall_collision``     bool    some t ∈ 0..T with d(x_t) < robot radius: the robot's disc touches
+                               a wall, a polygon or an occupied map cell (``scenario.static``,
+                               signed distance d); counted apart from ``collision``
+``wall_clearance``     m       min over t of d(x_t) − robot radius (< 0: in contact); ``inf``
+                               without static geometry
 ``path_length``        m       Σ_t ‖x_{t+1} − x_t‖
 ``path_length_ratio``  1       path_length / ‖goal − start‖ (1 for the straight line); NaN when
                                the goal is the start
@@ -44,12 +49,13 @@ from cobl.types import Plan, Scenario
 MOVING_SPEED = 0.05  # m/s, segments slower than this have no heading for ``turning``
 
 METRIC_KEYS: tuple[str, ...] = (
-    "invalid", "collision", "goal_error", "smoothness", "min_clearance", "path_length",
-    "path_length_ratio", "turning", "loops", "plan_time_s",
+    "invalid", "collision", "wall_collision", "goal_error", "smoothness", "min_clearance", "wall_clearance",
+    "path_length", "path_length_ratio", "turning", "loops", "plan_time_s",
 )
 # Summarised as {"mean", "std"} over the valid episodes (path_length_ratio also "median").
 _SUMMARISED: tuple[str, ...] = (
-    "goal_error", "smoothness", "min_clearance", "path_length", "path_length_ratio", "turning", "loops", "plan_time_s",
+    "goal_error", "smoothness", "min_clearance", "wall_clearance", "path_length", "path_length_ratio", "turning",
+    "loops", "plan_time_s",
 )
 
 
@@ -82,6 +88,18 @@ def turning_angle(states: np.ndarray, dt: float, moving_speed: float = MOVING_SP
     return np.where(moving & (previous >= 0), turn, 0.0).sum(axis=1)
 
 
+def static_clearance(states: np.ndarray, scenario: Scenario) -> np.ndarray:
+    """``[n]`` m: min over t of the signed distance from ``states [n, 2, T+1]`` to the
+    scenario's static geometry less the robot's radius (``inf`` without one, NaN for a path
+    with a non-finite point)."""
+    n = states.shape[0]
+    if scenario.static is None:
+        return np.full(n, np.inf)
+    finite = np.isfinite(states).all(axis=(1, 2))
+    d = scenario.static.distance_np(np.where(finite[:, None, None], states, 0.0).transpose(0, 2, 1))  # [n, T+1]
+    return np.where(finite, d.min(axis=1) - scenario.robot.radius, np.nan)
+
+
 def episode_metrics(plan: Plan, scenario: Scenario) -> dict[str, np.ndarray]:
     """Score every sample of ``plan`` on ``scenario``; returns ``{key: [n]}`` (see module table).
 
@@ -102,9 +120,12 @@ def episode_metrics(plan: Plan, scenario: Scenario) -> dict[str, np.ndarray]:
         path_length = np.linalg.norm(np.diff(states, axis=-1), axis=1).sum(axis=1)
         direct = float(np.linalg.norm(scenario.goal - scenario.start))
         turning = turning_angle(states, scenario.dt)
+        wall_clearance = static_clearance(states, scenario)
         out = {
             "invalid": invalid,
             "collision": invalid | (min_clearance < scenario.collision_radius),
+            "wall_collision": wall_clearance < 0,
+            "wall_clearance": wall_clearance,
             "goal_error": np.linalg.norm(states[:, :, -1] - scenario.goal[None, :], axis=1),
             "smoothness": du.max(axis=1) if du.shape[1] else np.zeros(n),
             "min_clearance": min_clearance,
@@ -135,6 +156,7 @@ def aggregate(per_episode: dict[str, np.ndarray]) -> dict:
 
         {"episodes": n, "invalid": count, "invalid_rate": percent,
          "collision_rate": percent of collided episodes (invalid ones included),
+         "wall_collision_rate": percent of episodes touching static geometry,
          "goal_error": {"mean": m, "std": m}, "smoothness": {...}, "min_clearance": {...},
          "path_length": {...}, "path_length_ratio": {"mean", "std", "median"},
          "turning": {...}, "loops": {...}, "plan_time_s": {...}}
@@ -163,6 +185,7 @@ def aggregate(per_episode: dict[str, np.ndarray]) -> dict:
         "invalid": int(invalid.sum()),
         "invalid_rate": float(100.0 * np.mean(invalid)),
         "collision_rate": float(100.0 * np.mean(arrays["collision"].astype(bool))),
+        "wall_collision_rate": float(100.0 * np.mean(arrays["wall_collision"].astype(bool))),
     }
     for key in _SUMMARISED:
         values = arrays[key].astype(np.float64)[~invalid]
@@ -186,7 +209,7 @@ def concat_metrics(per_episode: Sequence[dict[str, np.ndarray]]) -> dict[str, np
 
 
 # Keys of an aggregate that are one number per run (the others are {"mean", "std", ...}).
-_RATES: tuple[str, ...] = ("collision_rate", "invalid_rate")
+_RATES: tuple[str, ...] = ("collision_rate", "invalid_rate", "wall_collision_rate")
 
 
 def across_seeds(aggregates: Sequence[dict]) -> dict:

@@ -86,9 +86,17 @@ COLUMNS: tuple[tuple[str, str], ...] = (
     ("Path ratio (median)", "path_length_ratio"),
     ("Turning (rad)", "turning"),
 )
+# Added after Collision (%) where a suite has static geometry (walls, polygons, maps).
+WALL_COLUMNS: tuple[tuple[str, str], ...] = (("Wall collision (%)", "wall_collision_rate"),
+                                             ("Wall clearance (m)", "wall_clearance"))
 PAPER_KEYS: tuple[str, ...] = ("collision_rate", "goal_error", "smoothness")
 HEADER = ("Method",) + tuple(header for header, _ in COLUMNS)
-_RATES = ("collision_rate", "invalid_rate")
+_RATES = ("collision_rate", "invalid_rate", "wall_collision_rate")
+
+
+def _has_walls(aggregate: Mapping) -> bool:
+    clearance = aggregate.get("wall_clearance")
+    return isinstance(clearance, Mapping) and clearance.get("mean") is not None
 
 
 def _fmt(mean, std, digits: int = 2) -> str:
@@ -147,8 +155,12 @@ def format_table(results_planners: Mapping[str, Mapping], paper: Mapping[str, Ma
         paper: optional ``{planner name: paper row}`` (e.g. ``PAPER_TABLE1["ucy"]``); the
             paper's columns then read ``ours (paper)``, with ``–`` where the paper has no value.
     """
-    keys = [key for _, key in COLUMNS]
-    lines = ["| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
+    columns = list(COLUMNS)
+    if any(_has_walls(a) for a in results_planners.values()):
+        columns[1:1] = WALL_COLUMNS
+    keys = [key for _, key in columns]
+    header = ("Method",) + tuple(h for h, _ in columns)
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for name, aggregate in results_planners.items():
         row = paper.get(name) if paper is not None else None
         cells = [display_name(name)] + _cells(aggregate, row, paper is not None, keys)
