@@ -65,3 +65,24 @@ def test_simulate_writes_a_picture_and_a_csv_row_per_episode(tmp_path, capsys):
     assert rows[0].startswith("planner,scene,index,outcome,") and len(rows) == 1 + 2 * 2
     assert [r.split(",")[0] for r in rows[1:]] == ["straight", "straight", "vo", "vo"]
     assert "Key: rates in % of episodes" in (out / "table.md").read_text()
+
+
+def test_walls_polygons_and_maps_are_drawn():
+    from matplotlib.image import AxesImage
+    from matplotlib.patches import Polygon
+
+    from cobl.geometry import OccupancyGrid, StaticGeometry
+    from cobl.types import Scenario
+
+    occupied = np.zeros((8, 8), bool)
+    occupied[:, 0] = True
+    static = StaticGeometry.build(walls=[[[3, -2], [3, 1]]], polygons=[np.array([[5, -3], [6, -3], [6, -2]])],
+                                  maps=[OccupancyGrid(occupied, 0.5, np.array([-1.0, -2.0]))])
+    scenario = Scenario("walls", start=[0.0, 0.0], goal=[6.0, 0.0], obstacles=np.zeros((0, 2, 81)), static=static)
+    fig = plot_trajectories({"straight": make_planner("straight").plan(scenario)}, scenario)
+    ax = fig.axes[0]
+    assert "walls, furniture, map" in _legend_labels(fig)
+    assert [line.get_xydata().tolist() for line in ax.lines if line.get_linewidth() == 3.0] == [[[3, -2], [3, 1]]]
+    assert len([p for p in ax.patches if isinstance(p, Polygon)]) == 1
+    (image,) = [i for i in ax.get_images() if isinstance(i, AxesImage)]
+    assert list(image.get_extent()) == [-1.0, 3.0, -2.0, 2.0]

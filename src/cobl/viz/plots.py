@@ -21,6 +21,7 @@ from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle
+from matplotlib.patches import Polygon as MplPolygon
 
 from cobl.output import write_bytes
 from cobl.types import Plan, Scenario
@@ -77,6 +78,31 @@ def _time_norm(steps: int, dt: float) -> Normalize:
     return Normalize(0.0, max(steps * dt, dt))
 
 
+WALL = "0.2"  # walls, polygons and occupied map cells: dark grey
+
+
+def draw_static(ax, static) -> None:
+    """Walls (thick lines), polygons (filled) and maps (occupied cells) of a
+    :class:`~cobl.geometry.StaticGeometry` (``None``: nothing)."""
+    if static is None:
+        return
+    from cobl.geometry import OccupancyGrid, Polygons, Segments
+
+    for part in static.parts:
+        if isinstance(part, Segments):
+            for k, (a, b) in enumerate(part.ends):
+                ax.plot([a[0], b[0]], [a[1], b[1]], color=WALL, lw=3.0, solid_capstyle="round", zorder=1,
+                        label="wall" if k == 0 else None)
+        elif isinstance(part, Polygons):
+            for k, vertices in enumerate(part.vertices):
+                ax.add_patch(MplPolygon(vertices, closed=True, color=WALL, alpha=0.6, zorder=1,
+                                        label="furniture" if k == 0 else None))
+        elif isinstance(part, OccupancyGrid):
+            (x0, y0), (x1, y1) = part.bounds
+            ax.imshow(np.where(part.occupied, 1.0, np.nan), origin="lower", extent=(x0, x1, y0, y1), cmap="Greys",
+                      vmin=0.0, vmax=1.4, interpolation="nearest", zorder=0)
+
+
 def _draw_time_marks(ax, trajectory: np.ndarray, dt: float, norm: Normalize) -> None:
     """Dots every :data:`TIME_MARK_S` on ``trajectory [2, T+1]`` m, coloured by their time."""
     every = max(1, int(round(TIME_MARK_S / dt)))
@@ -120,9 +146,11 @@ def _draw_samples(ax, states: np.ndarray, collided: np.ndarray, max_samples: int
 
 
 def _legend(fig, radius: float | None, barrier_radius: float | None, collided: bool, time_marks: bool,
-            radius_name: str = "collision radius") -> None:
+            radius_name: str = "collision radius", static: bool = False) -> None:
     """One legend for the figure: what each colour, marker and circle means."""
     handles = [Line2D([], [], color=ROBOT, lw=1.5, label="robot")]
+    if static:
+        handles.append(Line2D([], [], color=WALL, lw=3.0, label="walls, furniture, map"))
     if collided:
         handles.append(Line2D([], [], color=COLLIDED, lw=1.5, label="robot, collides"))
     handles.append(Line2D([], [], color=PEDESTRIAN, lw=2.0, alpha=0.5, label="person / obstacle"))
@@ -170,10 +198,10 @@ def plot_trajectories(
         start, goal: ``[2]`` m markers, override the scenario's.
         max_samples: at most this many samples drawn per panel (colliding ones first).
     """
-    barrier_radius, dt = None, None
+    barrier_radius, dt, static = None, None, None
     if isinstance(scenario_or_obstacles, Scenario):
         scenario = scenario_or_obstacles
-        obstacles = scenario.obstacles
+        obstacles, static = scenario.obstacles, scenario.static
         radius = scenario.collision_radius if collision_radius is None else collision_radius
         barrier_radius, dt = scenario.barrier_radius, scenario.dt
         start = scenario.start if start is None else start
@@ -194,6 +222,7 @@ def plot_trajectories(
         ax.set_visible(False)
     for ax, (name, plan), flag in zip(axes.flat, named, flags):
         hit = np.zeros(plan.n_samples, bool) if flag is None else flag
+        draw_static(ax, static)
         _draw_obstacles(ax, obstacles, radius, label="obstacle", barrier_radius=barrier_radius, dt=dt, norm=norm)
         _draw_samples(ax, plan.states, hit, max_samples, dt, norm)
         if start is not None:
@@ -212,22 +241,25 @@ def plot_trajectories(
     fig.tight_layout(rect=(0, 0.1 / rows, 1, 1))
     if norm is not None:
         _time_bar(fig, axes.ravel().tolist(), norm)
-    _legend(fig, radius, barrier_radius, any(f is not None and f.any() for f in flags), dt is not None)
+    _legend(fig, radius, barrier_radius, any(f is not None and f.any() for f in flags), dt is not None,
+            static=static is not None)
     return fig
 
 
 def plot_episode(robot: np.ndarray, people: np.ndarray, start: Sequence[float], goal: Sequence[float], dt: float,
-                 *, person_radius: float | None = None, title: str | None = None, size: float = 6.0) -> Figure:
+                 *, person_radius: float | None = None, title: str | None = None, size: float = 6.0,
+                 static=None) -> Figure:
     """One closed-loop episode: the robot's executed path ``robot [2, N+1]`` m and the people's
     ``people [P, 2, N+1]`` m (NaN where absent), with time marks every :data:`TIME_MARK_S`
     coloured by time (the same colour is the same moment for the robot and the people, so who
     passed whom first can be read off) and ``person_radius`` circles at each person's first
-    position."""
+    position; ``static``: the walls, polygons and maps (:func:`draw_static`)."""
     robot = np.asarray(robot, dtype=np.float64)
     people = np.asarray(people, dtype=np.float64).reshape(-1, 2, robot.shape[1])
     norm = _time_norm(robot.shape[1] - 1, dt)
     fig = _new_figure(size + 1.0, size + 0.6)
     ax = fig.add_subplot(1, 1, 1)
+    draw_static(ax, static)
     _draw_obstacles(ax, people, person_radius, dt=dt, norm=norm)
     ax.plot(robot[0], robot[1], color=ROBOT, lw=1.8, zorder=3)
     _draw_time_marks(ax, robot, dt, norm)
@@ -241,7 +273,7 @@ def plot_episode(robot: np.ndarray, people: np.ndarray, start: Sequence[float], 
         ax.set_title(title, fontsize=10)
     fig.tight_layout(rect=(0, 0.08, 1, 1))
     _time_bar(fig, [ax], norm)
-    _legend(fig, person_radius, None, False, True, radius_name="person radius")
+    _legend(fig, person_radius, None, False, True, radius_name="person radius", static=static is not None)
     return fig
 
 
@@ -266,6 +298,7 @@ def plot_scene(
     fig = _new_figure(size, size)
     ax = fig.add_subplot(1, 1, 1)
     first = scenarios[0]
+    draw_static(ax, first.static)
     _draw_obstacles(ax, first.obstacles, first.collision_radius)
     collided_total = 0
     samples_total = 0
