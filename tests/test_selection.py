@@ -177,3 +177,23 @@ def test_the_safety_score_is_bounded_and_finite_whatever_the_people():
                 assert safety_score(through, sc)[0] == -1.0
 
     check()
+
+
+def test_a_sample_touching_a_wall_never_wins_and_clear_ones_tie():
+    """Three straight samples at y = 0.1, 0.5 and 1.0 beside a wall on y = 0 (robot radius 0.3):
+    the first touches it, so the second wins (it keeps more than the cap, 0.2 > 0.1, and ties
+    with the third, which it beats on deviation: a shorter path to the goal at y = 0.5)."""
+    from cobl.geometry import StaticGeometry
+    from cobl.planners.selection import select_sample
+    from cobl.types import Scenario
+
+    T = 10
+    x = np.linspace(0.0, 4.0, T + 1)
+    states = np.stack([np.stack([x, np.full(T + 1, y)]) for y in (0.1, 0.5, 1.0)])
+    controls = np.diff(states, axis=-1) / 0.1
+    wall = StaticGeometry.build(walls=[[[-5.0, 0.0], [5.0, 0.0]]])
+    scenario = Scenario("wall", start=[0.0, 0.1], goal=[4.0, 0.1], obstacles=np.zeros((0, 2, T + 1)), horizon=T,
+                        static=wall)
+    assert select_sample(controls, states, scenario) == 1
+    open_space = Scenario("open", start=[0.0, 0.1], goal=[4.0, 0.1], obstacles=np.zeros((0, 2, T + 1)), horizon=T)
+    assert select_sample(controls, states, open_space) == 0  # without the wall the closest to the goal wins

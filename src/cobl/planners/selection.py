@@ -22,6 +22,11 @@ the fit that had seen its file; with the fit that left it out (as now: a scene n
 scenario (another dt, a longer horizon), the safety is the first case's clearance less a margin
 growing at :data:`UNCERTAINTY_GROWTH` after k.
 
+Before both, where the scenario has static geometry (walls, polygons, maps, known exactly): a
+sample's wall clearance (:func:`~cobl.eval.metrics.static_clearance`: the gap between the
+robot's disc and the geometry) capped at :data:`WALL_CLEARANCE_CAP`, so a sample that touches a
+wall never wins over one that does not, and every sample that keeps the cap ties.
+
 Among the safest, the one with the smallest *deviation* is chosen: its goal error plus its extra
 path length (path length − start–goal distance), both in metres, so neither a plan that stops
 short nor one that detours wins. Used by :class:`~cobl.planners.cobl.CoBLPlanner`
@@ -33,6 +38,7 @@ from __future__ import annotations
 import numpy as np
 
 from cobl.data.deviations import collision_probability, shipped_deviations
+from cobl.eval.metrics import static_clearance
 from cobl.types import Plan, Scenario
 
 # m/s: how fast the margin for extrapolated people grows where the deviation model does not
@@ -47,6 +53,9 @@ UNCERTAINTY_GROWTH = 0.2
 # module docstring): init 2.4·2.2 % for every floor, 2 s 2.2·1.9 / 2.2·1.9 / 2.4·2.7 / 2.4·2.7 % at
 # 0.53·0.51 / 0.51·0.48 / 0.46·0.43 / 0.38·0.36 m: within two of 368 choices, kept.
 ACCEPTABLE_RISK = 0.05
+# m: wall clearances up to this count as equally safe (the guidance's default static_margin, the
+# gap the wall barrier aims to keep)
+WALL_CLEARANCE_CAP = 0.1
 
 
 def select_sample(controls: np.ndarray, states: np.ndarray, scenario: Scenario) -> int:
@@ -58,16 +67,18 @@ def select_sample(controls: np.ndarray, states: np.ndarray, scenario: Scenario) 
     return int(np.lexsort(_choice_keys(states, scenario))[0])
 
 
-def _choice_keys(states: np.ndarray, scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
-    """``(deviation [n], -safety [n])``, the :func:`numpy.lexsort` keys of ``states [n, 2, T+1]``
-    (smallest first; invalid samples last)."""
+def _choice_keys(states: np.ndarray, scenario: Scenario) -> tuple[np.ndarray, ...]:
+    """``(deviation [n], -safety [n], -wall safety [n])``, the :func:`numpy.lexsort` keys of
+    ``states [n, 2, T+1]`` (the last is the first criterion; invalid samples last)."""
+    walls = np.minimum(static_clearance(states, scenario), WALL_CLEARANCE_CAP)
+    walls = np.where(np.isfinite(walls), walls, -np.inf)
     safety = safety_score(states, scenario)
     safety = np.where(np.all(np.isfinite(states), axis=(1, 2)), safety, -np.inf)  # invalid samples last
     goal_error = np.linalg.norm(states[:, :, -1] - scenario.goal[None], axis=1)
     length = np.sum(np.linalg.norm(np.diff(states, axis=-1), axis=1), axis=-1)
     deviation = goal_error + length - float(np.linalg.norm(scenario.goal - scenario.start))
     deviation = np.where(np.isfinite(deviation), deviation, np.inf)
-    return deviation, -safety
+    return deviation, -safety, -walls
 
 
 def safety_score(states: np.ndarray, scenario: Scenario) -> np.ndarray:
@@ -99,8 +110,8 @@ def best_of(plan: Plan, scenario: Scenario, candidates: int) -> Plan:
     if candidates < 1 or total % candidates:
         raise ValueError(f"{total} samples are not a whole number of groups of {candidates} candidates")
     n = total // candidates
-    deviation, unsafety = _choice_keys(np.asarray(plan.states), scenario)  # all candidates at once
+    keys = _choice_keys(np.asarray(plan.states), scenario)  # all candidates at once
     groups = np.arange(total).reshape(n, candidates)
-    rows = np.array([g[np.lexsort((deviation[g], unsafety[g]))[0]] for g in groups], dtype=np.int64)
+    rows = np.array([g[np.lexsort(tuple(k[g] for k in keys))[0]] for g in groups], dtype=np.int64)
     times = np.asarray(plan.plan_time_s).reshape(n, candidates).sum(axis=1)
     return Plan(plan.planner, plan.controls[rows], plan.states[rows], times, dict(plan.info))
