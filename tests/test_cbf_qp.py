@@ -248,3 +248,19 @@ def test_infeasible_steps_reach_results_json(tmp_path, capsys):
     with np.load(tmp_path / "plan" / "plans.npz") as plans:
         assert np.linalg.norm(plans["cbf-qp/controls"], axis=1).max() <= 2.0 + 1e-12
     assert "Warning" not in capsys.readouterr().err
+
+
+def test_the_cbf_qp_keeps_a_point_out_of_a_wall():
+    """The straight line to the goal crosses a wall (x = 2, y in [-3, 3]); the filter stops the
+    robot's disc (radius 0.3) at least wall_margin (0.1) short of it, within rounding."""
+    from cobl.geometry import StaticGeometry
+    from cobl.planners.cbf_qp import CBFQPPlanner
+    from cobl.types import Scenario
+
+    wall = StaticGeometry.build(walls=[[[2.0, -3.0], [2.0, 3.0]]])
+    scenario = Scenario("wall", start=[0.0, 0.0], goal=[4.0, 0.0], obstacles=np.zeros((0, 2, 81)), static=wall)
+    plan = CBFQPPlanner().plan(scenario)
+    assert plan.states[0, 0].max() <= 2.0 - 0.3 - 0.1 + 1e-6
+    assert plan.states[0, 0, -1] > 1.5  # it still approaches as far as allowed
+    blind = CBFQPPlanner().plan(Scenario("open", start=[0.0, 0.0], goal=[4.0, 0.0], obstacles=np.zeros((0, 2, 81))))
+    assert blind.states[0, 0, -1] == pytest.approx(4.0)

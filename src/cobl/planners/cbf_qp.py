@@ -15,6 +15,11 @@ At every step t, with robot position ``x_t``:
   ``‖u‖ ≤ √2·max_speed`` only). Such a step may then violate the CBF constraint: the robot
   cannot move fast enough to keep it.
 
+Static geometry (``scenario.static``: walls, polygons, maps): one more row at every step, the
+half-plane of the distance gradient, ``n·u ≥ −α·(d(x) − r_robot − wall_margin)`` with ``d`` the
+signed distance and ``n = ∇d`` (a static obstacle's CBF: ``h = d − r_robot − wall_margin``,
+``ḣ = n·u``), so the robot's disc keeps ``wall_margin`` from it; with the people's rows in one QP.
+
 Considered obstacles: ``"nearest"`` (the paper's setting: the present obstacle with the smallest
 centre distance at step t) or ``"all"`` present ones. Only ``scenario.known_obstacles`` are used;
 NaN entries mean the obstacle is absent at that step and it is ignored. The obstacle velocity
@@ -126,6 +131,7 @@ class CBFQPPlanner(BasePlanner):
         solver: qpsolvers backend name (``"osqp"``).
         slack_weight: ρ of the least-violation fallback.
         symmetry_breaking: radians (default 1e-3); 0 disables the head-on deadlock perturbation.
+        wall_margin: m the robot's disc keeps from static geometry (default 0.1).
         solver_options: extra keyword options for the backend (defaults make OSQP accurate
             to ~1e-9: ``eps_abs=1e-10, eps_rel=1e-10``, polishing on: the setting is
             ``polishing`` from OSQP 1.0 on, ``polish`` before).
@@ -146,6 +152,7 @@ class CBFQPPlanner(BasePlanner):
         solver: str = "osqp",
         slack_weight: float = 1e6,
         symmetry_breaking: float = 1e-3,
+        wall_margin: float = 0.1,
         solver_options: dict | None = None,
     ) -> None:
         if not (np.isfinite(alpha) and alpha > 0):
@@ -156,6 +163,9 @@ class CBFQPPlanner(BasePlanner):
             raise ConfigError(f"slack_weight must be positive, got {slack_weight!r}")
         if not (np.isfinite(symmetry_breaking) and symmetry_breaking >= 0):
             raise ConfigError(f"symmetry_breaking must be >= 0, got {symmetry_breaking!r}")
+        if not (np.isfinite(wall_margin) and wall_margin >= 0):
+            raise ConfigError(f"wall_margin must be >= 0 m, got {wall_margin!r}")
+        self.wall_margin = float(wall_margin)
         self.alpha = float(alpha)
         self.obstacles = obstacles
         self.max_speed = check_speed_limit(max_speed)
@@ -177,6 +187,15 @@ class CBFQPPlanner(BasePlanner):
         h = np.sum(diff**2, axis=1) - radius**2
         b = np.sum(A * u_q, axis=1) - self.alpha * h
         return A, b
+
+    def wall_constraint(self, x: np.ndarray, scenario: Scenario) -> tuple[np.ndarray, float]:
+        """The static geometry's row ``n·u ≥ b`` at ``x [2]`` m: ``n = ∇d(x)``,
+        ``b = −α·(d(x) − robot radius − wall_margin)``. Returns ``(n [1, 2], b)``."""
+        import torch
+
+        d, n = scenario.static.distance_and_gradient(torch.as_tensor(x[None], dtype=torch.float64))
+        h = float(d[0]) - scenario.robot.radius - self.wall_margin
+        return n.numpy(), -self.alpha * h
 
     def select(self, x: np.ndarray, x_q: np.ndarray, u_q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if self.obstacles == "all" or x_q.shape[0] <= 1:
@@ -274,6 +293,9 @@ class CBFQPPlanner(BasePlanner):
             u_nom = (scenario.goal - x) / ((T - t) * dt) if nominal is None else np.asarray(nominal[:, t], dtype=np.float64)
             x_q, u_q = self.select(x, *obstacles_at(known, velocities, t))
             A, b = self.constraints(x, x_q, u_q, scenario.barrier_radius)
+            if scenario.static is not None:
+                row, bound = self.wall_constraint(x, scenario)
+                A, b, u_q = np.vstack([A, row]), np.append(b, bound), np.vstack([u_q, np.zeros((1, 2))])
             u_nom = self._break_symmetry(u_nom, A, b, u_q)
             u, feasible = self.filter(u_nom, A, b)
             if not feasible:
