@@ -178,3 +178,21 @@ def test_no_obstacle_follows_preferred_velocity_clipped():
 def test_rejects_bad_options(kwargs):
     with pytest.raises(ValueError):
         VelocityObstaclePlanner(**kwargs)
+
+
+def test_vo_keeps_off_a_wall_across_its_way():
+    """A wall across the straight line (x = 2, y in [-1, 1]): VO's path approaches it but keeps
+    the robot's disc (radius 0.3) the margin (0.1) from it. (A greedy VO does not go round: the
+    admissible velocity nearest the preferred one is a slowing approach, a local minimum.)"""
+    from cobl.geometry import StaticGeometry
+    from cobl.planners.velocity_obstacle import VelocityObstaclePlanner
+    from cobl.types import Scenario
+
+    wall = StaticGeometry.build(walls=[[[2.0, -1.0], [2.0, 1.0]]])
+    scenario = Scenario("wall", start=[0.0, 0.0], goal=[4.0, 0.0], obstacles=np.zeros((0, 2, 81)), static=wall)
+    plan = VelocityObstaclePlanner().plan(scenario)
+    clearance = wall.distance_np(plan.states[0].T) - scenario.robot.radius
+    assert clearance.min() >= 0.1 - 1e-9
+    assert plan.states[0, 0, -1] > 1.5
+    blind = VelocityObstaclePlanner().plan(Scenario("open", start=[0.0, 0.0], goal=[4.0, 0.0], obstacles=np.zeros((0, 2, 81))))
+    assert (wall.distance_np(blind.states[0].T) - scenario.robot.radius).min() < 0

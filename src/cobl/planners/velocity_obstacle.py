@@ -27,6 +27,11 @@ At every step t, with robot position ``x_t``:
   Exact ties keep the earliest candidate: ``u_pref`` first, then the grid speed-major, headings
   counter-clockwise from +x.
 
+Static geometry (``scenario.static``: walls, polygons, maps) is a static obstacle too: a
+candidate is inadmissible when the robot, moving at it, would bring its disc within
+``wall_margin`` of the geometry within ``min(τ, WALL_LOOKAHEAD)`` (the ray sampled every step)
+and closer than it is now (so a robot already that near may still move away).
+
 Both the robot and the obstacle move at constant velocity during a step, so their relative
 motion within the step is exactly the ray above: a chosen velocity outside every cone with
 ``τ ≥ dt`` keeps every centre distance ≥ R over the step (for the known obstacle motion).
@@ -117,6 +122,22 @@ def _exit_time(v, rel_position, obstacle_velocity, radius: float) -> np.ndarray:
     return np.where(c < 0.0, np.where(moving, root, np.inf), 0.0)
 
 
+WALL_LOOKAHEAD = 2.0  # s, how far along each candidate's ray static geometry is looked for
+
+
+def wall_blocked(x: np.ndarray, candidates: np.ndarray, scenario: Scenario, time_horizon: float,
+                 margin: float) -> np.ndarray:
+    """``[N]`` bool: candidates ``[N, 2]`` m/s that would bring the robot at ``x [2]`` m within
+    ``margin`` of ``scenario.static`` (beyond its radius) within ``min(time_horizon,
+    WALL_LOOKAHEAD)``, sampled every ``scenario.dt``, and closer than it is now."""
+    horizon = min(time_horizon, WALL_LOOKAHEAD)
+    s = np.arange(1, max(1, int(round(horizon / scenario.dt))) + 1) * scenario.dt  # [K] s
+    ray = x[None, None, :] + s[None, :, None] * candidates[:, None, :]  # [N, K, 2]
+    now = float(scenario.static.distance_np(x[None])[0])
+    d = scenario.static.distance_np(ray)  # [N, K]
+    return np.any((d < scenario.robot.radius + margin) & (d < now), axis=1)
+
+
 class VelocityObstaclePlanner(BasePlanner):
     """Greedy per-step velocity-obstacle planner (see the module docstring).
 
@@ -127,6 +148,7 @@ class VelocityObstaclePlanner(BasePlanner):
         n_headings: number of candidate headings (≥ 1); 72 (5° apart).
         radius: m combined radius R; ``None`` uses ``scenario.barrier_radius``.
         time_horizon: s look-ahead τ; ``None`` uses the remaining horizon ``(T − t)·dt``.
+        wall_margin: m the robot's disc keeps from static geometry (default 0.1).
 
     After :meth:`plan`, ``last_fallback_steps`` lists the steps t where no candidate was
     admissible and the largest-time-to-collision fallback was used; ``Plan.info`` counts them
@@ -143,7 +165,11 @@ class VelocityObstaclePlanner(BasePlanner):
         n_headings: int = 72,
         radius: float | None = None,
         time_horizon: float | None = None,
+        wall_margin: float = 0.1,
     ) -> None:
+        if not (np.isfinite(wall_margin) and wall_margin >= 0):
+            raise ConfigError(f"wall_margin must be >= 0 m, got {wall_margin!r}")
+        self.wall_margin = float(wall_margin)
         for key, value in (("n_speeds", n_speeds), ("n_headings", n_headings)):
             if not (isinstance(value, (int, np.integer)) and value >= 1):
                 raise ConfigError(f"{key} must be a positive integer, got {value!r}")
@@ -169,21 +195,27 @@ class VelocityObstaclePlanner(BasePlanner):
         return u * (self.max_speed / speed) if speed > self.max_speed else u
 
     def choose(self, u_pref: np.ndarray, rel_positions: np.ndarray, velocities: np.ndarray,
-               radius: float, time_horizon: float) -> tuple[np.ndarray, bool]:
+               radius: float, time_horizon: float, blocked=None) -> tuple[np.ndarray, bool]:
         """One step's choice: ``u_pref [2]`` m/s, obstacles ``rel_positions [P, 2]`` m
-        (``x_q − x``) and ``velocities [P, 2]`` m/s -> ``(velocity [2] m/s, admissible)``."""
+        (``x_q − x``) and ``velocities [P, 2]`` m/s -> ``(velocity [2] m/s, admissible)``;
+        ``blocked(candidates [N, 2]) -> [N] bool``: candidates static geometry excludes
+        (:func:`wall_blocked`), avoided by the fallback too."""
         candidates = np.concatenate([u_pref[None, :], self.grid], axis=0)  # [N, 2]
         cost = np.sum((candidates - u_pref[None, :]) ** 2, axis=1)  # [N]
-        if rel_positions.shape[0] == 0:
+        walls = np.zeros(len(candidates), bool) if blocked is None else blocked(candidates)
+        if rel_positions.shape[0] == 0 and not walls.any():
             return u_pref.copy(), True
         v = candidates[:, None, :]  # [N, 1, 2]
         p, uq = rel_positions[None, :, :], velocities[None, :, :]  # [1, P, 2]
         inside = in_velocity_obstacle(v, p, uq, radius, time_horizon)  # [N, P]
-        admissible = ~np.any(inside, axis=1)  # [N]
+        admissible = ~np.any(inside, axis=1) & ~walls  # [N]
         if np.any(admissible):
             k = int(np.argmin(np.where(admissible, cost, np.inf)))
             return candidates[k].copy(), True
+        if rel_positions.shape[0] == 0:  # only walls: stand still rather than go into them
+            return np.zeros(2), False
         ttc = np.min(time_to_collision(v, p, uq, radius), axis=1)  # [N] s
+        ttc = np.where(walls, -1.0, ttc)  # into a wall is never the fallback
         best = ttc == np.max(ttc)
         if ttc.max() == 0.0:  # already overlapping: leave the overlapped discs soonest
             exit_time = np.max(_exit_time(v, p, uq, radius), axis=1)  # [N] s
@@ -207,7 +239,9 @@ class VelocityObstaclePlanner(BasePlanner):
             u_pref = self.preferred_velocity(x, scenario.goal, T - t, dt)
             x_q, u_q = obstacles_at(known, velocities, t)
             tau = (T - t) * dt if self.time_horizon is None else self.time_horizon
-            u, admissible = self.choose(u_pref, x_q - x[None, :], u_q, radius, tau)
+            blocked = None if scenario.static is None else (
+                lambda c, x=x, tau=tau: wall_blocked(x, c, scenario, tau, self.wall_margin))
+            u, admissible = self.choose(u_pref, x_q - x[None, :], u_q, radius, tau, blocked)
             if not admissible:
                 self.last_fallback_steps.append(t)
             controls[:, t] = u
