@@ -111,6 +111,7 @@ nav:
       - API:
           - reference/api/index.md
           - Core types and errors: reference/api/core.md
+          - Static geometry: reference/api/geometry.md
           - Planners: reference/api/planners.md
           - Scenarios: reference/api/scenarios.md
           - Simulator: reference/api/sim.md
