@@ -142,14 +142,14 @@ class CrowdNavEnv(gym.Env):
             raise ConfigError(f"action: expected 2 finite numbers (m/s), got {quoted(action)}")
         result = self.world.step(u.reshape(2))
         outcome = result["outcome"]
-        if outcome == "collision":
+        if outcome in ("collision", "wall_collision"):
             reward = COLLISION_PENALTY
         elif outcome == "success":
             reward = SUCCESS_REWARD
         else:
             surface = result["min_distance"] - self.config.collision_distance
             reward = (surface - DISCOMFORT_DISTANCE) * DISCOMFORT_FACTOR * self.config.dt if surface < DISCOMFORT_DISTANCE else 0.0
-        terminated = outcome in ("success", "collision")
+        terminated = outcome in ("success", "collision", "wall_collision")
         truncated = outcome == "timeout"
         return self._observation(), float(reward), terminated, truncated, self._info(outcome)
 

@@ -52,6 +52,20 @@ class StaticGeometry:
         g = torch.stack(gradients, dim=-2)  # [..., P, 2]
         return d, torch.take_along_dim(g, k[..., None, None].expand(*k.shape, 1, 2), dim=-2)[..., 0, :]
 
+    def boundary_segments(self) -> np.ndarray:
+        """``[K, 2, 2]`` m: every part's boundary as line segments, for simulators that take
+        obstacles as segments (RVO2, pysocialforce): the walls, the polygons' edges, and the
+        edges between a map's occupied and free cells, merged along rows and columns."""
+        pieces = [np.zeros((0, 2, 2))]
+        for part in self.parts:
+            if isinstance(part, Segments):
+                pieces.append(part.ends)
+            elif isinstance(part, Polygons):
+                pieces += [np.stack([v, np.roll(v, -1, axis=0)], axis=1) for v in part.vertices]
+            elif isinstance(part, OccupancyGrid):
+                pieces.append(_grid_edges(part))
+        return np.concatenate(pieces)
+
     def distance_np(self, points: np.ndarray) -> np.ndarray:
         """:meth:`distance` for NumPy callers (metrics, pictures): ``[..., 2]`` -> ``[...]`` m."""
         with torch.no_grad():
@@ -61,3 +75,28 @@ class StaticGeometry:
     def bounds(self) -> np.ndarray:
         b = np.stack([p.bounds for p in self.parts])
         return np.stack([b[:, 0].min(axis=0), b[:, 1].max(axis=0)])
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """``(start, end)`` index runs of True in a 1-D bool array (end exclusive)."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
+    return list(zip(edges[::2], edges[1::2]))
+
+
+def _grid_edges(grid: OccupancyGrid) -> np.ndarray:
+    """``[K, 2, 2]`` m: the cell edges where occupied meets free, inside the grid and along its
+    border (outside the map counts as occupied), merged into maximal straight runs."""
+    ringed = np.pad(grid.occupied, 1, constant_values=True)
+    res, (x0, y0) = grid.resolution, grid.origin - grid.resolution  # the ring's lower-left corner
+    segments = []
+    change = ringed[1:, :] != ringed[:-1, :]  # [H+1, W+2]: a horizontal edge above row r
+    for r, row in enumerate(change):
+        for a, b in _runs(row):
+            y = y0 + (r + 1) * res
+            segments.append([[x0 + a * res, y], [x0 + b * res, y]])
+    change = ringed[:, 1:] != ringed[:, :-1]  # [H+2, W+1]: a vertical edge right of column c
+    for c, column in enumerate(change.T):
+        for a, b in _runs(column):
+            x = x0 + (c + 1) * res
+            segments.append([[x, y0 + a * res], [x, y0 + b * res]])
+    return np.asarray(segments, dtype=np.float64).reshape(-1, 2, 2)

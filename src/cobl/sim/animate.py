@@ -37,6 +37,8 @@ def animate_episode(ep: Episode, path: str | Path, fps: int | None = None, dpi: 
     from matplotlib.collections import LineCollection
     from matplotlib.patches import Circle
 
+    from cobl.viz.plots import draw_static
+
     ffmpeg = _ffmpeg()
     fmt = fmt or ("mp4" if ffmpeg else "gif")
     if fmt == "mp4" and ffmpeg is None:
@@ -68,6 +70,7 @@ def animate_episode(ep: Episode, path: str | Path, fps: int | None = None, dpi: 
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
+    draw_static(ax, ep.static)
     ax.plot(*ep.goal, marker="*", color="tab:green", markersize=14, zorder=3, label="goal")
     trail, = ax.plot([], [], color="tab:blue", lw=1.5, label="robot path")
     plan_line, = ax.plot([], [], color="tab:orange", lw=1.2, ls="--", label="current plan")

@@ -34,7 +34,7 @@ from cobl.planners.selection import select_sample
 from cobl.sim.config import SimConfig
 from cobl.sim.predictors import make_predictor
 from cobl.sim.records import Observation
-from cobl.types import Scenario
+from cobl.types import Robot, Scenario
 
 ORCA_NAME = "orca"
 
@@ -93,6 +93,7 @@ class PlannerController(_Stats):
     def reset(self, scene, config: SimConfig, seed: int = 0) -> None:
         self.config = config
         self.scene_name = scene.name
+        self.static = getattr(scene, "static", None)  # the map the robot has
         self.seed = int(seed)
         self.predictor = make_predictor(config.predictor)
         self.predictor.reset()
@@ -121,6 +122,7 @@ class PlannerController(_Stats):
             name=f"{self.scene_name}@{obs.tick}", start=obs.robot_position, goal=planning_goal(obs.robot_position, obs.goal, c),
             obstacles=known, known_obstacles=known, dt=c.dt, horizon=c.horizon,
             barrier_radius=c.barrier_radius, collision_radius=c.collision_distance,
+            robot=Robot(radius=c.robot_radius, max_speed=c.max_speed), static=self.static,
             metadata={"suite": "closed-loop", "tick": obs.tick},
         )
         kwargs = {}
@@ -178,18 +180,21 @@ class ORCAPolicy(_Stats):
 
     def reset(self, scene, config: SimConfig, seed: int = 0) -> None:
         self.config = config
+        static = getattr(scene, "static", None)
+        self.walls = None if static is None else static.boundary_segments()  # the map the robot has
         self._reset_stats()
 
     def act(self, obs: Observation) -> np.ndarray:
         check_installed("pyrvo")
         import pyrvo
 
-        from cobl.sim.people import ORCA_RADIUS_MARGIN
+        from cobl.sim.people import ORCA_RADIUS_MARGIN, add_orca_walls
 
         c = self.config
         t0 = time.perf_counter()
         args = (self.neighbor_dist, self.max_neighbors, self.time_horizon, self.time_horizon)
         sim = pyrvo.RVOSimulator(c.dt, *args, c.robot_radius + ORCA_RADIUS_MARGIN + self.safety_space, c.preferred_speed)
+        add_orca_walls(sim, self.walls)
         robot = sim.add_agent(tuple(map(float, obs.robot_position)), *args,
                               c.robot_radius + ORCA_RADIUS_MARGIN + self.safety_space, c.preferred_speed,
                               tuple(map(float, obs.robot_velocity)))

@@ -34,7 +34,7 @@ def record_episode(world: World, controller, index: int, seed: int, wall_time_s:
     c = world.config
     failures = int(getattr(controller, "failures", 0))
     outcome = world.outcome or "timeout"
-    if failures and outcome != "collision":
+    if failures and outcome not in ("collision", "wall_collision"):
         outcome = "planner_failure"
     plans = [np.asarray(p) for p in getattr(controller, "plans", [])]
     plans_array = np.stack(plans) if plans else np.zeros((len(getattr(controller, "replan_ticks", [])), 2, 0))
@@ -65,6 +65,7 @@ def record_episode(world: World, controller, index: int, seed: int, wall_time_s:
         wall_time_s=float(wall_time_s),
         predictions=list(controller.predictions) if c.record_predictions and getattr(controller, "predictions", None) else None,
         metadata={**world.scene.metadata, "humans": humans, "invisible": c.invisible, "predictor": c.predictor},
+        static=getattr(world.scene, "static", None),
     )
 
 

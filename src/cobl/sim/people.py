@@ -158,6 +158,16 @@ def _set_walkers(people, starts, goals, speeds, radius: float, visible: bool) ->
     people.visible = bool(visible)
 
 
+def add_orca_walls(sim, walls: np.ndarray | None) -> None:
+    """Give an RVO2 simulator the segments ``walls [K, 2, 2]`` m as obstacles (two-vertex
+    obstacles are lines to RVO2) and build its obstacle tree."""
+    if walls is None or not len(walls):
+        return
+    for a, b in np.asarray(walls, dtype=np.float64):
+        sim.add_obstacle([tuple(map(float, a)), tuple(map(float, b))])
+    sim.process_obstacles()
+
+
 class ORCAPeople:
     """People driven by ORCA (module docstring).
 
@@ -172,7 +182,8 @@ class ORCAPeople:
     kind = "orca"
     reactive = True
 
-    def __init__(self, starts, goals, speeds, dt: float, radius: float = 0.3, visible: bool = True) -> None:
+    def __init__(self, starts, goals, speeds, dt: float, radius: float = 0.3, visible: bool = True,
+                 walls: np.ndarray | None = None) -> None:
         check_installed("pyrvo")
         import pyrvo
 
@@ -180,6 +191,7 @@ class ORCAPeople:
         P = self.starts.shape[0]
         self.sim = pyrvo.RVOSimulator(float(dt), ORCA_NEIGHBOR_DIST, ORCA_MAX_NEIGHBORS, ORCA_TIME_HORIZON,
                                       ORCA_TIME_HORIZON_OBST, self.radius + ORCA_RADIUS_MARGIN, 1.0)
+        add_orca_walls(self.sim, walls)
         for p in range(P):
             self.sim.add_agent(tuple(self.starts[p]), ORCA_NEIGHBOR_DIST, ORCA_MAX_NEIGHBORS, ORCA_TIME_HORIZON,
                                ORCA_TIME_HORIZON_OBST, self.radius + ORCA_RADIUS_MARGIN, float(self.speeds[p]), (0.0, 0.0))
@@ -275,7 +287,7 @@ class SocialForcePeople:
     reactive = True
 
     def __init__(self, starts, goals, speeds, dt: float, radius: float = 0.3, visible: bool = True,
-                 robot_start=None, robot_goal=None) -> None:
+                 robot_start=None, robot_goal=None, walls: np.ndarray | None = None) -> None:
         psf = import_pysocialforce()
         _set_walkers(self, starts, goals, speeds, radius, visible)
         P = self.starts.shape[0]
@@ -289,8 +301,10 @@ class SocialForcePeople:
             rg = rs if robot_goal is None else np.asarray(robot_goal, float)
             state = np.concatenate([state, np.concatenate([rs, [1.0, 0.0], rg])[None]], axis=0)
         self.P = P
+        obstacles = None if walls is None or not len(walls) else [
+            (float(a[0]), float(b[0]), float(a[1]), float(b[1])) for a, b in np.asarray(walls, dtype=np.float64)]
         with np.errstate(divide="ignore", invalid="ignore"):
-            self.sim = psf.Simulator(state)
+            self.sim = psf.Simulator(state, obstacles=obstacles)
             self.sim.config.config.setdefault("scene", {})["enable_group"] = False
             self.sim.scene_config = self.sim.config.sub_config("scene")
             self.sim.forces = self.sim.make_forces(self.sim.config)
@@ -344,7 +358,9 @@ def make_people(kind: str, scene, dt: float, radius: float = 0.3, invisible: boo
     if lacking.size:
         raise ConfigError(f"--humans {kind}: people {lacking.tolist()} of scene {scene.name!r} have no goal")
     starts, goals, speeds = scene.people_start[present], goals[present], scene.people_speed[present]
+    static = getattr(scene, "static", None)
+    walls = None if static is None else static.boundary_segments()
     if kind == "orca":
-        return ORCAPeople(starts, goals, speeds, dt, radius, visible=not invisible)
+        return ORCAPeople(starts, goals, speeds, dt, radius, visible=not invisible, walls=walls)
     return SocialForcePeople(starts, goals, speeds, dt, radius, visible=not invisible,
-                             robot_start=scene.start, robot_goal=scene.goal)
+                             robot_start=scene.start, robot_goal=scene.goal, walls=walls)

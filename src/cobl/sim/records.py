@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-OUTCOMES: tuple[str, ...] = ("success", "collision", "timeout", "planner_failure")
+OUTCOMES: tuple[str, ...] = ("success", "collision", "wall_collision", "timeout", "planner_failure")
 
 
 @dataclass(frozen=True)
@@ -73,8 +73,10 @@ class Episode:
         scene: scene name (``circle/5``, ``ucy/goal3``, ``replay/ped12`` …).
         planner: controller name.
         index: episode index within its run; seed: the run's seed.
-        outcome: ``success`` | ``collision`` | ``timeout`` | ``planner_failure`` (a replan
-            raised or returned NaN and the episode did not collide; never a success).
+        outcome: ``success`` | ``collision`` (with a person) | ``wall_collision`` (the robot's
+            disc touched a wall, a polygon or an occupied map cell) | ``timeout`` |
+            ``planner_failure`` (a replan raised or returned NaN and the episode did not
+            collide; never a success).
         dt: s tick; robot, controls, people: see the module docstring.
         start, goal: ``[2]`` m.
         robot_radius, human_radius, goal_tolerance, timeout_s: the settings it ran with.
@@ -91,6 +93,7 @@ class Episode:
         wall_time_s: s wall time of the whole loop (people, planner, bookkeeping).
         predictions: per replan, the ``[Q, 2, T+1]`` predicted people (only when recorded).
         metadata: scene details (seed of the scene, pedestrian id, …).
+        static: the scene's walls, polygons and maps (for pictures), or None.
     """
 
     scene: str
@@ -119,6 +122,7 @@ class Episode:
     wall_time_s: float = 0.0
     predictions: list | None = None
     metadata: dict = field(default_factory=dict)
+    static: object = None
 
     @property
     def ticks(self) -> int:

@@ -33,6 +33,7 @@ class SimulationResult:
     config: SimConfig
     episodes: dict[str, list[Episode]] = field(default_factory=dict)
     settings: dict = field(default_factory=dict)
+    walls: bool = False  # some scene has static geometry (the table then shows wall collisions)
 
 
 def run_simulation(scene_label: str, scenes: list, controllers: list, humans: str, config: SimConfig,
@@ -45,7 +46,7 @@ def run_simulation(scene_label: str, scenes: list, controllers: list, humans: st
     """
     from tqdm import tqdm
 
-    result = SimulationResult(scene_label, humans, seed, config)
+    result = SimulationResult(scene_label, humans, seed, config, walls=any(s.static is not None for s in scenes))
     bar = tqdm(total=len(controllers) * len(scenes), desc="simulate", unit="episode",
                disable=None if progress is None else not progress)
     try:
@@ -72,6 +73,7 @@ def results_json(result: SimulationResult) -> dict:
         "hardware": hardware_string(),
         "config": asdict(result.config),
         "settings": result.settings,
+        "walls": result.walls,
         "planners": {name: summarize(eps) for name, eps in result.episodes.items()},
     })
 
@@ -85,7 +87,8 @@ def _cell(stats: dict | None, digits: int = 2) -> str:
 
 
 TABLE_KEY = (
-    "Key: rates in % of episodes (failure: a replan raised or returned NaN); time to goal and path of successful "
+    "Key: rates in % of episodes (collision: with a person; wall collision: the robot's disc touched a wall, "
+    "furniture or an occupied map cell; failure: a replan raised or returned NaN); time to goal and path of successful "
     "episodes; min dist: closest centre distance to anyone; intrusion: % of time within 1.2 m of someone; jerk: "
     "mean of the executed velocities' jerk; backtrack: the most the distance to the goal grew again after first "
     "coming within 1 m; replan: wall time per replan, median / 95th percentile; RTF: simulated / wall time.")
@@ -93,16 +96,19 @@ TABLE_KEY = (
 
 def table_markdown(results: dict) -> str:
     """One row per planner with the headline metrics of ``results`` (:func:`results_json`)."""
-    header = ("| Planner | Success (%) | Collision (%) | Timeout (%) | Failure (%) | Time to goal (s) | Path (m) "
+    walls = results.get("walls", False)
+    header = ("| Planner | Success (%) | Collision (%) | " + ("Wall collision (%) | " if walls else "")
+              + "Timeout (%) | Failure (%) | Time to goal (s) | Path (m) "
               "| Min dist (m) | Intrusion (%) | Jerk (m/s³) | Backtrack (m) | Replan p50 / p95 (s) | RTF |")
-    lines = [header, "|" + "---|" * 13]
+    lines = [header, "|" + "---|" * (14 if walls else 13)]
     for name, r in results["planners"].items():
         replan = r["replan_time_s"]
         timing = "–" if replan["p50"] is None else f"{replan['p50']:.4f} / {replan['p95']:.4f}"
         rtf = "–" if r["realtime_factor"] is None else f"{r['realtime_factor']:.1f}"
         backtrack = r["approach_backtrack"]["max"]
+        wall = f"{r['wall_collision_rate']:.1f} | " if walls else ""
         lines.append(
-            f"| {name} | {r['success_rate']:.1f} | {r['collision_rate']:.1f} | {r['timeout_rate']:.1f} "
+            f"| {name} | {r['success_rate']:.1f} | {r['collision_rate']:.1f} | {wall}{r['timeout_rate']:.1f} "
             f"| {r['planner_failure_rate']:.1f} | {_cell(r['time_to_goal'], 1)} | {_cell(r['path_length'], 1)} "
             f"| {_cell(r['min_distance'])} | {_cell(r['intrusion'], 1)} | {_cell(r['jerk'], 1)} "
             f"| {'–' if backtrack is None else f'{backtrack:.3f}'} | {timing} | {rtf} |"
@@ -159,10 +165,12 @@ def save_simulation(result: SimulationResult, folder: str | Path, animate: bool 
     write_npz(folder / "episodes.npz", episode_arrays(result))
     write_text(folder / "episodes.csv", episodes_csv(result))
     names = list(RESULT_FILES)
+    episodes_static = {planner: episodes[0].static for planner, episodes in result.episodes.items()}
     for planner, episodes in result.episodes.items():
         ep = episodes[0]
         title = f"{planner}, {ep.scene}: {ep.outcome.replace('_', ' ')} after {ep.duration_s:.1f} s"
-        figure = plot_episode(ep.robot, ep.people, ep.start, ep.goal, ep.dt, person_radius=ep.human_radius, title=title)
+        figure = plot_episode(ep.robot, ep.people, ep.start, ep.goal, ep.dt, person_radius=ep.human_radius, title=title,
+                              static=episodes_static.get(planner))
         names.append(save_figure(figure, folder / f"episode_{planner}.png").name)
     if animate:
         from cobl.sim.animate import animate_episode

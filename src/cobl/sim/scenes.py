@@ -67,6 +67,8 @@ class Scene:
             None for generated scenes (no ``replay`` people possible).
         dt: s period of ``tracks``.
         timeout_s: s a scene-specific timeout (None: the config's rule).
+        static: the walls, polygons and maps (:class:`~cobl.geometry.StaticGeometry`; the
+            robot knows them, the people avoid them), or None in open space.
         metadata: provenance.
     """
 
@@ -79,6 +81,7 @@ class Scene:
     tracks: np.ndarray | None = None
     dt: float = 0.1
     timeout_s: float | None = None
+    static: object = None
     metadata: dict = field(default_factory=dict)
 
     @property
@@ -327,7 +330,7 @@ def file_scene(path: str | Path, dt: float = 0.1) -> Scene:
             speed[p] = float(np.clip(steps.mean(), *RECORDED_SPEED_RANGE)) if steps.mean() > 0 else PERSON_SPEED
     return Scene(
         name=scenario.name, start=scenario.start, goal=scenario.goal, people_start=start_p, people_goal=goal_p,
-        people_speed=speed, tracks=tracks.copy(), dt=dt,
+        people_speed=speed, tracks=tracks.copy(), dt=dt, static=scenario.static,
         metadata={"kind": "file", "file": str(path)},
     )
 

@@ -24,10 +24,13 @@ A tick k (time k·dt → (k+1)·dt):
    form) below ``robot_radius + human_radius``; the first one's time is the tick's end time.
    A recorded person who *appears* (absent at the tick's start) already inside that distance
    cannot have been seen or avoided: it is counted in ``appearance_overlaps`` instead, and
-   collisions with that person count again once the two have been apart (at a tick's end);
-5. the episode ends with ``collision`` (if ``stop_on_collision``), else ``success`` when the
-   robot is within ``goal_tolerance`` of the goal, else ``timeout`` once the time reaches the
-   timeout.
+   collisions with that person count again once the two have been apart (at a tick's end).
+   Static geometry (``scene.static``): the robot's disc (``robot_radius``) touching a wall, a
+   polygon or an occupied map cell anywhere on its way through the tick (:func:`wall_contact`)
+   is a *wall collision*, counted apart from collisions with people;
+5. the episode ends with ``collision`` or ``wall_collision`` (if ``stop_on_collision``), else
+   ``success`` when the robot is within ``goal_tolerance`` of the goal, else ``timeout`` once
+   the time reaches the timeout (an episode that collided along the way ends as that collision).
 """
 
 from __future__ import annotations
@@ -74,6 +77,18 @@ def segment_min_distance(r0: np.ndarray, r1: np.ndarray, p0: np.ndarray, p1: np.
     out = np.where(np.isfinite(start) & ~np.isfinite(end), start, out)
     out = np.where(~np.isfinite(start) & np.isfinite(end), end, out)
     return out
+
+
+WALL_CHECKS = 4  # points of each tick's robot segment (its end included) checked against static geometry
+
+
+def wall_contact(static, p0: np.ndarray, p1: np.ndarray, radius: float) -> bool:
+    """Whether the robot's disc of ``radius`` m touches ``static`` geometry on its way from
+    ``p0`` to ``p1`` ``[2]`` m (checked at :data:`WALL_CHECKS` points of the segment; a tick
+    moves at most 0.2 m at 2 m/s, so the points are at most 5 cm apart)."""
+    s = np.arange(1, WALL_CHECKS + 1) / WALL_CHECKS
+    points = p0[None] + s[:, None] * (p1 - p0)[None]
+    return bool(np.any(static.distance_np(points) < radius))
 
 
 def goal_fraction(p0: np.ndarray, p1: np.ndarray, goal: np.ndarray, tolerance: float) -> float:
@@ -128,6 +143,7 @@ class World:
         self.people_positions = [people.positions]
         self.people_velocities = [people.velocities]
         self.collision_time_s: float | None = None
+        self.wall_contact_time_s: float | None = None  # end time of the first tick touching static geometry
         self.collision_ticks = 0
         self.appearance_overlaps = 0  # people who appeared inside the collision distance (docstring, 4.)
         self._overlapping = np.zeros(len(people.positions), dtype=bool)  # such people not yet apart
@@ -224,6 +240,7 @@ class World:
         distance = segment_min_distance(p0, p1, before, after)
         min_distance = float(distance.min()) if distance.size else float("inf")
         collided = bool(np.any(distance[~self._appearance_overlaps(before, after, p1)] < c.collision_distance))
+        wall = self.scene.static is not None and wall_contact(self.scene.static, p0, p1, c.robot_radius)
         self.state = next_state
         self.velocity = (p1 - p0) / c.dt
         self.tick += 1
@@ -235,13 +252,17 @@ class World:
             self.collision_ticks += 1
             if self.collision_time_s is None:
                 self.collision_time_s = self.tick * c.dt
+        if wall and self.wall_contact_time_s is None:
+            self.wall_contact_time_s = self.tick * c.dt
         if collided and c.stop_on_collision:
             self.outcome = "collision"
-        elif np.linalg.norm(p1 - self.goal) <= c.goal_tolerance:
-            self.outcome = "collision" if self.collision_ticks else "success"
-        elif self.tick >= self.max_ticks:
-            self.outcome = "collision" if self.collision_ticks else "timeout"
-        return {"outcome": self.outcome, "min_distance": min_distance, "collided": collided, "control": u}
+        elif wall and c.stop_on_collision:
+            self.outcome = "wall_collision"
+        elif np.linalg.norm(p1 - self.goal) <= c.goal_tolerance or self.tick >= self.max_ticks:
+            reached = np.linalg.norm(p1 - self.goal) <= c.goal_tolerance
+            self.outcome = ("collision" if self.collision_ticks else "wall_collision" if self.wall_contact_time_s is not None
+                            else "success" if reached else "timeout")
+        return {"outcome": self.outcome, "min_distance": min_distance, "collided": collided, "wall": wall, "control": u}
 
     def _check_people(self, positions: np.ndarray, velocities: np.ndarray) -> None:
         """:class:`PeopleModelError` if a reactive person's new position or velocity (``[P, 2]``)

@@ -1,0 +1,72 @@
+"""Walls in the closed loop: a robot touching one is a wall collision (not a collision with a
+person), people do not walk through them (ORCA and social force), and ORCA told the walls keeps
+off them."""
+
+from __future__ import annotations
+
+
+import numpy as np
+import pytest
+
+from cobl.geometry import StaticGeometry
+from cobl.sim import SimConfig
+from cobl.sim.controllers import ORCAPolicy, ScriptedController
+from cobl.sim.episode import run_episode
+from cobl.sim.metrics import summarize
+from cobl.sim.people import make_people
+from cobl.sim.runner import results_json, table_markdown, SimulationResult
+from cobl.sim.scenes import Scene
+
+WALL = StaticGeometry.build(walls=[[[2.0, -3.0], [2.0, 3.0]]])  # across the way at x = 2
+
+
+def _scene(static=WALL, people_start=np.zeros((0, 2)), people_goal=np.zeros((0, 2))):
+    return Scene(name="wall", start=np.array([0.0, 0.0]), goal=np.array([4.0, 0.0]),
+                 people_start=np.asarray(people_start, float), people_goal=np.asarray(people_goal, float),
+                 people_speed=np.ones(len(people_start)), tracks=None, dt=0.1, static=static)
+
+
+def _constant(u, n=400):
+    return ScriptedController(np.repeat(np.asarray(u, float)[:, None], n, axis=1))
+
+
+def test_driving_into_a_wall_ends_the_episode_as_a_wall_collision():
+    # 1 m/s toward the wall at x = 2 with a 0.3 m robot radius: the disc touches it at x = 1.7,
+    # during the 18th tick (1.7 m after 1.7 s; checked along the tick)
+    ep = run_episode(_scene(), _constant([1.0, 0.0]), "orca", SimConfig())
+    assert ep.outcome == "wall_collision" and ep.collision_time_s is None
+    assert ep.duration_s == pytest.approx(1.7)
+    summary = summarize([ep])
+    assert summary["wall_collision_rate"] == 100.0 and summary["collision_rate"] == 0.0
+    result = SimulationResult("wall", "orca", 0, SimConfig(), {"scripted": [ep]}, walls=True)
+    assert "| Wall collision (%) |" in table_markdown(results_json(result))
+
+
+def test_the_same_path_without_the_wall_succeeds():
+    ep = run_episode(_scene(static=None), _constant([1.0, 0.0]), "orca", SimConfig())
+    assert ep.outcome == "success"
+    assert "Wall collision" not in table_markdown(results_json(SimulationResult("open", "orca", 0, SimConfig(),
+                                                                                  {"scripted": [ep]})))
+
+
+@pytest.mark.parametrize("humans", ["orca", "sf"])
+def test_people_do_not_walk_through_walls(humans):
+    """Two people whose goals lie straight through the wall: they never cross it."""
+    scene = _scene(people_start=[[0.5, 0.5], [0.5, -1.0]], people_goal=[[4.0, 0.5], [4.0, -1.0]])
+    people = make_people(humans, scene, 0.1, invisible=True)
+    xs = []
+    from cobl.sim.records import RobotState
+
+    state = RobotState(np.array([-5.0, 0.0]), np.zeros(2), 0.3, np.array([-5.0, 0.0]))
+    for _ in range(150):
+        positions, _ = people.step(0.1, state)
+        xs.append(positions[:, 0].copy())
+    xs = np.array(xs)
+    assert xs.max() < 2.0 - 0.2, xs.max()  # kept on their side, at least most of a radius off the wall
+    assert xs[-1].min() > 0.7  # they did walk toward it (from x = 0.5)
+
+
+def test_orca_told_the_walls_keeps_off_them():
+    ep = run_episode(_scene(), ORCAPolicy(), "orca", SimConfig(timeout_s=20.0))
+    assert ep.outcome != "wall_collision"
+    assert WALL.distance_np(ep.robot.T).min() >= 0.3
