@@ -47,6 +47,7 @@ from cobl.scenarios.crossing import crossing_scenarios
 from cobl.scenarios.crowd_dev import crowd_dev_scenarios, dense_crowd_dev_scenarios
 from cobl.scenarios.crowd_test import crowd_test_scenarios, dense_crowd_test_scenarios
 from cobl.scenarios.human import human_scenarios
+from cobl.scenarios.indoor import GENERATORS as _INDOOR, indoor_scenarios
 from cobl.scenarios.io import ScenarioFormatError, load_scenario, save_scenario, scenario_from_dict, scenario_schema
 from cobl.scenarios.knowledge import LEVELS, with_knowledge
 from cobl.scenarios.single_agent import single_agent_scenario
@@ -76,6 +77,8 @@ class SuiteSpec:
     by_knowledge_level: bool = False
 
 
+INDOOR_KINDS: tuple[str, ...] = tuple(_INDOOR)  # cobl.scenarios.indoor
+
 SUITE_REGISTRY: dict[str, SuiteSpec] = {
     "single-agent": SuiteSpec(lambda data_dir: [single_agent_scenario()], 50, False,
                               "one head-on obstacle (paper §V-B)"),
@@ -103,6 +106,12 @@ SUITE_REGISTRY: dict[str, SuiteSpec] = {
         dense_crowd_test_scenarios, 8, True,
         "held-out students003 scenes where most detours collide, at every knowledge level",
         by_knowledge_level=True),
+    **{kind: SuiteSpec(lambda data_dir, kind=kind: indoor_scenarios(kind, 40, seed=0), 4, False,
+                       f"40 {kind} scenes among walls{' and furniture' if kind == 'room' else ''} with 4-6 people")
+       for kind in INDOOR_KINDS},
+    **{f"{kind}-dev": SuiteSpec(lambda data_dir, kind=kind: indoor_scenarios(kind, 20, seed=100), 4, False,
+                                f"20 other {kind} scenes, where the wall defaults are chosen")
+       for kind in INDOOR_KINDS},
 }
 SUITES: tuple[str, ...] = tuple(SUITE_REGISTRY)
 
