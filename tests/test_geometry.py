@@ -236,3 +236,25 @@ def test_bad_static_geometry_in_a_scenario_file_names_the_file_and_field(tmp_pat
     with pytest.raises(ScenarioFormatError) as error:
         load_scenario(path)
     assert str(error.value).startswith(f"{path}: ") and fragment in str(error.value)
+
+
+# ---------------------------------------------------------------------------- paths
+def test_a_path_that_jumps_a_wall_is_behind_it_until_it_comes_back():
+    wall = Segments([[[0.0, -1.0], [0.0, 1.0]]])  # x = 0, y in [-1, 1]
+    path = _t([[[-1.0, 0.0], [-0.2, 0.0], [0.3, 0.0], [0.6, 0.5], [-0.4, 0.5], [0.5, 3.0], [2.0, 3.0]]])
+    d = wall.path_distance(path)[0]
+    # before / after the jump; back through; then past the wall's end (no crossing): positive
+    assert d.tolist() == pytest.approx([1.0, 0.2, -0.3, -0.6, 0.4, np.hypot(0.5, 2.0), np.hypot(2.0, 2.0)])
+    assert wall.distance(path)[0, 2].item() == pytest.approx(0.3)  # point-wise it looked free
+
+
+def test_path_distance_closed_form_gradient_equals_autograd():
+    geometry = GEOMETRIES["together"]
+    rng = np.random.default_rng(1)
+    paths = _t(np.cumsum(rng.normal(0.0, 0.4, size=(16, 30, 2)), axis=1))
+    d, g = geometry.path_distance_and_gradient(paths)
+    x = paths.clone().requires_grad_(True)
+    value = geometry.path_distance(x)
+    (auto,) = torch.autograd.grad(value.sum(), x)
+    assert torch.allclose(d, value.detach(), atol=1e-9) and (d < 0).any()
+    assert torch.allclose(g, auto, atol=1e-7)

@@ -1,5 +1,11 @@
 """Walls: line segments of zero thickness, distance ``d(x) = min_k ‖x − c_k(x)‖`` to the closest
-point ``c_k`` of each segment (never negative: a wall has no inside)."""
+point ``c_k`` of each segment (never negative: a wall has no inside).
+
+Along a path a wall does have sides: :meth:`Segments.path_distance_and_gradient` counts, for
+every point of a path ``[..., N, 2]``, how often the path so far has crossed each wall, and
+gives the points behind an odd number of crossings the negative distance to that wall, so a
+barrier on the path pushes them back through it instead of further away (a path can jump a
+zero-thickness wall between two of its points, which a point-wise distance cannot see)."""
 
 from __future__ import annotations
 
@@ -55,6 +61,46 @@ class Segments:
         on_wall = d[..., None] <= EPS
         gradient = torch.where(on_wall, normal, nearest_gap / d[..., None].clamp_min(EPS))
         return d.clamp_min(EPS), gradient
+
+    def _crossing_signs(self, paths: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        """``[..., N, K]``: −1 where the path ``[..., N, 2]`` has crossed wall k an odd number of
+        times before (and at) point n, else +1 (constant under differentiation)."""
+        p, q = paths[..., :-1, None, :].detach(), paths[..., 1:, None, :].detach()  # [..., N-1, 1, 2]
+
+        def orient(u, v, w):  # sign of the cross product (v − u) × (w − u)
+            return (v[..., 0] - u[..., 0]) * (w[..., 1] - u[..., 1]) - (v[..., 1] - u[..., 1]) * (w[..., 0] - u[..., 0])
+
+        crosses = (orient(a, b, p) * orient(a, b, q) < 0) & (orient(p, q, a) * orient(p, q, b) < 0)  # [..., N-1, K]
+        parity = torch.cumsum(crosses.to(torch.int64), dim=-2) % 2
+        parity = torch.cat([parity.new_zeros(*parity.shape[:-2], 1, parity.shape[-1]), parity], dim=-2)  # first point: 0
+        return 1.0 - 2.0 * parity.to(paths.dtype)
+
+    def path_distance(self, paths: torch.Tensor) -> torch.Tensor:
+        """``paths [..., N, 2]`` m -> ``[..., N]`` m: the distance, negative behind an odd
+        number of crossings (module docstring); differentiable (the signs held constant)."""
+        paths = check_points(paths)
+        a, b = self._ends(paths)
+        closest, _ = segment_closest(paths, a, b)
+        gap = paths[..., None, :] - closest
+        each = (gap * gap).sum(-1).clamp_min(EPS * EPS).sqrt()
+        return (self._crossing_signs(paths, a, b) * each).amin(-1)
+
+    def path_distance_and_gradient(self, paths: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`path_distance` and its gradient in closed form (``[..., N]``, ``[..., N, 2]``)."""
+        paths = check_points(paths)
+        a, b = self._ends(paths)
+        closest, _ = segment_closest(paths, a, b)
+        gap = paths[..., None, :] - closest  # [..., N, K, 2]
+        each = (gap * gap).sum(-1).sqrt()
+        sign = self._crossing_signs(paths, a, b)
+        d, k = (sign * each.clamp_min(EPS)).min(-1)
+        pick = lambda t: torch.take_along_dim(t, k[..., None, None].expand(*k.shape, 1, t.shape[-1]), dim=-2)[..., 0, :]  # noqa: E731
+        nearest_gap, nearest_sign = pick(gap), pick(sign[..., None])[..., 0]
+        ab = (b - a)[k]
+        normal = torch.stack([-ab[..., 1], ab[..., 0]], dim=-1) / (ab.norm(dim=-1, keepdim=True) + EPS)
+        on_wall = d.abs()[..., None] <= EPS
+        gradient = torch.where(on_wall, normal, nearest_sign[..., None] * nearest_gap / d.abs()[..., None].clamp_min(EPS))
+        return d, gradient
 
     @property
     def bounds(self) -> np.ndarray:

@@ -52,6 +52,22 @@ class StaticGeometry:
         g = torch.stack(gradients, dim=-2)  # [..., P, 2]
         return d, torch.take_along_dim(g, k[..., None, None].expand(*k.shape, 1, 2), dim=-2)[..., 0, :]
 
+    def path_distance(self, paths: torch.Tensor) -> torch.Tensor:
+        """``paths [..., N, 2]`` m -> ``[..., N]``: as :meth:`distance`, with walls signed by the
+        path's crossings (:meth:`Segments.path_distance`); differentiable."""
+        paths = check_points(paths)
+        return torch.stack([p.path_distance(paths) if isinstance(p, Segments) else p.distance(paths)
+                            for p in self.parts], dim=-1).amin(-1)
+
+    def path_distance_and_gradient(self, paths: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`path_distance` and its gradient in closed form."""
+        paths = check_points(paths)
+        values, gradients = zip(*(p.path_distance_and_gradient(paths) if isinstance(p, Segments)
+                                  else p.distance_and_gradient(paths) for p in self.parts))
+        d, k = torch.stack(values, dim=-1).min(-1)
+        g = torch.stack(gradients, dim=-2)
+        return d, torch.take_along_dim(g, k[..., None, None].expand(*k.shape, 1, 2), dim=-2)[..., 0, :]
+
     def boundary_segments(self) -> np.ndarray:
         """``[K, 2, 2]`` m: every part's boundary as line segments, for simulators that take
         obstacles as segments (RVO2, pysocialforce): the walls, the polygons' edges, and the

@@ -67,13 +67,15 @@ class StaticField:
         return StaticField(self.geometry, self.offsets.to(device), self.radius)
 
     def distance_and_gradient(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``x [B, 2, T]`` m (planning frame) -> ``(d [B, T] m, ∇d [B, 2, T])`` in closed form."""
-        d, g = self.geometry.distance_and_gradient((x + self.offsets[:, :, None]).transpose(1, 2))
+        """``x [B, 2, T]`` m (planning frame, a path in time order) -> ``(d [B, T] m,
+        ∇d [B, 2, T])`` in closed form; a wall the path has crossed counts from behind
+        (:meth:`~cobl.geometry.StaticGeometry.path_distance`)."""
+        d, g = self.geometry.path_distance_and_gradient((x + self.offsets[:, :, None]).transpose(1, 2))
         return d, g.transpose(1, 2)
 
     def distance(self, x: torch.Tensor) -> torch.Tensor:
         """``x [B, 2, T]`` m -> ``d [B, T]`` m, differentiable by autograd (the reference)."""
-        return self.geometry.distance((x + self.offsets[:, :, None]).transpose(1, 2))
+        return self.geometry.path_distance((x + self.offsets[:, :, None]).transpose(1, 2))
 
 
 @dataclass(frozen=True)
@@ -139,7 +141,7 @@ def check_guidance(config: GuidanceConfig) -> None:
     ):
         if value not in allowed:
             raise OptionError("guidance", f"must be one of {allowed}, got {value!r}", key=name)
-    for name, low in (("radius_growth", 0.0), ("static_margin", 0.0), ("safety_coef", 0.0), ("goal_coef", 0.0), ("alpha", 0.0),
+    for name, low in (("radius_growth", 0.0), ("static_margin", 0.0), ("static_coef", 0.0), ("safety_coef", 0.0), ("goal_coef", 0.0), ("alpha", 0.0),
                       ("clf_alpha", 0.0), ("iterations", 0)):
         value = getattr(config, name)
         if not value >= low:  # also rejects NaN
@@ -291,7 +293,7 @@ class Guidance:
             terms.append((c.safety_coef, (weight[:, :, None] * grad).sum(dim=1)))
         if static is not None:
             value, normal = self.static_terms(x, u, static)
-            terms.append((c.safety_coef, self._weight(value)[:, None] * normal))
+            terms.append((c.static_coef, self._weight(value)[:, None] * normal))
         if use_goal:
             value, grad = self.goal_terms(x, u, goal)
             weight = self._weight(value)
@@ -316,7 +318,7 @@ class Guidance:
             value, normal = self.static_terms(x, u, static)
             wn = self._weight(value)[:, None] * normal
             gx = torch.cat([c.alpha * wn, torch.zeros_like(wn[..., :1])], dim=-1)
-            terms.append((c.safety_coef, closed_form_gradient(gx, wn, dt)))
+            terms.append((c.static_coef, closed_form_gradient(gx, wn, dt)))
         if use_goal:
             value, _ = self.goal_terms(x, u, goal)
             weight = self._weight(value)
@@ -341,7 +343,7 @@ class Guidance:
             if static is not None:
                 _, normal = static.distance_and_gradient(x[..., :-1].detach())  # held constant
                 value = (normal * u).sum(dim=1) + c.alpha * (static.distance(x[..., :-1]) - static.radius)
-                sums.append((c.safety_coef, (self._weight(value) * value).sum()))
+                sums.append((c.static_coef, (self._weight(value) * value).sum()))
             if use_goal:
                 value, _ = self.goal_terms(x, u, goal)
                 weight = self._weight(value)
