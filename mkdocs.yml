@@ -105,6 +105,7 @@ nav:
       - Choosing among samples: design/choosing-samples.md
       - A deviation model for partial knowledge: design/deviation-model.md
       - Held-out deviation fits and hedging candidates: design/held-out-fits.md
+      - Walls, furniture and maps: design/walls.md
   - Architecture: architecture.md
   - Reference:
       - Command-line options: reference/cli.md
