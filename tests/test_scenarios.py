@@ -200,7 +200,8 @@ def test_round_trip_keeps_everything(tmp_path):
 # ---------------------------------------------------------------- suites
 def test_get_suite_single_agent_and_levels():
     assert SUITES == ("single-agent", "ucy", "knowledge", "human", "crossing", "crossing-dev", "crowd-dev", "crowd-dev-knowledge",
-                      "crowd-dense-dev-knowledge", "crowd-test", "crowd-test-knowledge", "crowd-dense-test-knowledge")
+                      "crowd-dense-dev-knowledge", "crowd-test", "crowd-test-knowledge", "crowd-dense-test-knowledge",
+                      "corridor", "doorway", "room", "corridor-dev", "doorway-dev", "room-dev")
     (s,) = get_suite("single-agent")
     assert s.name == "single-agent"
     (init,) = get_suite("single-agent", knowledge="init")

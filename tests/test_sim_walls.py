@@ -70,3 +70,38 @@ def test_orca_told_the_walls_keeps_off_them():
     ep = run_episode(_scene(), ORCAPolicy(), "orca", SimConfig(timeout_s=20.0))
     assert ep.outcome != "wall_collision"
     assert WALL.distance_np(ep.robot.T).min() >= 0.3
+
+
+def test_the_shipped_office_map_is_what_the_code_draws(tmp_path):
+    from cobl.scenarios.maps import MAPS_DIR, write_office
+
+    write_office(tmp_path)
+    for name in ("office.pgm", "office.yaml"):
+        assert (tmp_path / name).read_bytes() == (MAPS_DIR / name).read_bytes(), "rewrite: python -m cobl.scenarios.maps"
+
+
+@pytest.mark.parametrize("kind", ["corridor", "doorway", "room", "office"])
+def test_indoor_scenes_are_valid_and_seeded(kind):
+    from cobl.sim.scenes import make_scenes
+
+    config = SimConfig()
+    scenes = make_scenes(kind, 3, seed=5, people=10, config=config)
+    again = make_scenes(kind, 3, seed=5, people=10, config=config)
+    for scene, twin in zip(scenes, again):
+        np.testing.assert_array_equal(scene.people_start, twin.people_start)
+        assert scene.num_people == 10 and scene.static is not None
+        ends = np.stack([scene.start, scene.goal])
+        assert scene.static.distance_np(ends).min() > config.robot_radius
+        gaps = np.linalg.norm(scene.people_start[:, None] - ends[None], axis=-1)
+        assert gaps.min() >= config.robot_radius + config.human_radius
+        assert scene.static.distance_np(scene.people_start).min() > 0  # nobody starts inside a wall
+
+
+def test_simulate_runs_an_office_episode_with_orca_told_the_map(tmp_path, capsys):
+    from cobl.cli import main
+
+    out = tmp_path / "office"
+    assert main(["simulate", "--scene", "office", "--people", "4", "--planners", "orca", "--episodes", "1",
+                 "--out", str(out), "--no-progress"]) == 0
+    table = (out / "table.md").read_text()
+    assert "| Wall collision (%) |" in table and "| orca | 100.0 | 0.0 | 0.0 |" in table

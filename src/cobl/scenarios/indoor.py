@@ -61,24 +61,32 @@ def _scenario(name: str, start, goal, people, static: StaticGeometry, dt: float,
                     collision_radius=COLLISION_RADIUS, static=static, metadata={"suite": suite})
 
 
-def corridor_scenario(rng: np.random.Generator, name: str, dt: float = DT, horizon: int = HORIZON) -> Scenario:
+def _count(rng: np.random.Generator, people: int | None) -> int:
+    return int(rng.integers(PEOPLE[0], PEOPLE[1] + 1)) if people is None else int(people)
+
+
+def corridor_scenario(rng: np.random.Generator, name: str, dt: float = DT, horizon: int = HORIZON,
+                      people: int | None = None) -> Scenario:
     x0, x1 = CORRIDOR_LENGTH
     h = CORRIDOR_HALF_WIDTH
     static = StaticGeometry.build(walls=[[[x0, h], [x1, h]], [[x0, -h], [x1, -h]]])
     start = np.array([0.0, rng.uniform(-1.0, 1.0)])
     goal = np.array([rng.uniform(7.0, 9.0), rng.uniform(-1.0, 1.0)])
     t = _times(horizon, dt)
-    people = []
-    for k in range(rng.integers(PEOPLE[0], PEOPLE[1] + 1)):
+    walkers = []
+    for k in range(_count(rng, people)):
         toward = k % 2 == 0 or rng.random() < 0.3  # at least every second one walks at the robot
         lane = rng.uniform(-h + 0.5, h - 0.5)
         ends = np.array([[x1 - 0.5, lane], [x0 + 0.5, lane]]) if toward else np.array([[x0 + 0.5, lane], [x1 - 0.5, lane]])
         length = float(np.linalg.norm(ends[1] - ends[0]))
-        people.append(_along(ends, rng.uniform(*WALK_SPEED), t, rng.uniform(0.0, 0.7 * length)))
-    return _scenario(name, start, goal, people, static, dt, horizon, "corridor")
+        walkers.append(_along(ends, rng.uniform(*WALK_SPEED), t, rng.uniform(0.0, 0.7 * length)))
+    return _scenario(name, start, goal, walkers, static, dt, horizon, "corridor")
 
 
-def doorway_scenario(rng: np.random.Generator, name: str, dt: float = DT, horizon: int = HORIZON) -> Scenario:
+def doorway_scenario(rng: np.random.Generator, name: str, dt: float = DT, horizon: int = HORIZON,
+                     people: int | None = None, through_door: int = 2) -> Scenario:
+    """``through_door``: how many of the people walk through the door (the others cross a
+    room); reactive people of the closed loop cannot find a door, so it asks for none."""
     door = rng.uniform(-2.0, 2.0)
     w = DOOR_WIDTH / 2
     r = ROOM_HALF
@@ -86,9 +94,9 @@ def doorway_scenario(rng: np.random.Generator, name: str, dt: float = DT, horizo
     start = np.array([rng.uniform(0.0, 2.0), rng.uniform(-3.0, 3.0)])
     goal = np.array([rng.uniform(6.0, 8.0), rng.uniform(-3.0, 3.0)])
     t = _times(horizon, dt)
-    people = []
-    for k in range(rng.integers(PEOPLE[0], PEOPLE[1] + 1)):
-        if k < 2:  # through the door, either way
+    walkers = []
+    for k in range(_count(rng, people)):
+        if k < through_door:  # through the door, either way
             left = np.array([rng.uniform(0.0, 3.0), rng.uniform(-4.0, 4.0)])
             right = np.array([rng.uniform(5.0, 8.0), rng.uniform(-4.0, 4.0)])
             path = np.stack([right, [DOOR_X, door], left]) if k == 0 else np.stack([left, [DOOR_X, door], right])
@@ -97,8 +105,8 @@ def doorway_scenario(rng: np.random.Generator, name: str, dt: float = DT, horizo
             x = (0.0, 3.2) if rng.random() < 0.5 else (4.8, 8.0)
             path = np.array([[rng.uniform(*x), -r + 0.5], [rng.uniform(*x), r - 0.5]])[:: rng.choice([-1, 1])]
             offset = rng.uniform(0.0, 5.0)
-        people.append(_along(path, rng.uniform(*WALK_SPEED), t, offset))
-    return _scenario(name, start, goal, people, static, dt, horizon, "doorway")
+        walkers.append(_along(path, rng.uniform(*WALK_SPEED), t, offset))
+    return _scenario(name, start, goal, walkers, static, dt, horizon, "doorway")
 
 
 def _rectangle(rng: np.random.Generator) -> np.ndarray:
@@ -110,7 +118,8 @@ def _rectangle(rng: np.random.Generator) -> np.ndarray:
     return centre + corners @ rotation.T
 
 
-def room_scenario(rng: np.random.Generator, name: str, dt: float = DT, horizon: int = HORIZON) -> Scenario:
+def room_scenario(rng: np.random.Generator, name: str, dt: float = DT, horizon: int = HORIZON,
+                  people: int | None = None) -> Scenario:
     r = ROOM_HALF
     walls = [[[-r, -r], [r, -r]], [[r, -r], [r, r]], [[r, r], [-r, r]], [[-r, r], [-r, -r]]]
     angle = rng.uniform(0, 2 * np.pi)
@@ -130,17 +139,17 @@ def room_scenario(rng: np.random.Generator, name: str, dt: float = DT, horizon: 
     static = StaticGeometry.build(walls=walls, polygons=furniture)
     pieces = StaticGeometry.build(polygons=furniture)
     t = _times(horizon, dt)
-    people = []
-    wanted = rng.integers(PEOPLE[0], PEOPLE[1] + 1)
-    while len(people) < wanted:
+    walkers = []
+    wanted = _count(rng, people)
+    while len(walkers) < wanted:
         a, b = rng.uniform(-r + 0.5, r - 0.5, size=(2, 2))
         if np.linalg.norm(b - a) < 3.0:
             continue
         line = a[None] + np.linspace(0.0, 1.0, 50)[:, None] * (b - a)[None]
         if pieces.distance_np(line).min() < FURNITURE_CLEARANCE:
             continue
-        people.append(_along(np.stack([a, b]), rng.uniform(*WALK_SPEED), t, rng.uniform(0.0, 2.0)))
-    return _scenario(name, start, goal, people, static, dt, horizon, "room")
+        walkers.append(_along(np.stack([a, b]), rng.uniform(*WALK_SPEED), t, rng.uniform(0.0, 2.0)))
+    return _scenario(name, start, goal, walkers, static, dt, horizon, "room")
 
 
 GENERATORS = {"corridor": corridor_scenario, "doorway": doorway_scenario, "room": room_scenario}

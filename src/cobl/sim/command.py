@@ -18,15 +18,16 @@ from cobl.errors import ConfigError
 from cobl.options import add_planner_options, planner_options
 
 DEFAULT_PLANNERS = ("vo", "cbf-qp", "orca", "cobl", "cobl-select")
-GENERATED_SCENES = ("circle", "square")
+GENERATED_SCENES = ("circle", "square", "corridor", "doorway", "room", "office")  # people drawn per episode
 RECORDED_SCENES = ("ucy", "replay")
-DEFAULT_EPISODES = {"circle": 10, "square": 10, "ucy": 8, "replay": 10}
+DEFAULT_EPISODES = {"circle": 10, "square": 10, "corridor": 10, "doorway": 10, "room": 10, "office": 10,
+                    "ucy": 8, "replay": 10}
 DEFAULT_PEOPLE = 5
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("simulate", help="closed loop: planners replanning among people who may react (CrowdNav-style)")
-    p.add_argument("--scene", required=True, help="circle | square | ucy | replay | FILE.json (a scenario file)")
+    p.add_argument("--scene", required=True, help="circle | square | corridor | doorway | room | office | ucy | replay | FILE.json (a scenario file)")
     p.add_argument("--humans", choices=("replay", "orca", "sf"), default=None,
                    help="people: recorded replay (ucy, replay, FILE), ORCA or social force (default: orca for "
                         "circle/square, replay otherwise)")
@@ -37,7 +38,7 @@ def add_parser(sub) -> None:
     p.add_argument("--seed", type=_seed, default=0, help="random seed, 0 <= S < 2**32 (default 0)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: out/simulate/SCENE)")
     p.add_argument("--people", type=_non_negative_int, default=None,
-                   help=f"people in circle / square scenes (default {DEFAULT_PEOPLE})")
+                   help=f"people in the generated scenes: circle, square, corridor, doorway, room, office (default {DEFAULT_PEOPLE})")
     p.add_argument("--replan-every", type=_positive_int, default=4, help="ticks of 0.1 s between replans (default 4)")
     p.add_argument("--predictor", choices=("cv", "full"), default="cv",
                    help="people's future: constant velocity (default) or the true one (replay only)")
@@ -63,7 +64,8 @@ def _validate(args) -> tuple[str, str]:
     if not generated and scene not in RECORDED_SCENES:
         path = Path(scene)
         if not path.is_file():
-            raise ConfigError(f"--scene {scene!r}: expected circle, square, ucy, replay or an existing scenario JSON file")
+            raise ConfigError(f"--scene {scene!r}: expected one of {', '.join(GENERATED_SCENES + RECORDED_SCENES)} "
+                              "or an existing scenario JSON file")
     humans = args.humans or ("orca" if generated else "replay")
     if humans == "replay" and generated:
         raise ConfigError(f"--humans replay needs recorded people; --scene {scene} generates them (use --humans orca or sf)")
@@ -72,7 +74,7 @@ def _validate(args) -> tuple[str, str]:
     if args.invisible and humans == "replay":
         raise ConfigError("--invisible applies to reactive people (--humans orca or sf); replayed people never see the robot")
     if args.people is not None and not generated:
-        raise ConfigError(f"--people applies to --scene circle or square, not {scene}")
+        raise ConfigError(f"--people applies to the generated scenes ({', '.join(GENERATED_SCENES)}), not {scene}")
     if len(set(args.planners)) != len(args.planners):
         raise ConfigError(f"--planners lists a planner twice: {','.join(args.planners)}")
     for name in ("timeout", "goal_tolerance", "barrier_radius", "sensing_radius"):

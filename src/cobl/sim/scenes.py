@@ -19,6 +19,9 @@ speeds (for reactive ``orca`` / ``sf`` people). Generators (one :class:`Scene` p
   first and last point of one recorded track (≥ :data:`REPLAY_MIN_DISTANCE` m apart, nobody
   within :data:`REPLAY_START_CLEARANCE` m of the start in the first second) and every other
   pedestrian is replayed; that pedestrian is removed.
+* :func:`indoor_scene`: ``corridor``, ``doorway`` and ``room`` (the walls, furniture and robot
+  of :mod:`cobl.scenarios.indoor`, its walkers reactive) and ``office`` (the shipped office map,
+  people walking about its hall); ``--people N`` people.
 * :func:`file_scene`: a scenario JSON file (:mod:`cobl.scenarios.io`, dt must be 0.1 s); its
   obstacle trajectories are the tracks; for reactive people each person starts at the first
   point of its trajectory and walks to the last one.
@@ -49,7 +52,8 @@ REPLAY_START_CLEARANCE = 1.0  # m, nobody this close to the robot's start during
 REPLAY_CLEAR_TICKS = 10  # ticks (1 s) over which the start must be clear
 RECORDED_SPEED_RANGE = (0.3, 1.5)  # m/s, clip of a recorded person's speed when it turns reactive
 DATA_FILE = "students003.txt"
-SCENE_KINDS: tuple[str, ...] = ("circle", "square", "ucy", "replay")
+INDOOR_SCENES: tuple[str, ...] = ("corridor", "doorway", "room", "office")  # generated, with walls
+SCENE_KINDS: tuple[str, ...] = ("circle", "square", "ucy", "replay", *INDOOR_SCENES)
 
 
 @dataclass(frozen=True)
@@ -335,6 +339,73 @@ def file_scene(path: str | Path, dt: float = 0.1) -> Scene:
     )
 
 
+def _walker_speeds(tracks: np.ndarray, dt: float) -> np.ndarray:
+    """``[P]`` m/s: each generated walker's mean speed over the first second of its track."""
+    step = np.linalg.norm(tracks[:, :, 10] - tracks[:, :, 0], axis=1) / (10 * dt)
+    return np.where(step > 0.1, step, PERSON_SPEED)
+
+
+def office_scene(n_people: int, rng: np.random.Generator, name: str, spacing: float) -> Scene:
+    """The shipped office map (:mod:`cobl.scenarios.maps`): the robot crosses the hall (from
+    one end to a goal 10–20 m along it), ``n_people`` walk between random points of the hall."""
+    from cobl.geometry import StaticGeometry
+    from cobl.scenarios.maps import HALL, SIZE, office_map
+
+    static = StaticGeometry.build(maps=[office_map()])
+    low, high = HALL[0] + 0.6, HALL[1] - 0.6
+
+    def hall_point(x_range) -> np.ndarray:
+        for _ in range(MAX_DRAWS):
+            point = np.array([rng.uniform(*x_range), rng.uniform(low, high)])
+            if static.distance_np(point[None])[0] > 0.6:
+                return point
+        raise ConfigError("could not place a point in the office hall")
+
+    start = hall_point((1.0, 4.0))
+    goal = hall_point((start[0] + 10.0, min(start[0] + 20.0, SIZE[0] - 1.0)))
+    starts, goals = [], []
+    for _ in range(n_people):
+        for _ in range(MAX_DRAWS):
+            a, b = hall_point((1.0, SIZE[0] - 1.0)), hall_point((1.0, SIZE[0] - 1.0))
+            if np.linalg.norm(b - a) > 4.0 and _far_enough(a, [start, goal, *starts], spacing) \
+                    and _far_enough(b, [start, goal, *goals], spacing):
+                starts.append(a)
+                goals.append(b)
+                break
+        else:
+            raise ConfigError(f"could not place {n_people} people in the office hall")
+    return Scene(name=name, start=start, goal=goal, people_start=np.asarray(starts).reshape(-1, 2),
+                 people_goal=np.asarray(goals).reshape(-1, 2), people_speed=np.full(n_people, PERSON_SPEED),
+                 static=static, metadata={"kind": "office"})
+
+
+def indoor_scene(kind: str, n_people: int, rng: np.random.Generator, name: str, spacing: float) -> Scene:
+    """A closed-loop scene of :mod:`cobl.scenarios.indoor` (``corridor``, ``doorway``, ``room``)
+    or the office map: the open-loop scene's walls, furniture and robot, its people turned
+    reactive (they start where its walkers start and head for where they walk to: a corridor's
+    far end, else where the walk ends after 8 s; in the doorway nobody is sent through the door,
+    which reactive people cannot find). Drawn again until everyone is ``spacing`` m from the
+    robot's start and goal."""
+    from cobl.scenarios.indoor import CORRIDOR_LENGTH, GENERATORS
+
+    if kind == "office":
+        return office_scene(n_people, rng, name, spacing)
+    for _ in range(MAX_DRAWS):
+        options = {"through_door": 0} if kind == "doorway" else {}
+        scenario = GENERATORS[kind](rng, name, people=n_people, **options)
+        tracks = scenario.obstacles  # [P, 2, T+1]
+        starts, goals = tracks[:, :, 0].copy(), tracks[:, :, -1].copy()
+        if kind == "corridor":  # walk to the corridor's far end in their lane
+            heading = np.sign(tracks[:, 0, -1] - tracks[:, 0, 0])
+            goals[:, 0] = np.where(heading < 0, CORRIDOR_LENGTH[0] + 0.5, CORRIDOR_LENGTH[1] - 0.5)
+        ends = [scenario.start, scenario.goal]
+        if all(_far_enough(p, ends, spacing) for p in starts) and all(_far_enough(g, ends, spacing) for g in goals):
+            return Scene(name=name, start=scenario.start, goal=scenario.goal, people_start=starts, people_goal=goals,
+                         people_speed=_walker_speeds(tracks, scenario.dt), static=scenario.static,
+                         metadata={"kind": kind})
+    raise ConfigError(f"could not draw a {kind} scene with {n_people} people clear of the robot")
+
+
 def make_scenes(kind: str, episodes: int, seed: int = 0, people: int = 5, data_dir=None, config=None) -> list[Scene]:
     """One scene per episode. ``kind``: ``circle`` | ``square`` | ``ucy`` | ``replay`` | a JSON path.
 
@@ -350,6 +421,10 @@ def make_scenes(kind: str, episodes: int, seed: int = 0, people: int = 5, data_d
         make = circle_crossing if kind == "circle" else square_crossing
         return [make(people, np.random.default_rng([seed, i]), human_radius=config.human_radius,
                      robot_radius=config.robot_radius, name=f"{kind}/{people}#{i}") for i in range(episodes)]
+    if kind in INDOOR_SCENES:
+        spacing = config.robot_radius + config.human_radius + DISCOMFORT
+        return [indoor_scene(kind, people, np.random.default_rng([seed, i]), f"{kind}/{people}#{i}", spacing)
+                for i in range(episodes)]
     if kind == "ucy":
         goals = ucy_scenes(data_dir, config=config)
         return [goals[i % len(goals)] for i in range(episodes)]
