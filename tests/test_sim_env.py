@@ -141,3 +141,23 @@ def test_env_reset_refuses_a_robot_starting_inside_a_person():
     inside = type(scene)(**{**scene.__dict__, "people_start": scene.start[None] + [[0.3, 0.0]]})
     with pytest.raises(ConfigError, match=r"invalid start: the robot starts 0.30 m from person 0"):
         env.reset(seed=0, options={"scene": inside})
+
+
+def test_the_observation_scans_walls_and_is_empty_in_open_space():
+    import gymnasium as gym
+
+    from cobl.envs.crowd_nav import SCAN_BEAMS, SCAN_RANGE
+    from cobl.geometry import StaticGeometry
+    from cobl.geometry.scan import range_scan
+
+    env = gym.make("cobl/CrowdNav-v0", scene="corridor", humans="orca", people=2).unwrapped
+    obs, _ = env.reset(seed=0)
+    assert obs["scan"].shape == (SCAN_BEAMS,) and env.observation_space.contains(obs)
+    y = float(obs["robot"][1])
+    # the corridor's walls at y = ±2: straight up and down the scan reads 2 − y and 2 + y
+    assert obs["scan"][SCAN_BEAMS // 4] == pytest.approx(2.0 - y, abs=0.02)
+    assert obs["scan"][3 * SCAN_BEAMS // 4] == pytest.approx(2.0 + y, abs=0.02)
+    open_env = gym.make("cobl/CrowdNav-v0", scene="circle", humans="orca", people=2).unwrapped
+    assert np.all(open_env.reset(seed=0)[0]["scan"] == SCAN_RANGE)
+    wall = StaticGeometry.build(walls=[[[1.0, -5.0], [1.0, 5.0]]])
+    assert range_scan(wall, [0.0, 0.0], beams=4, max_range=6.0).tolist() == pytest.approx([1.0, 6.0, 6.0, 6.0], abs=0.011)

@@ -11,7 +11,11 @@ Spaces (float32, metres and m/s, scene frame):
 * observation ``Dict``: ``robot`` ``[4]`` = (x, y, vx, vy); ``goal`` ``[2]`` = goal − robot
   position; ``people`` ``[K, 4]`` = the K nearest seen people's position and velocity relative
   to the robot's, nearest first, zero rows as padding; ``mask`` ``[K]`` (MultiBinary) = 1 for a
-  real row.
+  real row; ``scan`` ``[SCAN_BEAMS]`` = a 2-D laser scan of the walls, furniture and map
+  (:func:`cobl.geometry.scan.range_scan`: the range along 72 rays 5° apart, counter-clockwise
+  from +x, up to :data:`SCAN_RANGE`; all :data:`SCAN_RANGE` in open space). A scan rather than a
+  patch of the distance field: it is what a robot's 2-D lidar gives, it does not depend on the
+  map's resolution, and a policy sees walls and furniture the same way.
 * action ``Box(−v_max, v_max, (2,))`` = the velocity command (m/s); its norm is clipped to
   ``config.max_speed`` (2 m/s) as in the simulator, keeping its direction however large it is
   (``[1e200, 0]`` runs at 2 m/s along x). An action that is not two finite numbers (NaN, ±inf:
@@ -20,10 +24,10 @@ Spaces (float32, metres and m/s, scene frame):
 ``reset`` refuses a scene whose robot starts inside a person (:mod:`cobl.sim.world`); stepping
 a finished episode is an error until the next ``reset``.
 
-Reward (CrowdNav): +1 on reaching the goal, −0.25 on a collision, else
+Reward (CrowdNav): +1 on reaching the goal, −0.25 on a collision (with a person or a wall), else
 ``(d − 0.2)·0.5·dt`` when the smallest surface distance d (centre distance − both radii)
 during the tick is below the 0.2 m discomfort distance, else 0. ``terminated`` on success or
-collision; ``truncated`` at the timeout.
+collision or a wall collision; ``truncated`` at the timeout.
 """
 
 from __future__ import annotations
@@ -34,6 +38,8 @@ import gymnasium as gym
 from gymnasium import spaces
 
 from cobl.errors import ConfigError, quoted
+from cobl.geometry.scan import range_scan
+from cobl.sim.scenes import DISCOMFORT, INDOOR_SCENES, indoor_scene
 from cobl.sim.config import SimConfig
 from cobl.sim.episode import controller_seed, make_world, record_episode
 from cobl.sim.scenes import circle_crossing, file_scene, replay_scenes, square_crossing, ucy_scenes
@@ -42,6 +48,8 @@ SUCCESS_REWARD = 1.0
 COLLISION_PENALTY = -0.25
 DISCOMFORT_DISTANCE = 0.2  # m (CrowdNav discomfort_dist)
 DISCOMFORT_FACTOR = 0.5  # CrowdNav discomfort_penalty_factor
+SCAN_BEAMS = 72  # rays of the observation's laser scan, 5° apart
+SCAN_RANGE = 6.0  # m, its maximum range
 
 
 class CrowdNavEnv(gym.Env):
@@ -73,14 +81,14 @@ class CrowdNavEnv(gym.Env):
         for name, value in (("people", people), ("max_people", max_people)):
             if value is not None and (isinstance(value, bool) or not isinstance(value, (int, np.integer))):
                 raise ConfigError(f"{name} must be an integer, got {quoted(value)}")
-        if humans == "replay" and scene in ("circle", "square"):
+        if humans == "replay" and scene in ("circle", "square", *INDOOR_SCENES):
             raise ConfigError(f"humans='replay' needs recorded people; scene {scene!r} generates them")
         if render_mode not in (None, "rgb_array"):
             raise ConfigError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.scene_kind, self.humans, self.people = scene, humans, int(people)
         self.data_dir = data_dir
         self.render_mode = render_mode
-        generated = scene in ("circle", "square")
+        generated = scene in ("circle", "square", *INDOOR_SCENES)
         self.K = int(max_people if max_people is not None else (max(people, 1) if generated else 10))
         if self.K < 1:
             raise ConfigError(f"max_people must be >= 1, got {self.K}")
@@ -91,6 +99,7 @@ class CrowdNavEnv(gym.Env):
             "goal": spaces.Box(-inf, inf, (2,), np.float32),
             "people": spaces.Box(-inf, inf, (self.K, 4), np.float32),
             "mask": spaces.MultiBinary(self.K),
+            "scan": spaces.Box(np.float32(0.0), np.float32(SCAN_RANGE), (SCAN_BEAMS,), np.float32),
         })
         v = np.float32(self.config.max_speed)
         self.action_space = spaces.Box(-v, v, (2,), np.float32)
@@ -104,6 +113,9 @@ class CrowdNavEnv(gym.Env):
         if kind in ("circle", "square"):
             make = circle_crossing if kind == "circle" else square_crossing
             return make(self.people, self.np_random, human_radius=c.human_radius, robot_radius=c.robot_radius)
+        if kind in INDOOR_SCENES:
+            return indoor_scene(kind, self.people, self.np_random, f"{kind}/{self.people}",
+                                c.robot_radius + c.human_radius + DISCOMFORT)
         if self._pool is None:
             if kind == "ucy":
                 self._pool = ucy_scenes(self.data_dir, config=c)
@@ -196,6 +208,7 @@ class CrowdNavEnv(gym.Env):
             "goal": (obs.goal - x).astype(np.float32),
             "people": people,
             "mask": mask,
+            "scan": range_scan(self.scene.static, x, SCAN_BEAMS, SCAN_RANGE).astype(np.float32),
         }
 
     def _info(self, outcome) -> dict:
