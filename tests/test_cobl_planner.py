@@ -175,6 +175,9 @@ def test_sampling_benchmarks_through_the_cli(tmp_path, tiny_checkpoint):
                              names=("warm-5", "select-4"))
     assert [(r["name"], r["steps"]) for r in warm] == [("warm-5", 2), ("select-4", 3)]
     assert all(r["batch1_s"] > 0 for r in warm)
+    walls = timing_comparison(CoBLPlanner(tiny_checkpoint, steps=3), batch_sizes=(1, 2), repeats=1, scenario=scenario(),
+                              names=("default", "walls"))
+    assert [r["name"] for r in walls] == ["default", "walls"] and walls[1]["batch1_s"] > 0
 
 
 def test_timing_rows_can_run_on_another_shipped_model(tiny_checkpoint):

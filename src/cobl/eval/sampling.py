@@ -156,7 +156,21 @@ def _comparison_settings(planner) -> list[tuple[str, str, dict]]:
         ("warm-5", "a replan warm-started from the previous plan: the last 5 of the default's steps",
          {"warm_start": min(5, len(planner.sampler.timesteps) - 1)}),
         ("select-4", "cobl-select: the default drawing 4 candidates per returned plan", {"candidates": 4}),
+        ("walls", "the default with two walls 3 m to either side of the scene (static geometry)", {WALLS: True}),
     ]
+
+
+WALLS = "walls"  # a setting option: plan the scene with TIMING_WALLS as its static geometry
+TIMING_WALLS = (((-2.0, 3.0), (12.0, 3.0)), ((-2.0, -3.0), (12.0, -3.0)))  # m, beside the single-agent scene
+
+
+def _setting_scenario(scenario: Scenario, options: dict) -> Scenario:
+    """``scenario``, with the walls :data:`TIMING_WALLS` where the setting asks for them."""
+    if not options.get(WALLS):
+        return scenario
+    from cobl.geometry import StaticGeometry
+
+    return dataclasses.replace(scenario, static=StaticGeometry.build(walls=np.asarray(TIMING_WALLS)))
 
 
 def _setting_planner(planner, options: dict, others: dict):
@@ -195,7 +209,9 @@ def timing_comparison(planner, batch_sizes: tuple[int, int] = (1, 200), repeats:
     small, large = batch_sizes
     settings = [s for s in _comparison_settings(planner) if names is None or s[0] in names]
     others: dict = {}
-    variants = [(name, text, _setting_planner(planner, options, others)) for name, text, options in settings]
+    variants = [(name, text, _setting_planner(planner, {k: v for k, v in options.items() if k != WALLS}, others))
+                for name, text, options in settings]
+    scenes = {name: _setting_scenario(scenario, options) for name, _, options in settings}
     times: dict[str, list[float]] = {name: [] for name, _, _ in variants}
     plans = {}
     previous = planner.plan(scenario, 1, seed)
@@ -203,25 +219,25 @@ def timing_comparison(planner, batch_sizes: tuple[int, int] = (1, 200), repeats:
     with progress_bar(total=len(variants) * (1 + repeats + large_repeats), desc=f"{planner.name} timing", unit="run", leave=False,
                       progress=progress) as bar:
         for name, _, v in variants:
-            v.plan(scenario, small, seed, **extra[name])  # warm-up (and the traced network's first call)
-            v.plan(scenario, large, seed, **extra[name])
+            v.plan(scenes[name], small, seed, **extra[name])  # warm-up (and the traced network's first call)
+            v.plan(scenes[name], large, seed, **extra[name])
             bar.update(1)
         for r in range(repeats):
             for name, _, v in variants:
                 t0 = time.perf_counter()
-                v.plan(scenario, small, seed + r, **extra[name])
+                v.plan(scenes[name], small, seed + r, **extra[name])
                 times[name].append((time.perf_counter() - t0) / small)
                 bar.update(1)
         large_times = {name: [] for name, _, _ in variants}
         for r in range(large_repeats):
             for name, _, v in variants:
                 t0 = time.perf_counter()
-                plans[name] = v.plan(scenario, large, seed, **extra[name])
+                plans[name] = v.plan(scenes[name], large, seed, **extra[name])
                 large_times[name].append((time.perf_counter() - t0) / large)
                 bar.update(1)
     rows = []
     for name, text, v in variants:
-        metrics = aggregate(episode_metrics(plans[name], scenario))
+        metrics = aggregate(episode_metrics(plans[name], scenes[name]))
         rows.append({"name": name, "description": text, "sampler": v.sampler_name,
                      "parameters": sum(p.numel() for p in v.model.parameters()),
                      "steps": getattr(v, "warm_start", 0) or len(v.sampler.timesteps),  # steps run
