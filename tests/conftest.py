@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 
 # Set before torch starts its OpenMP pool: idle OpenMP threads that spin make the whole suite
-# 30-160x slower whenever another process shares the 2 cores (measured, issue 9 notes).
+# 30-160x slower whenever another process shares the 2 cores (measured on the 2-core reference machine).
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 os.environ.setdefault("MPLBACKEND", "Agg")  # never a GUI backend in tests
 

@@ -210,7 +210,7 @@ def test_python_dash_m_cobl():
         assert command in done.stdout
 
 
-# ---------------------------------------------------------------- several seeds (issue 7)
+# ---------------------------------------------------------------- several seeds
 def test_run_benchmark_seeds_reruns_only_stochastic_planners():
     from cobl.eval.benchmark import run_benchmark_seeds, summarise_seeds
 
@@ -247,7 +247,7 @@ def test_cli_benchmark_over_seeds(tmp_path, capsys):
     assert row.split(" | ")[1].count("±") == 1 and "(0)" in row  # "mean ± std (paper)"
 
 
-# ---------------------------------------------------------------- suite registry (issue 13)
+# ---------------------------------------------------------------- suite registry
 def test_a_registered_suite_is_everywhere(tmp_path, monkeypatch, capsys):
     from cobl.eval.benchmark import default_episodes
     from cobl.scenarios import SUITE_REGISTRY, SuiteSpec, get_suite, resolve_scenarios
@@ -273,7 +273,7 @@ def main_help(capsys, argv):
     return capsys.readouterr().out
 
 
-# ---------------------------------------------------------------- progress and logging (issue 12)
+# ---------------------------------------------------------------- progress and logging
 def test_plan_many_reports_progress_through_the_hook():
     from cobl.planners.base import plan_many_with_progress
 
@@ -306,7 +306,7 @@ def test_progress_bars_can_be_forced(capsys):
     assert capsys.readouterr().err == ""
 
 
-# ---------------------------------------------------------------- structure (issue 13)
+# ---------------------------------------------------------------- structure
 def test_viz_does_not_import_eval():
     code = "import sys, cobl.viz; bad = [m for m in sys.modules if m.startswith('cobl.eval')]; assert not bad, bad"
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)

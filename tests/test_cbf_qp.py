@@ -210,7 +210,7 @@ def test_filter_sequence_tracks_a_safe_nominal_and_corrects_an_unsafe_one():
         planner.filter_sequence(sc, straight[:, :5])
 
 
-# ---------------------------------------------------------------- speed limit (issue 10, item 7)
+# ---------------------------------------------------------------- speed limit
 def test_start_inside_a_huge_barrier_keeps_the_speed_limit_and_counts_infeasible_steps():
     import dataclasses
     import warnings

@@ -1,4 +1,4 @@
-"""Command-line error handling (issue 10): one-line user errors with exit 2 and no output, bugs
+"""Command-line error handling: one-line user errors with exit 2 and no output, bugs
 with their traceback (exit 1), Ctrl-C with exit 130, and options that are checked before any work."""
 
 from __future__ import annotations
@@ -81,7 +81,7 @@ USER_ERRORS = [
     (PLAN + ["diffuser", "--checkpoint", str(shipped("cobl"))], "holds a 'cobl' model; diffuser needs 'diffuser'"),
     (["reproduce", "--planners", "straight"], "--planners: reproduce runs"),
     (["reproduce", "--planners", "vo", "--checkpoint", "x"], "--checkpoint applies to cobl, cob, dcobl, dcol, cobl-select in reproduce; got vo"),
-    # --device / --precision (issue 9) and --warm-start
+    # --device / --precision and --warm-start
     (PLAN + ["vo", "--device", "cpu"], f"--device applies to diffusion planners ({DIFFUSION}); got vo"),
     (PLAN + ["cobl", "--device", "cpu", "--precision", "bf16"], "--precision bf16 applies on CUDA only"),
     (BENCH + ["diffuser", "--device", "cpu", "--precision", "fp16"], "--precision fp16 applies on CUDA only"),

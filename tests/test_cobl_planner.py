@@ -84,7 +84,7 @@ def test_plans_are_dynamically_consistent_and_seeded(tiny_checkpoint):
 
 
 def test_samples_depend_only_on_seed_scenario_and_index(tiny_checkpoint):
-    """Issue 7: sample j of a scenario is the same alone, with more samples, or in a suite."""
+    """Sample j of a scenario is the same alone, with more samples, or in a suite."""
     planner = CoBLPlanner(tiny_checkpoint, steps=5, clip_controls=3.0)
     a, b = scenario(name="a"), scenario(goal=(1.0, 1.0), name="b")
     four = planner.plan(a, n_samples=4, seed=3).controls

@@ -1,4 +1,4 @@
-"""Hostile or corrupt input (issue 10): data files, scenario files and the data checksum of the
+"""Hostile or corrupt input: data files, scenario files and the data checksum of the
 human suite fail with one clear user error (a CoblError naming file and line or field), never
 with a traceback or by exhausting memory."""
 

@@ -143,7 +143,7 @@ def test_aggregate_rejects_bad_input():
         aggregate({k: v[:0] for k, v in m.items()})
 
 
-# ---------------------------------------------------------------- invalid plans (issue 10, item 6)
+# ---------------------------------------------------------------- invalid plans
 @pytest.mark.parametrize("where", ["controls", "states"])
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
 def test_a_non_finite_plan_is_invalid_and_a_collision(where, bad):
@@ -175,7 +175,7 @@ def test_all_invalid_aggregates_to_none():
     assert agg["path_length_ratio"] == {"mean": None, "std": None, "median": None}
 
 
-# ---------------------------------------------------------------- plan quality (issue 7)
+# ---------------------------------------------------------------- plan quality
 def _path(points, dt=1.0):
     """A plan through ``points [T+1, 2]`` (one sample), its scenario from the first to the last point."""
     states = np.asarray(points, dtype=np.float64).T[None]  # [1, 2, T+1]

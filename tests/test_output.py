@@ -1,4 +1,4 @@
-"""Output folders (issue 10): strict JSON, atomic replacement, no stale files, resumable reproduce."""
+"""Output folders: strict JSON, atomic replacement, no stale files, resumable reproduce."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Quality regression of the SHIPPED checkpoint with the default guidance (issue 7).
+"""Quality regression of the SHIPPED checkpoint with the default guidance.
 
 A small fixed set: the single-agent scene and the first six crossing scenes (no data needed),
 8 samples each, seed 0, for ``cobl`` and ``cobl-select``. The limits sit above what the defaults

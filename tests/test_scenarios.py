@@ -253,7 +253,7 @@ def test_crossing_scenes_are_seeded_and_cross_the_path():
 # ---------------------------------------------------------------- human suite (data)
 @pytest.mark.parametrize("seed", [0, 1])
 def test_every_human_window_is_covered_by_recorded_annotations(data_dir, seed):
-    """Issue 7: each chosen pedestrian's raw 2.5 Hz annotations cover the whole 8 s window
+    """Each chosen pedestrian's raw 2.5 Hz annotations cover the whole 8 s window
     without a missing annotation, so all 81 states are interpolated inside the recorded track."""
     from cobl.data.eth_ucy import FRAME_STEP, NATIVE_DT
     from cobl.scenarios.human import human_scenarios

@@ -103,7 +103,7 @@ class GuidanceConfig:
     CBF coefficient; the fields the paper leaves open, the obstacle selection and the CLF
     coefficient were chosen on development suites only — random crossings
     (``crossing-dev``) and dense windows of the training files (``crowd-dev``), never on the
-    benchmark scenes; see the README's *Guidance defaults*."""
+    benchmark scenes; see the documentation's design note *Guidance defaults*."""
 
     safety: str = "cbf"  # "cbf" | "dcbf" | "dist" | "none"
     goal: str = "clf"  # "clf" | "dclf" | "none"

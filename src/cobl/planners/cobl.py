@@ -237,7 +237,7 @@ class CoBLPlanner(CheckpointPlanner):
             5e-4; 3 m/s is twice a brisk walk.
         guidance: a :class:`GuidanceConfig` or a dict of its fields (the same for every
             scenario: the paper's CLF 0.01 for crowds is ``{"goal_coef": 0.01}``; see the
-            README's *Guidance defaults* for why the default is 0.1 everywhere).
+            design note *Guidance defaults* in the documentation for why the default is 0.1 everywhere).
         batch_size: samples per network call when planning many scenarios at once.
         network: how the denoiser is called: ``"traced"`` (default) a :class:`FastNetwork`
             (fused step embeddings and condition convolutions, TorchScript-traced), ``"fused"``

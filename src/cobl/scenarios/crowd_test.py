@@ -4,7 +4,7 @@ Nothing was ever chosen on these scenes. Both suites take the windows of student
 rules of :mod:`cobl.scenarios.crowd_dev` accept (eight fully present pedestrians nearest the
 scene centre, the clearest start, eight goals 3–8 m away, start and goal clearance), except
 those overlapping the window of the paper's UCY scene (:mod:`cobl.scenarios.ucy`), which Tables
-I and II already report and whose failures earlier sessions looked at. So they say how the
+I and II already report and whose failures were examined while the defaults were developed. So they say how the
 planners do on crowd scenes new to every choice made in this project:
 
 * ``crowd-test`` (:func:`crowd_test_scenarios`): like crowd-dev, every non-overlapping window

@@ -13,7 +13,7 @@ data:
   horizon: 80
 model:
   kind: cobl
-  base_channels: 16            # half the width of cobl-1m.yaml: about a quarter of the FLOPs per call (issue 9)
+  base_channels: 16            # half the width of cobl-1m.yaml: about a quarter of the FLOPs per call (the batch-1 timing target)
   channel_mults: [1, 2, 4]     # 80 -> 40 -> 20 steps
   kernel_size: 5
   embed_dim: 64
