@@ -56,3 +56,9 @@ def segment_closest(points: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> t
     length2 = (ab * ab).sum(-1).clamp_min(EPS * EPS)  # [K]
     t = (((points[..., None, :] - a) * ab).sum(-1) / length2).clamp(0.0, 1.0)  # [..., K]
     return a + t[..., None] * ab, t
+
+
+def take_nearest(values: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+    """``values [..., K, C]`` at index ``k [...]`` along K: ``[..., C]`` (the entry of the
+    nearest part, wall or edge)."""
+    return torch.take_along_dim(values, k[..., None, None].expand(*k.shape, 1, values.shape[-1]), dim=-2)[..., 0, :]

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from cobl.geometry.base import EPS, check_points, segment_closest
+from cobl.geometry.base import EPS, check_points, segment_closest, take_nearest
 
 
 def _signed_area(vertices: np.ndarray) -> float:
@@ -89,7 +89,7 @@ class Polygons:
         gap = points[..., None, :] - closest
         each = (gap * gap).sum(-1).sqrt()
         d, k = each.min(-1)
-        nearest_gap = torch.take_along_dim(gap, k[..., None, None].expand(*k.shape, 1, 2), dim=-2)[..., 0, :]
+        nearest_gap = take_nearest(gap, k)
         sign = torch.where(self.inside(points), -1.0, 1.0).to(points.dtype)
         gradient = torch.where(d[..., None] <= EPS, outward[k], sign[..., None] * nearest_gap / d[..., None].clamp_min(EPS))
         return sign * d.clamp_min(EPS), gradient

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from cobl.geometry.base import EPS, check_points, segment_closest
+from cobl.geometry.base import EPS, check_points, segment_closest, take_nearest
 
 
 @dataclass(frozen=True)
@@ -55,7 +55,7 @@ class Segments:
         gap = points[..., None, :] - closest
         each = (gap * gap).sum(-1).sqrt()  # [..., K]
         d, k = each.min(-1)
-        nearest_gap = torch.take_along_dim(gap, k[..., None, None].expand(*k.shape, 1, 2), dim=-2)[..., 0, :]
+        nearest_gap = take_nearest(gap, k)
         ab = (b - a)[k]  # [..., 2]
         normal = torch.stack([-ab[..., 1], ab[..., 0]], dim=-1) / (ab.norm(dim=-1, keepdim=True) + EPS)
         on_wall = d[..., None] <= EPS
@@ -94,8 +94,7 @@ class Segments:
         each = (gap * gap).sum(-1).sqrt()
         sign = self._crossing_signs(paths, a, b)
         d, k = (sign * each.clamp_min(EPS)).min(-1)
-        pick = lambda t: torch.take_along_dim(t, k[..., None, None].expand(*k.shape, 1, t.shape[-1]), dim=-2)[..., 0, :]  # noqa: E731
-        nearest_gap, nearest_sign = pick(gap), pick(sign[..., None])[..., 0]
+        nearest_gap, nearest_sign = take_nearest(gap, k), take_nearest(sign[..., None], k)[..., 0]
         ab = (b - a)[k]
         normal = torch.stack([-ab[..., 1], ab[..., 0]], dim=-1) / (ab.norm(dim=-1, keepdim=True) + EPS)
         on_wall = d.abs()[..., None] <= EPS

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from cobl.geometry.base import SignedDistance, check_points
+from cobl.geometry.base import SignedDistance, check_points, take_nearest
 from cobl.geometry.occupancy import OccupancyGrid
 from cobl.geometry.polygons import Polygons
 from cobl.geometry.segments import Segments
@@ -50,7 +50,7 @@ class StaticGeometry:
         values, gradients = zip(*(p.distance_and_gradient(points) for p in self.parts))
         d, k = torch.stack(values, dim=-1).min(-1)
         g = torch.stack(gradients, dim=-2)  # [..., P, 2]
-        return d, torch.take_along_dim(g, k[..., None, None].expand(*k.shape, 1, 2), dim=-2)[..., 0, :]
+        return d, take_nearest(g, k)
 
     def path_distance(self, paths: torch.Tensor) -> torch.Tensor:
         """``paths [..., N, 2]`` m -> ``[..., N]``: as :meth:`distance`, with walls signed by the
@@ -66,7 +66,7 @@ class StaticGeometry:
                                   else p.distance_and_gradient(paths) for p in self.parts))
         d, k = torch.stack(values, dim=-1).min(-1)
         g = torch.stack(gradients, dim=-2)
-        return d, torch.take_along_dim(g, k[..., None, None].expand(*k.shape, 1, 2), dim=-2)[..., 0, :]
+        return d, take_nearest(g, k)
 
     def boundary_segments(self) -> np.ndarray:
         """``[K, 2, 2]`` m: every part's boundary as line segments, for simulators that take

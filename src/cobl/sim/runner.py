@@ -165,12 +165,11 @@ def save_simulation(result: SimulationResult, folder: str | Path, animate: bool 
     write_npz(folder / "episodes.npz", episode_arrays(result))
     write_text(folder / "episodes.csv", episodes_csv(result))
     names = list(RESULT_FILES)
-    episodes_static = {planner: episodes[0].static for planner, episodes in result.episodes.items()}
     for planner, episodes in result.episodes.items():
         ep = episodes[0]
         title = f"{planner}, {ep.scene}: {ep.outcome.replace('_', ' ')} after {ep.duration_s:.1f} s"
         figure = plot_episode(ep.robot, ep.people, ep.start, ep.goal, ep.dt, person_radius=ep.human_radius, title=title,
-                              static=episodes_static.get(planner))
+                              static=ep.static)
         names.append(save_figure(figure, folder / f"episode_{planner}.png").name)
     if animate:
         from cobl.sim.animate import animate_episode
