@@ -30,7 +30,8 @@ from cobl.config import GuidanceConfig
 from cobl.dynamics import SingleIntegrator
 from cobl.errors import OptionError
 from cobl.guidance.cbf import cbf_reward, dcbf_reward
-from cobl.guidance.clf import clf_reward, dclf_reward
+from cobl.guidance.clf import clf_reward, dclf_reward, per_state
+from cobl.geometry.route import route_goals
 from cobl.guidance.distance import distance_reward
 
 FAR = 1.0e4  # m, where absent obstacles are parked (their rewards are masked out anyway)
@@ -39,6 +40,7 @@ FAR = 1.0e4  # m, where absent obstacles are parked (their rewards are masked ou
 # the 2-core reference machine, 3 pushes, 8 obstacles: 1 sample 584 -> 220 us, 4 samples
 # 377 -> 226 us; at 16 samples 562 vs 489 us, at 64 TorchScript is the faster).
 NUMPY_PUSHES_UP_TO = 8
+HOLD_OFF_STEP = 0.2  # m/s, the largest change of any control in one push of Guidance.hold_off
 
 SAFETY = ("cbf", "dcbf", "dist", "none")
 GOAL = ("clf", "dclf", "none")
@@ -57,14 +59,28 @@ class StaticField:
         offsets: ``[B, 2]`` m, world position of each sample's planning frame origin (the
             sampler plans with the start at the origin: world = frame + offset).
         radius: m, the distance the robot's centre keeps from it (robot radius + margin).
+        route: ``[B, K + 1, 2]`` m (planning frame), each sample's route from its start to its
+            goal around the geometry (:func:`~cobl.geometry.route.shortest_route`, padded with
+            repeats of the goal), or ``None``: the goal reward then pulls along the route
+            (:func:`~cobl.geometry.route.route_goals`) instead of straight at the goal.
     """
 
     geometry: object
     offsets: torch.Tensor
     radius: float
+    route: torch.Tensor | None = None
 
     def to(self, device) -> "StaticField":
-        return StaticField(self.geometry, self.offsets.to(device), self.radius)
+        return StaticField(self.geometry, self.offsets.to(device), self.radius,
+                           None if self.route is None else self.route.to(device))
+
+    def goals(self, x: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """The goal of the goal reward at states ``x [B, 2, T+1]`` m: ``goal [B, 2]`` without a
+        route, else the goal along the route at each state ``[B, 2, T+1]`` m (held constant
+        under differentiation, like the masks)."""
+        if self.route is None:
+            return goal
+        return route_goals(self.route.to(x.dtype), x.detach())
 
     def distance_and_gradient(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``x [B, 2, T]`` m (planning frame, a path in time order) -> ``(d [B, T] m,
@@ -142,7 +158,7 @@ def check_guidance(config: GuidanceConfig) -> None:
         if value not in allowed:
             raise OptionError("guidance", f"must be one of {allowed}, got {value!r}", key=name)
     for name, low in (("radius_growth", 0.0), ("static_margin", 0.0), ("static_coef", 0.0), ("safety_coef", 0.0), ("goal_coef", 0.0), ("alpha", 0.0),
-                      ("clf_alpha", 0.0), ("iterations", 0)):
+                      ("clf_alpha", 0.0), ("iterations", 0), ("hold_off_iterations", 0)):
         value = getattr(config, name)
         if not value >= low:  # also rejects NaN
             raise OptionError("guidance", f"must be >= {low}, got {value}", key=name)
@@ -261,6 +277,8 @@ class Guidance:
         use_safety = c.safety != "none" and obstacles is not None and obstacles.positions.shape[1] > 0
         use_goal = c.goal != "none"
         static = obstacles.static if c.safety != "none" and obstacles is not None else None
+        if use_goal and obstacles is not None and obstacles.static is not None:
+            goal = obstacles.static.goals(rollout(start, u), goal)
         integrator = getattr(rollout, "__self__", None)
         if c.gradient == "dynamics" and isinstance(integrator, SingleIntegrator):
             terms = self._closed_form(integrator.dt, rollout, start, u, goal, obstacles, use_safety, use_goal, static)
@@ -275,6 +293,28 @@ class Guidance:
                 term = term * u.norm(dim=1, keepdim=True) / (term.norm(dim=1, keepdim=True) + NORM_EPS)
             g = g + coef * term
         return g
+
+    def hold_off(self, rollout, start: torch.Tensor, u: torch.Tensor, static: StaticField) -> torch.Tensor:
+        """A finished plan ``u [B, 2, T]`` m/s pushed off the static geometry: up to
+        ``hold_off_iterations`` pushes along the wall barrier's gradient alone, each on the samples
+        whose path still comes closer than ``static.radius`` to it, and each changing no control
+        by more than ``HOLD_OFF_STEP`` (the gradient through the rollout sums over every later
+        step, so an unscaled push on a long violation overshoots). Returns the pushed controls."""
+        integrator = getattr(rollout, "__self__", None)
+        for _ in range(self.config.hold_off_iterations):
+            x = rollout(start, u)
+            d, _ = static.distance_and_gradient(x[..., 1:])
+            close = (d < static.radius).any(dim=1)  # [B]
+            if not close.any():
+                break
+            if isinstance(integrator, SingleIntegrator):
+                terms = self._closed_form(integrator.dt, rollout, start, u, None, None, False, False, static)
+            else:
+                terms = self._autograd(rollout, start, u, None, None, False, False, static)
+            g = sum(coef * t for coef, t in terms)
+            largest = g.norm(dim=1).amax(dim=1).clamp_min(HOLD_OFF_STEP)  # [B] m/s
+            u = u + (close.to(u.dtype) * HOLD_OFF_STEP / largest)[:, None, None] * g
+        return u
 
     def _weight(self, value: torch.Tensor, select: torch.Tensor | None = None) -> torch.Tensor:
         """Weights of the reward values ``value`` (held constant under differentiation): the
@@ -393,7 +433,7 @@ def _safety_partials(c: GuidanceConfig, dt: float, x, u, obstacles: ObstacleSet,
 
 def _goal_partials(c: GuidanceConfig, dt: float, x, u, goal, weight):
     """As :func:`_safety_partials` for the goal reward (``weight [B, T]``)."""
-    d = x - goal[:, :, None]  # [B, 2, T+1]
+    d = x - per_state(goal)  # [B, 2, T+1]
     w = weight[:, None]  # [B, 1, T]
     gx = x.new_zeros(x.shape)
     if c.goal == "clf":

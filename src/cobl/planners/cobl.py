@@ -8,6 +8,7 @@ start, goal and obstacles; :class:`CoBLPlanner` batches whole benchmark suites t
 from __future__ import annotations
 
 import copy
+import time
 import warnings
 from pathlib import Path
 from typing import Sequence
@@ -21,11 +22,13 @@ from cobl.diffusion.forward import ForwardProcess
 from cobl.diffusion.noise import sample_noise
 from cobl.dynamics import SingleIntegrator
 from cobl.errors import ConfigError, OptionError
+from cobl.geometry.route import Route, plan_route
 from cobl.guidance import Guidance, ObstacleSet, StaticField
 from cobl.models.unet1d import InferenceUnet
 from cobl.options import DiffusionOptions, GuidedOptions, guidance_config
 from cobl.planners.base import Progress, check_request
 from cobl.planners.diffusion_common import CheckpointPlanner, check_scenario, plans_in_chunks
+from cobl.planners.refine import Refinement, refine, scenario_rollout
 from cobl.planners.selection import best_of
 from cobl.threads import onednn_convolutions, torch_threads
 from cobl.types import Plan, Scenario
@@ -43,6 +46,8 @@ SINGLE_THREAD_BELOW = 32
 IM2COL_UP_TO = 8
 # The shipped checkpoint a CoBLPlanner samples unless told otherwise (cobl.checkpoints).
 DEFAULT_CHECKPOINT = "cobl"
+ROUTE_CACHE = 256  # routes kept per planner (a closed loop asks for a new one at every replan)
+REFINE = ("never", "static", "always")  # CoBLPlanner(refine=...)
 
 NETWORKS = ("traced", "fused", "module")  # CoBLPlanner(network=...)
 # From this many samples per call the fast network computes Mish as unet1d.exp_mish (measured:
@@ -203,6 +208,8 @@ def guided_sample(
     if guided and guidance.config.final_guidance:
         # the authors guide the output of the last step too, so the returned plan is the guided one
         u = _guide(guidance, process, dynamics, 0, u, u, start, goal, obstacles, final=True, pushes=pushes)
+    if guided and obstacles is not None and obstacles.static is not None and guidance.config.safety != "none":
+        u = guidance.hold_off(dynamics.rollout, start, u, obstacles.static)
     return u
 
 
@@ -289,6 +296,7 @@ class CoBLPlanner(CheckpointPlanner):
         candidates: int = 1,
         extrapolated_candidates: int | None = None,
         candidate_radius_growths: Sequence[float] = (),
+        refine: str = "never",
         device: str = "cpu",
         precision: str = "fp32",
         name: str = "cobl",
@@ -297,12 +305,15 @@ class CoBLPlanner(CheckpointPlanner):
         self._load(checkpoint, shipped_checkpoint, name, device, precision)
         self.batch_size = batch_size
         self._networks: dict[str, FastNetwork] = {}  # built on first use, shared with variants
+        self._route_cache: dict = {}
+        self.refinement = Refinement()
         self._configure(sampler, steps, eta, clip_controls, guidance, network, warm_start, candidates,
-                        extrapolated_candidates, candidate_radius_growths)
+                        extrapolated_candidates, candidate_radius_growths, refine)
 
     def _configure(self, sampler: str, steps: int, eta: float, clip_controls: float | None, guidance,
                    network: str = "traced", warm_start: int = 0, candidates: int = 1,
-                   extrapolated_candidates: int | None = None, candidate_radius_growths: Sequence[float] = ()) -> None:
+                   extrapolated_candidates: int | None = None, candidate_radius_growths: Sequence[float] = (),
+                   refine: str = "never") -> None:
         if network not in NETWORKS:
             raise ConfigError(f"network must be one of {NETWORKS}, got {network!r}")
         self.sampler = DiffusionOptions(sampler=sampler, steps=steps, eta=eta).sampler_for(self.process, clip_controls)
@@ -327,14 +338,17 @@ class CoBLPlanner(CheckpointPlanner):
         if not all(np.isfinite(g) and g >= 0.0 for g in growths):
             raise ConfigError(f"candidate_radius_growths must be finite growths >= 0 m/s, got {candidate_radius_growths!r}")
         self.candidate_radius_growths = growths
+        if refine not in REFINE:
+            raise ConfigError(f"refine must be one of {REFINE}, got {refine!r}")
+        self.refine = refine
         self.guidance_config = guidance_config(guidance)
 
     def variant(self, name: str | None = None, **options) -> "CoBLPlanner":
         """A planner sharing this one's network with some of ``sampler``, ``steps``, ``eta``,
         ``clip_controls``, ``guidance``, ``network``, ``warm_start``, ``candidates``,
-        ``extrapolated_candidates``, ``candidate_radius_growths`` changed (no checkpoint reload)."""
+        ``extrapolated_candidates``, ``candidate_radius_growths``, ``refine`` changed (no checkpoint reload)."""
         unknown = set(options) - {"sampler", "steps", "eta", "clip_controls", "guidance", "network", "warm_start",
-                                  "candidates", "extrapolated_candidates", "candidate_radius_growths"}
+                                  "candidates", "extrapolated_candidates", "candidate_radius_growths", "refine"}
         if unknown:
             raise ConfigError(f"unknown CoBL planner options {sorted(unknown)}")
         other = copy.copy(self)
@@ -343,7 +357,7 @@ class CoBLPlanner(CheckpointPlanner):
                    "clip_controls": self.clip_controls, "guidance": self.guidance_config, "network": self.network,
                    "warm_start": self.warm_start, "candidates": self.candidates,
                    "extrapolated_candidates": self.extrapolated_candidates,
-                   "candidate_radius_growths": self.candidate_radius_growths}
+                   "candidate_radius_growths": self.candidate_radius_growths, "refine": self.refine}
         other._configure(**{**current, **options})
         return other
 
@@ -406,7 +420,7 @@ class CoBLPlanner(CheckpointPlanner):
             growths = self._growths(indices, candidates, guidance.config)
             return self._sample(batch, indices, guidance, seed, growths, warm=start), {}
 
-        return self._draw([scenario], n_samples, sample, candidates)[0]
+        return self._draw([scenario], n_samples, sample, candidates, seed)[0]
 
     def plan_many(self, scenarios: Sequence[Scenario], n_samples: int = 1, seed: int = 0,
                   progress: Progress | None = None) -> list[Plan]:
@@ -429,21 +443,54 @@ class CoBLPlanner(CheckpointPlanner):
                 growths = self._growths(indices, candidates, guidance.config)
                 return self._sample(batch, indices, guidance, seed, growths), {}
 
-            drawn = self._draw([scenarios[j] for j in members], n_samples, sample, candidates, progress)
+            drawn = self._draw([scenarios[j] for j in members], n_samples, sample, candidates, seed, progress)
             for j, plan in zip(members, drawn):
                 plans[j] = plan
         return plans
 
-    def _draw(self, scenarios: list[Scenario], n_samples: int, sample, candidates: int,
+    def _refined(self, plan: Plan, scenario: Scenario, seed: int) -> Plan:
+        """``plan`` refined by :func:`~cobl.planners.refine.refine` where :attr:`refine` asks for
+        it (``"static"``: scenarios with static geometry), else as it is."""
+        if self.refine == "never" or (self.refine == "static" and scenario.static is None):
+            return plan
+        began = time.perf_counter()
+        margin = self.guidance_config.static_margin
+        route = None if scenario.static is None else self._route(scenario, scenario.robot.radius + margin)
+        controls = refine(np.asarray(plan.controls), scenario, route, margin, self.refinement, seed)
+        states = scenario_rollout(torch.as_tensor(controls), scenario).numpy()
+        spent = (time.perf_counter() - began) / plan.n_samples
+        return Plan(plan.planner, controls, states, np.asarray(plan.plan_time_s) + spent, dict(plan.info))
+
+    def _draw(self, scenarios: list[Scenario], n_samples: int, sample, candidates: int, seed: int,
               progress: Progress | None = None) -> list[Plan]:
         """``n_samples`` plans of every scenario from ``sample`` (a chunk sampler, see
         :func:`~cobl.planners.diffusion_common.plans_in_chunks`), each the chosen one of
         ``candidates`` draws (:func:`~cobl.planners.selection.best_of`)."""
         drawn = plans_in_chunks(self.name, scenarios, n_samples * candidates, self.batch_size, sample,
                                 _per_candidate(progress, candidates))
+        drawn = [self._refined(plan, s, seed) for plan, s in zip(drawn, scenarios)]
         if candidates == 1:
             return drawn
         return [best_of(plan, s, candidates) for plan, s in zip(drawn, scenarios)]
+
+    def _route(self, scenario: Scenario, clearance: float) -> Route:
+        """The scenario's :class:`~cobl.geometry.route.Route` around its static geometry (world
+        frame), searched once per start, goal and geometry."""
+        key = (id(scenario.static), scenario.start.tobytes(), scenario.goal.tobytes(), clearance)
+        cached = self._route_cache.get(key)
+        if cached is None or cached[0] is not scenario.static:
+            if len(self._route_cache) >= ROUTE_CACHE:
+                self._route_cache.clear()
+            cached = self._route_cache[key] = (scenario.static, plan_route(scenario.static, scenario.start, scenario.goal, clearance))
+        return cached[1]
+
+    def _routes(self, scenarios: list[Scenario], clearance: float) -> torch.Tensor:
+        """``[B, K + 1, 2]`` m: each scenario's :meth:`_route` in its planning frame (start at
+        the origin), padded with repeats of the goal."""
+        found = [self._route(s, clearance).vertices - s.start for s in scenarios]
+        longest = max(len(r) for r in found)
+        padded = [np.concatenate([r, np.repeat(r[-1:], longest - len(r), axis=0)]) for r in found]
+        return torch.as_tensor(np.stack(padded), dtype=torch.float32)
 
     def _sample(self, scenarios: list[Scenario], indices: np.ndarray, guidance: Guidance, seed: int,
                 growths: np.ndarray, warm: torch.Tensor | None = None) -> np.ndarray:
@@ -462,9 +509,10 @@ class CoBLPlanner(CheckpointPlanner):
         obstacles = ObstacleSet.from_arrays(positions, radius, scenarios[0].dt)
         static = scenarios[0].static  # one per batch (plan_many groups by it)
         if static is not None:
-            margin = guidance.config.static_margin
-            obstacles = obstacles.with_static(StaticField(static, torch.as_tensor(starts, dtype=torch.float32),
-                                                          scenarios[0].robot.radius + margin))
+            clearance = scenarios[0].robot.radius + guidance.config.static_margin
+            route = self._routes(scenarios, clearance) if guidance.config.route else None
+            obstacles = obstacles.with_static(StaticField(static, torch.as_tensor(starts, dtype=torch.float32), clearance,
+                                                          route))
         obstacles = obstacles.to(self.device)
         noise = sample_noise(seed, [s.name for s in scenarios], indices, (len(self.sampler.timesteps) + 1, 2, T1 - 1))
         small = self.device.type == "cpu" and len(scenarios) < SINGLE_THREAD_BELOW

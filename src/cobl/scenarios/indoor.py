@@ -3,8 +3,9 @@
 * ``corridor``: a corridor 4 m wide (walls at y = ±2, 14 m long); the robot walks from one end
   (x = 0) toward a goal 7–9 m along it; 4–6 people walk along the corridor both ways at
   0.6–1.4 m/s, in lanes at least 0.5 m off the walls, some toward the robot.
-* ``doorway``: two rooms joined by a door 1.2 m wide: a wall at x = 4 from y = −5 to 5 with the
-  door's centre at a random y in [−2, 2]; the robot starts in the left room and its goal is in
+* ``doorway``: two rooms joined by a door 1.2 m wide: together 10 m × 10 m (outer walls at
+  x = −1 and 9, y = ±5), parted by a wall at x = 4 with the door's centre at a random y in
+  [−2, 2]; the robot starts in the left room and its goal is in
   the right room; 4–6 people: some walk through the door (toward it, then on, at constant
   speed), the others cross one room.
 * ``room``: a 10 m × 10 m room (four walls) with 3–5 pieces of furniture (rectangles 0.6–1.8 m
@@ -32,7 +33,8 @@ CORRIDOR_HALF_WIDTH = 2.0  # m
 CORRIDOR_LENGTH = (-3.0, 11.0)  # m, x range of the walls
 DOOR_WIDTH = 1.2  # m
 DOOR_X = 4.0  # m
-ROOM_HALF = 5.0  # m, the doorway's rooms span y in [-5, 5], x in [-1, 9]; the room [-5, 5]²
+ROOM_HALF = 5.0  # m, the doorway's rooms span y in [-5, 5]; the room [-5, 5]²
+DOORWAY_X = (-1.0, 9.0)  # m, x range of the doorway's two rooms
 FURNITURE = (3, 5)
 FURNITURE_SIDE = (0.6, 1.8)  # m
 FURNITURE_CLEARANCE = 0.3  # m people's paths keep from furniture
@@ -90,7 +92,9 @@ def doorway_scenario(rng: np.random.Generator, name: str, dt: float = DT, horizo
     door = rng.uniform(-2.0, 2.0)
     w = DOOR_WIDTH / 2
     r = ROOM_HALF
-    static = StaticGeometry.build(walls=[[[DOOR_X, -r], [DOOR_X, door - w]], [[DOOR_X, door + w], [DOOR_X, r]]])
+    x0, x1 = DOORWAY_X
+    outer = [[[x0, -r], [x1, -r]], [[x1, -r], [x1, r]], [[x1, r], [x0, r]], [[x0, r], [x0, -r]]]
+    static = StaticGeometry.build(walls=[[[DOOR_X, -r], [DOOR_X, door - w]], [[DOOR_X, door + w], [DOOR_X, r]], *outer])
     start = np.array([rng.uniform(0.0, 2.0), rng.uniform(-3.0, 3.0)])
     goal = np.array([rng.uniform(6.0, 8.0), rng.uniform(-3.0, 3.0)])
     t = _times(horizon, dt)

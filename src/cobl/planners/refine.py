@@ -1,0 +1,125 @@
+"""Refining sampled plans by sampling around them: the cross-entropy method on a plan's controls.
+
+Guidance nudges a sample a little at every denoising step; around walls that is not enough to
+carry a plan through a door: the barrier stops it in front of the wall and the goal reward,
+satisfied by slow progress, does not move it on (the design note on walls). Sampling-based
+optimisation around a generative model's plans is the authors' own follow-up (CFM-MPPI); here
+each plan is the mean of a Gaussian over control sequences, and for ``iterations`` rounds
+``samples`` smooth perturbations of it (knots every ``knot_s`` seconds, linearly
+interpolated, ``noise`` m/s, shrinking by ``shrink`` per round) are rolled out and scored; the
+mean of the best ``elite`` fraction becomes the next mean. The plan returned is the lowest-cost
+sequence seen, the plan itself included, so refining never makes a plan worse by its cost:
+
+    cost = route distance of the final state to the goal (m, :func:`~cobl.geometry.route.route_goals`)
+         + WALL   · Σ_t dt · max(0, robot radius + margin − d(x_t))      (m·s)
+         + PEOPLE · Σ_t dt · Σ_q max(0, barrier radius − ‖x_t − x_q,t‖)  (m·s, the known people)
+         + SMOOTH · Σ_t dt · ‖u_{t+1} − u_t‖²                             (m²/s)
+
+every control clamped to the robot's speed limit. The weights were chosen on the ``-dev``
+indoor suites (see the design note on walls).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from cobl.geometry.route import Route
+from cobl.types import Scenario
+
+WALL = 100.0  # per m·s of intrusion into the wall margin
+CONTACT = 1.0e4  # per m·s of intrusion into the robot's disc (a wall collision)
+PEOPLE = 1.0  # per m·s of intrusion into a person's barrier radius
+COLLISION = 1.0e3  # per m·s of intrusion into a person's collision radius (+ COLLISION_MARGIN)
+COLLISION_MARGIN = 0.05  # m
+DTYPE = torch.float32
+SMOOTH = 0.02  # per m²/s of control change
+
+
+@dataclass(frozen=True)
+class Refinement:
+    """How plans are refined (module docstring): ``samples`` per plan and round, ``iterations``
+    rounds, perturbations of ``noise`` m/s at knots ``knot_s`` s apart, shrinking by ``shrink``
+    per round, the best ``elite`` fraction averaged."""
+
+    samples: int = 128
+    iterations: int = 12
+    noise: float = 1.0
+    knot_s: float = 1.0
+    shrink: float = 0.8
+    elite: float = 0.1
+
+
+def plan_costs(controls: torch.Tensor, scenario: Scenario, route: Route | None, margin: float) -> torch.Tensor:
+    """``controls [M, 2, T]`` m/s of ``scenario`` (world frame) -> costs ``[M]`` (module
+    docstring); ``route``: the scenario's route (world frame), or ``None`` for the straight distance."""
+    dt = scenario.dt
+    x = scenario_rollout(controls, scenario)  # [M, 2, T+1]
+    end = x[:, :, -1]
+    if route is None:
+        cost = (end - torch.as_tensor(scenario.goal, dtype=x.dtype)).norm(dim=1)
+    else:
+        cost = route.distance_to_goal(end)
+    if scenario.static is not None:
+        d = scenario.static.distance(x[:, :, 1:].transpose(1, 2))  # [M, T] (a jump across a wall passes within a step of it)
+        intrusion = WALL * (scenario.robot.radius + margin - d).clamp_min(0) + CONTACT * (scenario.robot.radius - d).clamp_min(0)
+        cost = cost + dt * intrusion.sum(-1)
+    people = torch.as_tensor(scenario.known_obstacles, dtype=x.dtype)  # [Q, 2, T+1], NaN where absent
+    if people.shape[0]:
+        dx = x[:, None, 0, 1:] - people[None, :, 0, 1:]  # [M, Q, T]
+        dy = x[:, None, 1, 1:] - people[None, :, 1, 1:]
+        gap = (dx * dx + dy * dy).sqrt()
+        intrusion = PEOPLE * (scenario.barrier_radius - gap).clamp_min(0)
+        intrusion = intrusion + COLLISION * (scenario.collision_radius + COLLISION_MARGIN - gap).clamp_min(0)
+        cost = cost + dt * torch.nan_to_num(intrusion, nan=0.0).sum((1, 2))
+    change = controls.diff(dim=-1)
+    return cost + SMOOTH * dt * change.pow(2).sum((1, 2))
+
+
+def scenario_rollout(controls: torch.Tensor, scenario: Scenario) -> torch.Tensor:
+    """``[M, 2, T]`` m/s -> states ``[M, 2, T+1]`` m from the scenario's start (single integrator)."""
+    start = torch.as_tensor(scenario.start, dtype=controls.dtype)[None, :, None]
+    steps = torch.cumsum(controls * scenario.dt, dim=-1)
+    return torch.cat([start.expand(len(controls), 2, 1), start + steps], dim=-1)
+
+
+def _limit(controls: torch.Tensor, max_speed: float) -> torch.Tensor:
+    speed = controls.norm(dim=1, keepdim=True)
+    return controls * (max_speed / speed.clamp_min(max_speed))
+
+
+def refine(controls: np.ndarray, scenario: Scenario, route: Route | None, margin: float,
+           config: Refinement, seed: int) -> np.ndarray:
+    """``controls [n, 2, T]`` m/s, each refined on its own (module docstring; all ``n`` in one
+    batch) -> ``[n, 2, T]``. Reproducible: the perturbations are drawn from ``seed`` and the
+    scenario's name."""
+    n, _, T = controls.shape
+    M = config.samples
+    generator = torch.Generator().manual_seed(int(np.random.SeedSequence([seed, *scenario.name.encode()]).generate_state(1)[0]))
+    knots = int(np.ceil(T * scenario.dt / config.knot_s)) + 1
+    where = torch.linspace(0, knots - 1, T, dtype=DTYPE)
+    low = where.floor().long().clamp(max=knots - 2)
+    frac = where - low
+    elite = max(1, int(round(config.elite * M)))
+    with torch.no_grad():
+        mean = torch.as_tensor(controls, dtype=DTYPE)  # [n, 2, T]
+        best = mean.clone()
+        best_cost = plan_costs(best, scenario, route, margin)
+        noise = config.noise
+        for _ in range(config.iterations):
+            k = torch.randn((n, M, 2, knots), generator=generator, dtype=DTYPE) * noise
+            perturbation = k[..., low] * (1 - frac) + k[..., low + 1] * frac
+            perturbation[:, 0] = 0.0  # the mean itself
+            trial = _limit((mean[:, None] + perturbation).reshape(n * M, 2, T), scenario.robot.max_speed)
+            cost = plan_costs(trial, scenario, route, margin).reshape(n, M)
+            trial = trial.reshape(n, M, 2, T)
+            order = cost.argsort(dim=1)
+            rows = torch.arange(n)
+            better = cost[rows, order[:, 0]] < best_cost
+            best = torch.where(better[:, None, None], trial[rows, order[:, 0]], best)
+            best_cost = torch.where(better, cost[rows, order[:, 0]], best_cost)
+            mean = torch.gather(trial, 1, order[:, :elite, None, None].expand(n, elite, 2, T)).mean(1)
+            noise *= config.shrink
+    return best.double().numpy()
