@@ -50,9 +50,10 @@ GEOMETRY = StaticGeometry.build(walls=[[[-3.0, 1.0], [3.0, 1.0]], [[2.0, -2.0], 
                                 polygons=[np.array([[-1.0, -1.5], [0.0, -1.5], [0.0, -0.8], [-1.0, -0.8]])])
 
 
+@pytest.mark.parametrize("route", [False, True])
 @pytest.mark.parametrize("people", [False, True])
 @pytest.mark.parametrize("mask", [True, False])
-def test_closed_form_wall_gradient_equals_autograd(people, mask):
+def test_closed_form_wall_gradient_equals_autograd(people, mask, route):
     g = torch.Generator().manual_seed(0)
     B, T = 4, 12
     u = torch.randn(B, 2, T, generator=g, dtype=F64)
@@ -63,7 +64,11 @@ def test_closed_form_wall_gradient_equals_autograd(people, mask):
         xq = 0.8 * torch.randn(B, 2, 2, T + 1, generator=g, dtype=F64)
         obstacles = ObstacleSet(xq, torch.diff(xq, dim=-1) / DT, torch.ones(B, 2, T + 1, dtype=torch.bool),
                                 torch.full((B, T + 1), 0.6, dtype=F64))
-    obstacles = obstacles.with_static(_field(GEOMETRY, 0.2 * torch.randn(B, 2, generator=g, dtype=F64)))
+    field = _field(GEOMETRY, 0.2 * torch.randn(B, 2, generator=g, dtype=F64))
+    if route:  # the goal reward pulls along a bent route: the goal per state is held constant
+        corner = torch.tensor([[1.0, -1.0]], dtype=F64).expand(B, 2)
+        field = dataclasses.replace(field, route=torch.stack([torch.zeros(B, 2, dtype=F64), corner, goal], dim=1))
+    obstacles = obstacles.with_static(field)
     config = GuidanceConfig(mask=mask)
     closed = Guidance(config, DT).gradient(ROLL, start, u, goal, obstacles)
     auto = Guidance(dataclasses.replace(config, gradient="autograd"), DT).gradient(ROLL, start, u, goal, obstacles)

@@ -2,13 +2,15 @@
 along, and the goal it points a sample at from anywhere near it.
 
 A barrier keeps a plan off a wall but has no notion of a way round it: a CLF that pulls straight
-at a goal behind a wall holds the plan in front of the wall. :func:`shortest_route` finds the
+at a goal behind a wall holds the plan in front of the wall. :func:`plan_route` finds the
 way on a grid (``resolution`` m cells of the signed distance; a cell is free where the robot's
 centre keeps ``clearance`` m from the geometry; Dijkstra over the 8-neighbour graph with each
 step's length weighted up where the clearance is below ``preferred``, so the route keeps to the
 middle of doors and corridors), then pulls it tight: from each vertex, the farthest later grid
 point that a straight segment reaches without passing closer to the geometry than the grid path
 it replaces (capped at ``preferred``). A goal in line of sight gives the route ``[start, goal]``.
+The same search gives every grid cell's route length to the goal (:meth:`Route.distance_to_goal`,
+by which :mod:`cobl.planners.refine` scores where a plan ends).
 
 :func:`route_goals` turns a route into a goal per point: the next vertex of the route, moved on
 along the direction toward it by the rest of the route's length, so the squared distance to it
@@ -31,7 +33,7 @@ from cobl.geometry.base import EPS
 RESOLUTION = 0.1  # m, grid cell of the route search
 PAD = 4.0  # m, the search grid spans the start and goal's bounding box grown by this
 PREFERRED = 1.0  # m, clearance below which a step costs more (the middle of a door is preferred)
-NARROW_COST = 4.0  # a step at zero clearance costs this many times its length more
+NARROW_COST = 1.0  # a step at zero clearance costs this many times its length more
 LOOKAHEAD = 0.5  # m, within this of a route vertex a point heads for the next one
 # the 8 neighbours of a cell, and their step lengths in cells
 _STEPS = np.array([(0, 1), (1, 0), (1, 1), (1, -1)])

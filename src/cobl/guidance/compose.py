@@ -60,9 +60,9 @@ class StaticField:
             sampler plans with the start at the origin: world = frame + offset).
         radius: m, the distance the robot's centre keeps from it (robot radius + margin).
         route: ``[B, K + 1, 2]`` m (planning frame), each sample's route from its start to its
-            goal around the geometry (:func:`~cobl.geometry.route.shortest_route`, padded with
-            repeats of the goal), or ``None``: the goal reward then pulls along the route
-            (:func:`~cobl.geometry.route.route_goals`) instead of straight at the goal.
+            goal around the geometry (:attr:`~cobl.geometry.route.Route.vertices`, padded with
+            repeats of the goal): the goal reward pulls along it
+            (:func:`~cobl.geometry.route.route_goals`); ``None``: straight at the goal.
     """
 
     geometry: object

@@ -465,13 +465,13 @@ class CoBLPlanner(CheckpointPlanner):
               progress: Progress | None = None) -> list[Plan]:
         """``n_samples`` plans of every scenario from ``sample`` (a chunk sampler, see
         :func:`~cobl.planners.diffusion_common.plans_in_chunks`), each the chosen one of
-        ``candidates`` draws (:func:`~cobl.planners.selection.best_of`)."""
+        ``candidates`` draws (:func:`~cobl.planners.selection.best_of`), then refined where
+        :attr:`refine` asks for it (:meth:`_refined`)."""
         drawn = plans_in_chunks(self.name, scenarios, n_samples * candidates, self.batch_size, sample,
                                 _per_candidate(progress, candidates))
-        drawn = [self._refined(plan, s, seed) for plan, s in zip(drawn, scenarios)]
-        if candidates == 1:
-            return drawn
-        return [best_of(plan, s, candidates) for plan, s in zip(drawn, scenarios)]
+        if candidates > 1:
+            drawn = [best_of(plan, s, candidates) for plan, s in zip(drawn, scenarios)]
+        return [self._refined(plan, s, seed) for plan, s in zip(drawn, scenarios)]
 
     def _route(self, scenario: Scenario, clearance: float) -> Route:
         """The scenario's :class:`~cobl.geometry.route.Route` around its static geometry (world

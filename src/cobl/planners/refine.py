@@ -1,22 +1,25 @@
-"""Refining sampled plans by sampling around them: the cross-entropy method on a plan's controls.
+"""Refining a sampled plan by sampling around it: the cross-entropy method on its controls.
 
 Guidance nudges a sample a little at every denoising step; around walls that is not enough to
-carry a plan through a door: the barrier stops it in front of the wall and the goal reward,
+carry a plan through a door: the barrier stops it in front of the wall, and the goal reward,
 satisfied by slow progress, does not move it on (the design note on walls). Sampling-based
-optimisation around a generative model's plans is the authors' own follow-up (CFM-MPPI); here
-each plan is the mean of a Gaussian over control sequences, and for ``iterations`` rounds
-``samples`` smooth perturbations of it (knots every ``knot_s`` seconds, linearly
-interpolated, ``noise`` m/s, shrinking by ``shrink`` per round) are rolled out and scored; the
-mean of the best ``elite`` fraction becomes the next mean. The plan returned is the lowest-cost
-sequence seen, the plan itself included, so refining never makes a plan worse by its cost:
+optimisation around a generative model's plans is the authors' own follow-up (CFM-MPPI). Here
+a plan is the mean of a Gaussian over control sequences; for ``iterations`` rounds ``samples``
+smooth perturbations of it (knots ``knot_s`` s apart, linearly interpolated, ``noise`` m/s,
+shrinking by ``shrink`` per round) are rolled out and scored, and the mean of the best
+``elite`` fraction becomes the next mean. The plan returned is the lowest-cost sequence seen,
+the plan itself included, so refining never makes a plan worse by its cost:
 
-    cost = route distance of the final state to the goal (m, :func:`~cobl.geometry.route.route_goals`)
-         + WALL   · Σ_t dt · max(0, robot radius + margin − d(x_t))      (m·s)
-         + PEOPLE · Σ_t dt · Σ_q max(0, barrier radius − ‖x_t − x_q,t‖)  (m·s, the known people)
-         + SMOOTH · Σ_t dt · ‖u_{t+1} − u_t‖²                             (m²/s)
+    cost = route length from the final state to the goal (m, :meth:`~cobl.geometry.route.Route.distance_to_goal`)
+         + Σ_t dt · (WALL · max(0, robot radius + margin − d(x_t)) + CONTACT · max(0, robot radius − d(x_t)))
+         + Σ_t dt · Σ_q (PEOPLE · max(0, r_b − g_q,t) + COLLISION · max(0, r_c + COLLISION_MARGIN − g_q,t))
+         + SMOOTH · Σ_t dt · ‖u_{t+1} − u_t‖²
 
-every control clamped to the robot's speed limit. The weights were chosen on the ``-dev``
-indoor suites (see the design note on walls).
+with ``d`` the signed distance to the static geometry, ``g_q,t`` the centre distance to the
+known person q, ``r_b`` / ``r_c`` the scenario's barrier and collision radii, every control
+clamped to the robot's speed limit. CONTACT and COLLISION are large enough that no progress
+pays for touching a wall or a person. The budget and weights were chosen on the ``-dev`` indoor
+suites (see the design note on walls).
 """
 
 from __future__ import annotations
@@ -30,9 +33,9 @@ from cobl.geometry.route import Route
 from cobl.types import Scenario
 
 WALL = 100.0  # per m·s of intrusion into the wall margin
-CONTACT = 1.0e4  # per m·s of intrusion into the robot's disc (a wall collision)
+CONTACT = 1.0e6  # per m·s of intrusion into the robot's disc (a wall collision: never traded for progress)
 PEOPLE = 1.0  # per m·s of intrusion into a person's barrier radius
-COLLISION = 1.0e3  # per m·s of intrusion into a person's collision radius (+ COLLISION_MARGIN)
+COLLISION = 1.0e5  # per m·s of intrusion into a person's collision radius (+ COLLISION_MARGIN)
 COLLISION_MARGIN = 0.05  # m
 DTYPE = torch.float32
 SMOOTH = 0.02  # per m²/s of control change
@@ -44,17 +47,18 @@ class Refinement:
     rounds, perturbations of ``noise`` m/s at knots ``knot_s`` s apart, shrinking by ``shrink``
     per round, the best ``elite`` fraction averaged."""
 
-    samples: int = 128
-    iterations: int = 12
-    noise: float = 1.0
+    samples: int = 256
+    iterations: int = 20
+    noise: float = 1.2
     knot_s: float = 1.0
-    shrink: float = 0.8
+    shrink: float = 0.85
     elite: float = 0.1
 
 
 def plan_costs(controls: torch.Tensor, scenario: Scenario, route: Route | None, margin: float) -> torch.Tensor:
     """``controls [M, 2, T]`` m/s of ``scenario`` (world frame) -> costs ``[M]`` (module
-    docstring); ``route``: the scenario's route (world frame), or ``None`` for the straight distance."""
+    docstring); ``route``: the scenario's route (world frame), or ``None`` for the straight
+    distance; ``margin`` m: the wall margin beyond the robot's radius."""
     dt = scenario.dt
     x = scenario_rollout(controls, scenario)  # [M, 2, T+1]
     end = x[:, :, -1]

@@ -1,0 +1,103 @@
+"""Refining a plan by sampling around it (:mod:`cobl.planners.refine`) and holding a finished
+plan off the walls (:meth:`Guidance.hold_off`): costs by hand, never worse, reproducible, within
+the speed limit, and through a door a guided sample stops in front of."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from cobl.config import GuidanceConfig
+from cobl.dynamics import SingleIntegrator
+from cobl.errors import ConfigError
+from cobl.geometry import StaticGeometry
+from cobl.geometry.route import plan_route
+from cobl.guidance import Guidance, StaticField
+from cobl.planners import refine as R
+from cobl.types import Scenario
+
+T = 80
+WALL = StaticGeometry.build(walls=[[[2.0, -10.0], [2.0, 10.0]]])  # a wall at x = 2
+DOOR = StaticGeometry.build(walls=[[[2.0, -10.0], [2.0, -0.6]], [[2.0, 0.6], [2.0, 10.0]]])
+
+
+def _scenario(static=None, people=None, start=(0.0, 0.0), goal=(4.0, 0.0)) -> Scenario:
+    obstacles = np.zeros((0, 2, T + 1)) if people is None else people
+    return Scenario("refine", start=list(start), goal=list(goal), obstacles=obstacles, static=static,
+                    barrier_radius=1.0, collision_radius=0.7)
+
+
+def _walk(velocity) -> np.ndarray:
+    return np.repeat(np.asarray(velocity, float)[:, None], T, axis=1)[None]  # [1, 2, T]
+
+
+def test_costs_by_hand():
+    # 0.5 m/s along x for 8 s from (0, 0): ends at (4, 0), the goal; no smoothness cost
+    s = _scenario(goal=(4.0, 0.0))
+    assert R.plan_costs(torch.tensor(_walk([0.5, 0.0]), dtype=R.DTYPE), s, None, 0.1).item() == pytest.approx(0.0, abs=1e-5)
+    # standing still: 4 m short; a person standing 0.5 m away the whole time intrudes 0.5 m into the
+    # 1 m barrier radius and 0.25 m into the 0.7 + 0.05 m collision radius for 8 s
+    person = np.broadcast_to(np.array([0.0, 0.5])[:, None], (1, 2, T + 1)).copy()
+    s = _scenario(people=person)
+    cost = R.plan_costs(torch.zeros(1, 2, T, dtype=R.DTYPE), s, None, 0.1).item()
+    assert cost == pytest.approx(4.0 + 8.0 * (R.PEOPLE * 0.5 + R.COLLISION * 0.25), rel=1e-5)
+    # standing 2 m from a wall costs nothing for the wall
+    s = _scenario(static=WALL)
+    assert R.plan_costs(torch.zeros(1, 2, T, dtype=R.DTYPE), s, None, 0.1).item() == pytest.approx(4.0, rel=1e-6)
+    # a change of control of 1 m/s once
+    u = torch.zeros(1, 2, T, dtype=R.DTYPE)
+    u[0, 0, T // 2:] = 0.1
+    s = _scenario(goal=(0.4, 0.0))
+    assert R.plan_costs(u, s, None, 0.1).item() == pytest.approx(R.SMOOTH * 0.1 * 0.1**2, abs=1e-6)  # float32 rollout
+
+
+def test_refining_never_raises_the_cost_stays_in_the_speed_limit_and_is_reproducible():
+    s = _scenario(static=WALL, goal=(4.0, 0.0))
+    route = plan_route(WALL, s.start, s.goal, 0.4)
+    plans = np.concatenate([_walk([0.5, 0.0]), _walk([0.0, 0.3]), _walk([3.0, 0.0])])
+    config = R.Refinement(samples=32, iterations=4)
+    out = R.refine(plans, s, route, 0.1, config, seed=0)
+    before = R.plan_costs(torch.tensor(plans, dtype=R.DTYPE), s, route, 0.1)
+    after = R.plan_costs(torch.tensor(out, dtype=R.DTYPE), s, route, 0.1)
+    assert torch.all(after <= before + 1e-6)
+    assert np.linalg.norm(out[:2], axis=1).max() <= s.robot.max_speed + 1e-6  # the refined ones
+    np.testing.assert_array_equal(out, R.refine(plans, s, route, 0.1, config, seed=0))
+    assert not np.array_equal(out, R.refine(plans, s, route, 0.1, config, seed=1))
+
+
+def test_a_plan_stopped_in_front_of_a_door_is_refined_through_it():
+    """The goal is behind the wall at x = 2, the door at y in [-0.6, 0.6]; a plan walking at
+    the wall beside the door (4.3 m of route short of the goal) is carried through the door to
+    within 1 m of the goal without touching the wall."""
+    s = _scenario(static=DOOR, start=(0.0, -2.0), goal=(4.0, -2.0))
+    route = plan_route(DOOR, s.start, s.goal, 0.4)
+    stuck = np.zeros((1, 2, T))
+    stuck[0, 0, :30] = 0.5  # to (1.5, -2), then stands
+    out = R.refine(stuck, s, route, 0.1, R.Refinement(), seed=0)
+    x = R.scenario_rollout(torch.as_tensor(out), s).numpy()[0]
+    assert np.linalg.norm(x[:, -1] - s.goal) < 1.0
+    assert DOOR.distance_np(x.T).min() > s.robot.radius
+
+
+def test_hold_off_pushes_a_finished_plan_off_a_wall():
+    """A plan that walks into the wall at x = 2 ends no closer to it than the robot's radius +
+    margin after the hold-off pushes; with the push's sign flipped it would end inside."""
+    dt = 0.1
+    rollout = SingleIntegrator(dt).rollout
+    u = torch.tensor(_walk([0.5, 0.0]), dtype=torch.float64)  # to x = 4, through the wall
+    field = StaticField(WALL, torch.zeros(1, 2, dtype=torch.float64), 0.4)
+    held = Guidance(GuidanceConfig(hold_off_iterations=200), dt).hold_off(rollout, torch.zeros(1, 2, dtype=torch.float64), u, field)
+    x = rollout(torch.zeros(1, 2, dtype=torch.float64), held)
+    assert WALL.distance_np(x[0].T.numpy()).min() >= 0.4 - 0.05
+    assert x[0, 0].max() < 2.0  # it never crossed
+    assert (held - u).abs().max().item() > 0  # it did push
+    none = Guidance(GuidanceConfig(hold_off_iterations=0), dt).hold_off(rollout, torch.zeros(1, 2, dtype=torch.float64), u, field)
+    assert torch.equal(none, u)
+
+
+def test_the_planner_refuses_an_unknown_refine_mode():
+    from cobl.planners.registry import make_planner
+
+    with pytest.raises(ConfigError, match="refine"):
+        make_planner("cobl", refine="sometimes")
