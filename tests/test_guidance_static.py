@@ -104,3 +104,48 @@ def test_cobl_plans_keep_off_a_wall_they_would_otherwise_cross():
     assert np.all(clearance > 0.5 * scenario.robot.radius), clearance
     blind = planner.plan(Scenario("open", start=[0.0, 0.0], goal=[6.0, 0.0], obstacles=np.zeros((0, 2, 81))), 8, 0)
     assert np.all(wall.distance_np(blind.states.transpose(0, 2, 1)).min(axis=1) < 0.1)
+
+
+@pytest.mark.parametrize("config", [GuidanceConfig(), GuidanceConfig(goal="none"), GuidanceConfig(mask=False, iterations=2)])
+@pytest.mark.parametrize("numpy_up_to", [8, 0])
+@pytest.mark.parametrize("people", [False, True])
+def test_fused_pushes_with_walls_and_a_route_equal_the_gradient_loop(config, numpy_up_to, people, monkeypatch):
+    """With static geometry the fused pushes (NumPy for small batches, TorchScript otherwise)
+    take the step's linearised geometry and route goals (StaticField.at_step) and give the
+    numbers of ``iterations`` calls of Guidance.gradient on the same stepped field."""
+    import cobl.guidance.compose as compose
+
+    monkeypatch.setattr(compose, "NUMPY_PUSHES_UP_TO", numpy_up_to)
+    g = torch.Generator().manual_seed(3)
+    B, T = 3, 12
+    u = torch.randn(B, 2, T, generator=g, dtype=F64)
+    start = 0.3 * torch.randn(B, 2, generator=g, dtype=F64)
+    goal = 2 * torch.randn(B, 2, generator=g, dtype=F64)
+    obstacles = _no_people(B, T)
+    if people:
+        xq = 0.8 * torch.randn(B, 2, 2, T + 1, generator=g, dtype=F64)
+        obstacles = ObstacleSet(xq, torch.diff(xq, dim=-1) / DT, torch.ones(B, 2, T + 1, dtype=torch.bool),
+                                torch.full((B, T + 1), 0.6, dtype=F64))
+    corner = torch.tensor([[1.0, -1.0]], dtype=F64).expand(B, 2)
+    field = dataclasses.replace(_field(GEOMETRY, 0.2 * torch.randn(B, 2, generator=g, dtype=F64)),
+                                route=torch.stack([torch.zeros(B, 2, dtype=F64), corner, goal], dim=1))
+    probe = 0.7 * u
+    stepped = obstacles.with_static(field.at_step(ROLL(start, probe), goal))
+    guidance = Guidance(config, DT)
+    fused = guidance.fused_pushes(ROLL, obstacles.with_static(field))(u, probe, start, goal, 0.3, 0.5, stepped.static)
+    for _ in range(config.iterations):
+        step = guidance.gradient(ROLL, start, probe, goal, stepped)
+        u, probe = u + 0.3 * step, probe + 0.5 * step
+    np.testing.assert_allclose(fused.numpy(), u.numpy(), rtol=1e-12, atol=1e-12)
+
+
+def test_the_stepped_field_is_the_field_where_it_was_taken():
+    g = torch.Generator().manual_seed(4)
+    x = torch.randn(2, 2, 9, generator=g, dtype=F64)
+    field = _field(GEOMETRY, torch.zeros(2, 2, dtype=F64))
+    stepped = field.at_step(x, torch.zeros(2, 2, dtype=F64))
+    d, n = field.distance_and_gradient(x[..., :-1])
+    torch.testing.assert_close(stepped.distance(x[..., :-1]), d)
+    torch.testing.assert_close(stepped.distance_and_gradient(x[..., :-1])[1], n)
+    # and linear away from it: a step along the normal changes it by its length
+    torch.testing.assert_close(stepped.distance(x[..., :-1] + 0.01 * n), d + 0.01 * n.pow(2).sum(dim=1))

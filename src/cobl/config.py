@@ -121,7 +121,7 @@ class GuidanceConfig:
     mask: bool = True  # zero the gradient where W_k >= 0 (Algorithm 1 line 9)
     static_margin: float = 0.1  # m the robot's edge keeps from walls, polygons and maps (h = d − robot radius − margin)
     static_coef: float = 0.3  # coefficient of the wall barrier (walls, polygons, maps); the people's is safety_coef
-    hold_off_iterations: int = 60  # at most this many wall-barrier pushes on a finished plan that still comes closer to static geometry than robot radius + static_margin (Guidance.hold_off; 30 left 5 % wall collisions on room-dev, 60 none)
+    hold_off_iterations: int = 200  # at most this many pushes of Guidance.hold_off on a finished plan that still comes closer to static geometry than robot radius + static_margin (chosen on the -dev indoor suites: 60 left 1.2 % of room-dev plans touching furniture, 200 none)
     route: bool = True  # around static geometry the goal reward pulls along the shortest route the robot fits (cobl.geometry.route), not straight at the goal
     radius_growth: float = 0.0  # m/s: the barrier radius grows by this per second of PREDICTED obstacle motion (after the scenario's known_index; ours, not in the paper)
     normalize: str = "none"  # "per-step": each reward's gradient rescaled at every time step to the norm of the controls it is evaluated on (authors' code) | "none"

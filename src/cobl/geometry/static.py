@@ -62,6 +62,9 @@ class StaticGeometry:
     def path_distance_and_gradient(self, paths: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """:meth:`path_distance` and its gradient in closed form."""
         paths = check_points(paths)
+        if len(self.parts) == 1:  # the common case, without stacking one part
+            part = self.parts[0]
+            return part.path_distance_and_gradient(paths) if isinstance(part, Segments) else part.distance_and_gradient(paths)
         values, gradients = zip(*(p.path_distance_and_gradient(paths) if isinstance(p, Segments)
                                   else p.distance_and_gradient(paths) for p in self.parts))
         d, k = torch.stack(values, dim=-1).min(-1)

@@ -82,6 +82,17 @@ class StaticField:
             return goal
         return route_goals(self.route.to(x.dtype), x.detach())
 
+    def at_step(self, x: torch.Tensor, goal: torch.Tensor) -> "SteppedStatic":
+        """The field for the pushes of one denoising step, taken at the states ``x [B, 2, T+1]``
+        m of the step's probe: the distance linearised there (``d(y) = d(x) + n(x)·(y − x)``,
+        exact for a wall's side and a polygon's edge, the normal is held constant anyway) and
+        the route's goals fixed there, so the geometry is evaluated once per step instead of once
+        per push (and the fused pushes can take it as arrays)."""
+        xt = x[..., :-1].detach()
+        d, n = self.distance_and_gradient(xt)
+        return SteppedStatic(xt, d, n, self.radius, self.goals(x, goal))
+
+
     def distance_and_gradient(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``x [B, 2, T]`` m (planning frame, a path in time order) -> ``(d [B, T] m,
         ∇d [B, 2, T])`` in closed form; a wall the path has crossed counts from behind
@@ -92,6 +103,38 @@ class StaticField:
     def distance(self, x: torch.Tensor) -> torch.Tensor:
         """``x [B, 2, T]`` m -> ``d [B, T]`` m, differentiable by autograd (the reference)."""
         return self.geometry.path_distance((x + self.offsets[:, :, None]).transpose(1, 2))
+
+
+
+
+@dataclass(frozen=True)
+class SteppedStatic:
+    """:meth:`StaticField.at_step`: the distance ``d(y) = d0 + n0·(y − x0)`` for the states
+    ``y [B, 2, T]`` of one step's pushes, and the goal reward's goals ``[B, 2]`` or
+    ``[B, 2, T+1]`` m fixed.
+
+    Attributes:
+        x0: ``[B, 2, T]`` m, the states where it was taken (planning frame).
+        d0: ``[B, T]`` m, the signed distance there.
+        n0: ``[B, 2, T]``, its gradient.
+        radius: m, as :attr:`StaticField.radius`.
+        fixed_goals: the goals.
+    """
+
+    x0: torch.Tensor
+    d0: torch.Tensor
+    n0: torch.Tensor
+    radius: float
+    fixed_goals: torch.Tensor
+
+    def distance_and_gradient(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.distance(x), self.n0
+
+    def distance(self, x: torch.Tensor) -> torch.Tensor:
+        return self.d0 + (self.n0 * (x - self.x0)).sum(dim=1)
+
+    def goals(self, x: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        return self.fixed_goals
 
 
 @dataclass(frozen=True)
@@ -233,8 +276,9 @@ class Guidance:
     def fused_pushes(self, rollout, obstacles: ObstacleSet | None):
         """For the configurations that are the default's shape (CBF and/or CLF, all present
         obstacles, masked or not, no normalisation, closed-form "dynamics" gradient on the single
-        integrator): ``pushes(u, probe, start, goal, scale, shift) -> u`` doing all
-        ``iterations`` pushes in one compiled call (:func:`_cbf_clf_pushes`); else ``None``."""
+        integrator): ``pushes(u, probe, start, goal, scale, shift, static) -> u`` doing all
+        ``iterations`` pushes in one compiled call (:func:`_cbf_clf_pushes`), ``static`` the
+        step's :class:`SteppedStatic` where the obstacles have static geometry; else ``None``."""
         c = self.config
         integrator = getattr(rollout, "__self__", None)
         if type(self).gradient is not Guidance.gradient:  # a subclass with its own gradient
@@ -242,9 +286,8 @@ class Guidance:
         if not (c.gradient == "dynamics" and isinstance(integrator, SingleIntegrator) and c.normalize == "none"
                 and c.safety in ("cbf", "none") and c.goal in ("clf", "none") and c.obstacles == "all"):
             return None
-        if obstacles is not None and obstacles.static is not None:
-            return None  # walls go through the unfused closed form (Guidance.gradient)
         use_safety = c.safety != "none" and obstacles is not None and obstacles.positions.shape[1] > 0
+        use_static = c.safety != "none" and obstacles is not None and obstacles.static is not None
         if use_safety:
             xq, uq = obstacles.positions[..., :-1].contiguous(), obstacles.velocities
             present = obstacles.present[..., :-1].to(xq.dtype)
@@ -252,19 +295,26 @@ class Guidance:
         else:
             xq = uq = present = r2 = torch.zeros(0)
         dt = float(integrator.dt)
-        coefs = (float(c.alpha), float(c.clf_alpha), float(c.safety_coef), float(c.goal_coef), dt)
-        flags = (int(c.iterations), use_safety, c.goal != "none", bool(c.mask))
+        radius = float(obstacles.static.radius) if use_static else 0.0
+        coefs = (float(c.alpha), float(c.clf_alpha), float(c.safety_coef), float(c.goal_coef), float(c.static_coef), radius, dt)
+        flags = (int(c.iterations), use_safety, c.goal != "none", use_static, bool(c.mask))
         arrays: dict = {}  # the obstacle terms as NumPy arrays, made on the first NumPy call
+        none = torch.zeros(0)
 
-        def pushes(u, probe, start, goal, scale: float, shift: float):
+        def pushes(u, probe, start, goal, scale: float, shift: float, static: SteppedStatic | None = None):
+            goals = goal if static is None else static.fixed_goals
+            goals = goals[..., :-1] if goals.dim() == 3 else goals[:, :, None].expand(*goals.shape, u.shape[-1])
+            walls = (static.x0, static.d0, static.n0) if use_static else (none, none, none)
             if u.device.type == "cpu" and u.shape[0] <= NUMPY_PUSHES_UP_TO:
                 if not arrays:
                     arrays["q"] = [t.to(u.dtype).numpy() for t in (xq, uq, r2, present)]
                 out = _cbf_clf_pushes_np(u.detach().numpy(), probe.detach().numpy(), start.detach().numpy(), *arrays["q"],
-                                         goal.detach().numpy(), *coefs, float(scale), float(shift), *flags)
+                                         *(t.detach().to(u.dtype).numpy() for t in walls), goals.detach().numpy(),
+                                         *coefs, float(scale), float(shift), *flags)
                 return torch.from_numpy(out)
             return _compiled_pushes()(u, probe, start, xq.to(u.dtype), uq.to(u.dtype), r2.to(u.dtype), present.to(u.dtype),
-                                   goal, *coefs, float(scale), float(shift), *flags)
+                                      *(t.to(u.dtype) for t in walls), goals.contiguous(), *coefs, float(scale), float(shift),
+                                      *flags)
 
         return pushes
 
@@ -296,24 +346,33 @@ class Guidance:
 
     def hold_off(self, rollout, start: torch.Tensor, u: torch.Tensor, static: StaticField) -> torch.Tensor:
         """A finished plan ``u [B, 2, T]`` m/s pushed off the static geometry: up to
-        ``hold_off_iterations`` pushes along the wall barrier's gradient alone, each on the samples
-        whose path still comes closer than ``static.radius`` to it, and each changing no control
-        by more than ``HOLD_OFF_STEP`` (the gradient through the rollout sums over every later
-        step, so an unscaled push on a long violation overshoots). Returns the pushed controls."""
+        ``hold_off_iterations`` pushes, each on the samples whose path still comes closer than
+        ``static.radius`` to it, along the gradient of the wall barrier at the path's *first*
+        such state (the barrier summed over all of them cancels on a path through a piece of
+        furniture: its entry pushes back, its exit forward), scaled so that no control changes
+        by more than ``HOLD_OFF_STEP`` in one push. Returns the pushed controls."""
         integrator = getattr(rollout, "__self__", None)
+        alpha = self.config.alpha
         for _ in range(self.config.hold_off_iterations):
             x = rollout(start, u)
-            d, _ = static.distance_and_gradient(x[..., 1:])
-            close = (d < static.radius).any(dim=1)  # [B]
+            d, normal = static.distance_and_gradient(x[..., 1:])  # states 1..T
+            close = d < static.radius  # [B, T]
             if not close.any():
                 break
+            first = torch.zeros_like(d).scatter_(1, close.to(torch.uint8).argmax(dim=1, keepdim=True), 1.0)
+            first = first * close.any(dim=1, keepdim=True).to(d.dtype)  # [B, T] one state per sample
             if isinstance(integrator, SingleIntegrator):
-                terms = self._closed_form(integrator.dt, rollout, start, u, None, None, False, False, static)
+                # W = n·u_{t-1} + α(d(x_t) − r) at the first close state t: ∂W/∂x_t = α n, ∂W/∂u_{t-1} = n
+                wn = first[:, None] * normal
+                gx = torch.cat([torch.zeros_like(wn[..., :1]), alpha * wn], dim=-1)
+                g = closed_form_gradient(gx, wn, integrator.dt)
             else:
-                terms = self._autograd(rollout, start, u, None, None, False, False, static)
-            g = sum(coef * t for coef, t in terms)
-            largest = g.norm(dim=1).amax(dim=1).clamp_min(HOLD_OFF_STEP)  # [B] m/s
-            u = u + (close.to(u.dtype) * HOLD_OFF_STEP / largest)[:, None, None] * g
+                with torch.enable_grad():
+                    v = u.detach().requires_grad_(True)
+                    reached = static.distance(rollout(start, v)[..., 1:])
+                    (g,) = torch.autograd.grad((first * ((normal * v).sum(dim=1) + alpha * reached)).sum(), v)
+            largest = g.norm(dim=1).amax(dim=1).clamp_min(1e-12)  # [B] m/s
+            u = u + (HOLD_OFF_STEP / largest)[:, None, None] * g
         return u
 
     def _weight(self, value: torch.Tensor, select: torch.Tensor | None = None) -> torch.Tensor:
@@ -447,14 +506,17 @@ def _goal_partials(c: GuidanceConfig, dt: float, x, u, goal, weight):
 
 
 def _cbf_clf_pushes(u: torch.Tensor, probe: torch.Tensor, start: torch.Tensor, xq: torch.Tensor, uq: torch.Tensor,
-                    r2: torch.Tensor, present: torch.Tensor, goal: torch.Tensor, alpha: float, clf_alpha: float,
-                    safety_coef: float, goal_coef: float, dt: float, scale: float, shift: float,
-                    iterations: int, use_safety: bool, use_goal: bool, mask: bool) -> torch.Tensor:
+                    r2: torch.Tensor, present: torch.Tensor, wall_x: torch.Tensor, wall_d: torch.Tensor, wall_n: torch.Tensor,
+                    goal: torch.Tensor, alpha: float, clf_alpha: float, safety_coef: float, goal_coef: float,
+                    static_coef: float, wall_radius: float, dt: float, scale: float, shift: float,
+                    iterations: int, use_safety: bool, use_goal: bool, use_static: bool, mask: bool) -> torch.Tensor:
     """``iterations`` pushes ``u += scale·g``, ``probe += shift·g`` with ``g`` the closed-form
-    "dynamics" gradient of CBF (all present obstacles) + CLF at ``probe``, compiled with
-    TorchScript (one call per denoising step). ``xq [B, Q, 2, T]``, ``uq [B, Q, 2, T]``,
+    "dynamics" gradient of CBF (all present obstacles) + wall barrier + CLF at ``probe``, compiled
+    with TorchScript (one call per denoising step). ``xq [B, Q, 2, T]``, ``uq [B, Q, 2, T]``,
     ``r2 [B, 1, T]`` (r²) and ``present [B, Q, T]`` (float) are the obstacle terms for the first
-    T steps. The same numbers as :meth:`Guidance.gradient` (``tests/test_guidance.py``)."""
+    T steps; ``wall_x [B, 2, T]``, ``wall_d [B, T]``, ``wall_n [B, 2, T]`` the step's linearised
+    static geometry (:class:`SteppedStatic`); ``goal [B, 2, T]`` the goal of each state. The same
+    numbers as :meth:`Guidance.gradient` (``tests/test_guidance.py``, ``tests/test_guidance_static.py``)."""
     for _ in range(iterations):
         x = torch.cat([start[:, :, None], start[:, :, None] + torch.cumsum(probe * dt, dim=-1)], dim=-1)
         xt = x[:, :, :-1]
@@ -468,8 +530,14 @@ def _cbf_clf_pushes(u: torch.Tensor, probe: torch.Tensor, start: torch.Tensor, x
             wd = (w[:, :, None] * diff).sum(dim=1)
             gx = gx + safety_coef * (2 * (w.sum(dim=1)[:, None] * probe - (w[:, :, None] * uq).sum(dim=1)) + 2 * alpha * wd)
             gu = gu + safety_coef * 2 * wd
+        if use_static:
+            d = wall_d + (wall_n * (xt - wall_x)).sum(dim=1)
+            value = (wall_n * probe).sum(dim=1) + alpha * (d - wall_radius)
+            w = ((value < 0).to(probe.dtype) if mask else torch.ones_like(value))[:, None]
+            gx = gx + static_coef * alpha * w * wall_n
+            gu = gu + static_coef * w * wall_n
         if use_goal:
-            d = xt - goal[:, :, None]
+            d = xt - goal
             value = -2 * (d * probe).sum(dim=1) - clf_alpha * d.pow(2).sum(dim=1)
             w = ((value < 0).to(probe.dtype) if mask else torch.ones_like(value))[:, None]
             gx = gx + goal_coef * w * (-2 * probe - 2 * clf_alpha * d)
@@ -483,9 +551,10 @@ def _cbf_clf_pushes(u: torch.Tensor, probe: torch.Tensor, start: torch.Tensor, x
 
 
 def _cbf_clf_pushes_np(u: np.ndarray, probe: np.ndarray, start: np.ndarray, xq: np.ndarray, uq: np.ndarray,
-                       r2: np.ndarray, present: np.ndarray, goal: np.ndarray, alpha: float, clf_alpha: float,
-                       safety_coef: float, goal_coef: float, dt: float, scale: float, shift: float,
-                       iterations: int, use_safety: bool, use_goal: bool, mask: bool) -> np.ndarray:
+                       r2: np.ndarray, present: np.ndarray, wall_x: np.ndarray, wall_d: np.ndarray, wall_n: np.ndarray,
+                       goal: np.ndarray, alpha: float, clf_alpha: float, safety_coef: float, goal_coef: float,
+                       static_coef: float, wall_radius: float, dt: float, scale: float, shift: float,
+                       iterations: int, use_safety: bool, use_goal: bool, use_static: bool, mask: bool) -> np.ndarray:
     """:func:`_cbf_clf_pushes` in NumPy, line for line (arguments and shapes alike, as arrays),
     for small batches on the CPU (``NUMPY_PUSHES_UP_TO``); the same numbers up to float32
     rounding (``tests/test_guidance.py``)."""
@@ -502,8 +571,14 @@ def _cbf_clf_pushes_np(u: np.ndarray, probe: np.ndarray, start: np.ndarray, xq: 
             wd = (w[:, :, None] * diff).sum(axis=1)
             gx = gx + safety_coef * (2 * (w.sum(axis=1)[:, None] * probe - (w[:, :, None] * uq).sum(axis=1)) + 2 * alpha * wd)
             gu = gu + safety_coef * 2 * wd
+        if use_static:
+            d = wall_d + (wall_n * (xt - wall_x)).sum(axis=1)
+            value = (wall_n * probe).sum(axis=1) + alpha * (d - wall_radius)
+            w = ((value < 0).astype(probe.dtype) if mask else np.ones_like(value))[:, None]
+            gx = gx + static_coef * alpha * w * wall_n
+            gu = gu + static_coef * w * wall_n
         if use_goal:
-            d = xt - goal[:, :, None]
+            d = xt - goal
             value = -2 * (d * probe).sum(axis=1) - clf_alpha * (d * d).sum(axis=1)
             w = ((value < 0).astype(probe.dtype) if mask else np.ones_like(value))[:, None]
             gx = gx + goal_coef * w * (-2 * probe - 2 * clf_alpha * d)

@@ -107,8 +107,10 @@ def _guide(guidance: Guidance, process: ForwardProcess, dynamics, i: int, u, pro
     if final:
         scale, clean_push, probe = 1.0, 1.0, u
     probe_shift = scale if c.evaluate_on == "sample" else clean_push
+    if obstacles is not None and obstacles.static is not None:  # the geometry once per step
+        obstacles = obstacles.with_static(obstacles.static.at_step(dynamics.rollout(start, probe), goal))
     if pushes is not None:  # the same loop, compiled (Guidance.fused_pushes)
-        return pushes(u, probe, start, goal, scale, probe_shift)
+        return pushes(u, probe, start, goal, scale, probe_shift, None if obstacles is None else obstacles.static)
     for _ in range(c.iterations):
         # 6.–9. x^i from x_s and the probe; rewards; gradient masked where W_k >= 0
         g = guidance.gradient(dynamics.rollout, start, probe, goal, obstacles)
@@ -484,11 +486,13 @@ class CoBLPlanner(CheckpointPlanner):
             cached = self._route_cache[key] = (scenario.static, plan_route(scenario.static, scenario.start, scenario.goal, clearance))
         return cached[1]
 
-    def _routes(self, scenarios: list[Scenario], clearance: float) -> torch.Tensor:
+    def _routes(self, scenarios: list[Scenario], clearance: float) -> torch.Tensor | None:
         """``[B, K + 1, 2]`` m: each scenario's :meth:`_route` in its planning frame (start at
-        the origin), padded with repeats of the goal."""
+        the origin), padded with repeats of the goal; ``None`` when every route is straight."""
         found = [self._route(s, clearance).vertices - s.start for s in scenarios]
         longest = max(len(r) for r in found)
+        if longest == 2:
+            return None  # every goal in line of sight: the goal reward pulls straight at it, as without walls
         padded = [np.concatenate([r, np.repeat(r[-1:], longest - len(r), axis=0)]) for r in found]
         return torch.as_tensor(np.stack(padded), dtype=torch.float32)
 
