@@ -105,3 +105,21 @@ def test_simulate_runs_an_office_episode_with_orca_told_the_map(tmp_path, capsys
                  "--out", str(out), "--no-progress"]) == 0
     table = (out / "table.md").read_text()
     assert "| Wall collision (%) |" in table and "| orca | 100.0 | 0.0 | 0.0 |" in table
+
+
+def test_the_carrot_lies_along_the_route_when_a_wall_hides_the_goal():
+    """In front of a wall at x = 2 (a door at y in [-0.6, 0.6] by hand) the planners' carrot is
+    on the route through the door, not 8 m straight through the wall; in line of sight it is the
+    straight carrot as without walls."""
+    from cobl.sim.controllers import planning_goal
+
+    door = StaticGeometry.build(walls=[[[2.0, -10.0], [2.0, -0.6]], [[2.0, 0.6], [2.0, 10.0]]])
+    config = SimConfig()
+    position, goal = np.array([0.0, -3.0]), np.array([4.0, -3.0])
+    carrot = planning_goal(position, goal, config, door)
+    assert np.linalg.norm(carrot - goal) < 1e-9  # the route through the door is shorter than 8 m
+    far = np.array([30.0, -3.0])
+    carrot = planning_goal(position, far, config, door)
+    assert carrot[0] > 2.0 and abs(carrot[1]) < 3.0  # through the door, on toward the far goal
+    open_goal = np.array([1.0, -3.0])
+    np.testing.assert_allclose(planning_goal(position, open_goal, config, door), planning_goal(position, open_goal, config))

@@ -8,8 +8,8 @@
   replan. The planner never knows it runs in a loop. Planning goal (``goal_mode``): ``carrot`` —
   the point ``preferred_speed · horizon · dt`` (8 m) from the robot toward the goal, so that a
   plan that must end at its goal after 8 s cruises at the preferred speed instead of slowing as
-  the goal nears (the simulator clips the last step so the robot stops at the goal); ``goal`` —
-  the goal itself. A planner whose ``plan`` takes a ``previous_plan`` keyword gets the previous
+  the goal nears (the simulator clips the last step so the robot stops at the goal); where walls
+  hide the goal, the point that far along the route round them; ``goal`` — the goal itself. A planner whose ``plan`` takes a ``previous_plan`` keyword gets the previous
   plan shifted by the ticks executed since (its first controls dropped, the last repeated; its
   states re-rolled from the robot's position) — for warm starts; others are called without it.
   A replan that raises or returns non-finite controls is a *planner failure*: the robot stands
@@ -39,10 +39,21 @@ from cobl.types import Robot, Scenario
 ORCA_NAME = "orca"
 
 
-def planning_goal(position: np.ndarray, goal: np.ndarray, config: SimConfig) -> np.ndarray:
-    """The goal handed to the planner (module docstring): ``[2]`` m."""
+def planning_goal(position: np.ndarray, goal: np.ndarray, config: SimConfig, static=None) -> np.ndarray:
+    """The goal handed to the planner (module docstring): ``[2]`` m. Among static geometry that
+    hides the goal, the carrot lies along the route round it (:func:`~cobl.geometry.route.plan_route`),
+    ``carrot_distance`` along it, or at the goal where the route is shorter."""
     if config.goal_mode == "goal":
         return np.asarray(goal, dtype=np.float64).copy()
+    if static is not None:
+        from cobl.config import GuidanceConfig
+        from cobl.geometry.route import plan_route
+
+        route = plan_route(static, position, goal, config.robot_radius + GuidanceConfig().static_margin).vertices
+        if len(route) > 2:
+            ends = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(route, axis=0), axis=1))])
+            s = min(config.carrot_distance, ends[-1])
+            return np.array([np.interp(s, ends, route[:, 0]), np.interp(s, ends, route[:, 1])])
     delta = np.asarray(goal, dtype=np.float64) - position
     distance = float(np.linalg.norm(delta))
     if distance == 0.0:
@@ -119,7 +130,7 @@ class PlannerController(_Stats):
         seen = obs.seen
         known = prediction[seen]
         scenario = Scenario(
-            name=f"{self.scene_name}@{obs.tick}", start=obs.robot_position, goal=planning_goal(obs.robot_position, obs.goal, c),
+            name=f"{self.scene_name}@{obs.tick}", start=obs.robot_position, goal=planning_goal(obs.robot_position, obs.goal, c, self.static),
             obstacles=known, known_obstacles=known, dt=c.dt, horizon=c.horizon,
             barrier_radius=c.barrier_radius, collision_radius=c.collision_distance,
             robot=Robot(radius=c.robot_radius, max_speed=c.max_speed), static=self.static,
