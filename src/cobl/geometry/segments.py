@@ -83,6 +83,8 @@ class Segments:
         closest, _ = segment_closest(paths, a, b)
         gap = paths[..., None, :] - closest
         each = (gap * gap).sum(-1).clamp_min(EPS * EPS).sqrt()
+        if not _may_cross(paths, each):
+            return each.amin(-1)
         return (self._crossing_signs(paths, a, b) * each).amin(-1)
 
     def path_distance_and_gradient(self, paths: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -92,9 +94,13 @@ class Segments:
         closest, _ = segment_closest(paths, a, b)
         gap = paths[..., None, :] - closest  # [..., N, K, 2]
         each = (gap * gap).sum(-1).sqrt()
-        sign = self._crossing_signs(paths, a, b)
-        d, k = (sign * each.clamp_min(EPS)).min(-1)
-        nearest_gap, nearest_sign = take_nearest(gap, k), take_nearest(sign[..., None], k)[..., 0]
+        if not _may_cross(paths, each):  # no crossing: the point-wise distance
+            d, k = each.clamp_min(EPS).min(-1)
+            nearest_gap, nearest_sign = take_nearest(gap, k), torch.ones_like(d)
+        else:
+            sign = self._crossing_signs(paths, a, b)
+            d, k = (sign * each.clamp_min(EPS)).min(-1)
+            nearest_gap, nearest_sign = take_nearest(gap, k), take_nearest(sign[..., None], k)[..., 0]
         ab = (b - a)[k]
         normal = torch.stack([-ab[..., 1], ab[..., 0]], dim=-1) / (ab.norm(dim=-1, keepdim=True) + EPS)
         on_wall = d.abs()[..., None] <= EPS
@@ -105,3 +111,13 @@ class Segments:
     def bounds(self) -> np.ndarray:
         points = self.ends.reshape(-1, 2)
         return np.stack([points.min(axis=0), points.max(axis=0)])
+
+
+def _may_cross(paths: torch.Tensor, each: torch.Tensor) -> bool:
+    """Whether any step of ``paths [..., N, 2]`` can cross a wall: a step that crosses one has
+    both ends within its own length of it, so none can when every point is farther from every
+    wall (``each [..., N, K]`` m) than the longest step."""
+    if paths.shape[-2] < 2:
+        return False
+    step = (paths[..., 1:, :] - paths[..., :-1, :]).detach().norm(dim=-1).amax()
+    return bool(each.detach().amin() <= step)
