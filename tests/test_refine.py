@@ -64,6 +64,7 @@ def test_refining_never_raises_the_cost_stays_in_the_speed_limit_and_is_reproduc
     assert np.linalg.norm(out[:2], axis=1).max() <= s.robot.max_speed + 1e-6  # the refined ones
     np.testing.assert_array_equal(out, R.refine(plans, s, route, 0.1, config, seed=0))
     assert not np.array_equal(out, R.refine(plans, s, route, 0.1, config, seed=1))
+    np.testing.assert_array_equal(out[:2], R.refine(plans[:2], s, route, 0.1, config, seed=0))  # j's own draws
 
 
 def test_a_plan_stopped_in_front_of_a_door_is_refined_through_it():

@@ -97,11 +97,12 @@ def _limit(controls: torch.Tensor, max_speed: float) -> torch.Tensor:
 def refine(controls: np.ndarray, scenario: Scenario, route: Route | None, margin: float,
            config: Refinement, seed: int) -> np.ndarray:
     """``controls [n, 2, T]`` m/s, each refined on its own (module docstring; all ``n`` in one
-    batch) -> ``[n, 2, T]``. Reproducible: the perturbations are drawn from ``seed`` and the
-    scenario's name."""
+    batch) -> ``[n, 2, T]``. Reproducible: plan j's perturbations depend only on ``seed``, j and
+    the scenario's name, so sample j of a plan is the same however many are drawn."""
     n, _, T = controls.shape
     M = config.samples
-    generator = torch.Generator().manual_seed(int(np.random.SeedSequence([seed, *scenario.name.encode()]).generate_state(1)[0]))
+    generators = [torch.Generator().manual_seed(int(np.random.SeedSequence([seed, j, *scenario.name.encode()]).generate_state(1)[0]))
+                  for j in range(n)]
     knots = int(np.ceil(T * scenario.dt / config.knot_s)) + 1
     where = torch.linspace(0, knots - 1, T, dtype=DTYPE)
     low = where.floor().long().clamp(max=knots - 2)
@@ -113,7 +114,7 @@ def refine(controls: np.ndarray, scenario: Scenario, route: Route | None, margin
         best_cost = plan_costs(best, scenario, route, margin)
         noise = config.noise
         for _ in range(config.iterations):
-            k = torch.randn((n, M, 2, knots), generator=generator, dtype=DTYPE) * noise
+            k = torch.stack([torch.randn((M, 2, knots), generator=g, dtype=DTYPE) for g in generators]) * noise
             perturbation = k[..., low] * (1 - frac) + k[..., low + 1] * frac
             perturbation[:, 0] = 0.0  # the mean itself
             trial = _limit((mean[:, None] + perturbation).reshape(n * M, 2, T), scenario.robot.max_speed)
