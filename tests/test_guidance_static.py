@@ -12,7 +12,7 @@ import torch
 
 from cobl.config import GuidanceConfig
 from cobl.dynamics import SingleIntegrator
-from cobl.geometry import Polygons, Segments, StaticGeometry
+from cobl.geometry import Segments, StaticGeometry
 from cobl.guidance import Guidance, ObstacleSet, StaticField
 
 DT = 0.1

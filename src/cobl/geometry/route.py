@@ -35,7 +35,7 @@ PAD = 4.0  # m, the search grid spans the start and goal's bounding box grown by
 PREFERRED = 1.0  # m, clearance below which a step costs more (the middle of a door is preferred)
 NARROW_COST = 1.0  # a step at zero clearance costs this many times its length more
 LOOKAHEAD = 0.5  # m, within this of a route vertex a point heads for the next one
-# the 8 neighbours of a cell, and their step lengths in cells
+# a cell's 8 neighbours as 4 (row, column) steps, each edge taken both ways (the graph is undirected)
 _STEPS = np.array([(0, 1), (1, 0), (1, 1), (1, -1)])
 
 

@@ -29,9 +29,9 @@ import torch
 from cobl.config import GuidanceConfig
 from cobl.dynamics import SingleIntegrator
 from cobl.errors import OptionError
+from cobl.geometry.route import route_goals
 from cobl.guidance.cbf import cbf_reward, dcbf_reward
 from cobl.guidance.clf import clf_reward, dclf_reward, per_state
-from cobl.geometry.route import route_goals
 from cobl.guidance.distance import distance_reward
 
 FAR = 1.0e4  # m, where absent obstacles are parked (their rewards are masked out anyway)
@@ -92,7 +92,6 @@ class StaticField:
         d, n = self.distance_and_gradient(xt)
         return SteppedStatic(xt, d, n, self.radius, self.goals(x, goal))
 
-
     def distance_and_gradient(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``x [B, 2, T]`` m (planning frame, a path in time order) -> ``(d [B, T] m,
         ∇d [B, 2, T])`` in closed form; a wall the path has crossed counts from behind
@@ -103,8 +102,6 @@ class StaticField:
     def distance(self, x: torch.Tensor) -> torch.Tensor:
         """``x [B, 2, T]`` m -> ``d [B, T]`` m, differentiable by autograd (the reference)."""
         return self.geometry.path_distance((x + self.offsets[:, :, None]).transpose(1, 2))
-
-
 
 
 @dataclass(frozen=True)
@@ -159,7 +156,7 @@ class ObstacleSet:
         return ObstacleSet(*(t.to(device) for t in (self.positions, self.velocities, self.present, self.radius)),
                            static=None if self.static is None else self.static.to(device))
 
-    def with_static(self, static: StaticField | None) -> "ObstacleSet":
+    def with_static(self, static: "StaticField | SteppedStatic | None") -> "ObstacleSet":
         return dataclasses.replace(self, static=static)
 
     @classmethod
