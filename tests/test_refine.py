@@ -97,6 +97,13 @@ def test_hold_off_pushes_a_finished_plan_off_a_wall():
     assert torch.equal(none, u)
 
 
+@pytest.mark.parametrize("field,value", [("samples", 0), ("iterations", 1.5), ("noise", -0.1), ("knot_s", 0.0),
+                                         ("shrink", 1.5), ("elite", 0.0), ("noise", float("nan"))])
+def test_a_refinement_out_of_range_is_refused(field, value):
+    with pytest.raises(ConfigError, match=f"refinement {field}"):
+        R.Refinement(**{field: value})
+
+
 def test_the_planner_refuses_an_unknown_refine_mode():
     from cobl.planners.registry import make_planner
 

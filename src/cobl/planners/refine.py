@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from cobl.errors import ConfigError
 from cobl.geometry.route import Route
 from cobl.types import Scenario
 
@@ -53,6 +54,17 @@ class Refinement:
     knot_s: float = 1.0
     shrink: float = 0.85
     elite: float = 0.1
+
+    def __post_init__(self) -> None:
+        for name in ("samples", "iterations"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ConfigError(f"refinement {name} must be a positive integer, got {value!r}")
+        for name, ok, allowed in (("noise", lambda v: v >= 0, ">= 0 m/s"), ("knot_s", lambda v: v > 0, "> 0 s"),
+                                  ("shrink", lambda v: 0 < v <= 1, "in (0, 1]"), ("elite", lambda v: 0 < v <= 1, "in (0, 1]")):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (np.isfinite(value) and ok(value)):
+                raise ConfigError(f"refinement {name} must be {allowed}, got {value!r}")
 
 
 def plan_costs(controls: torch.Tensor, scenario: Scenario, route: Route | None, margin: float) -> torch.Tensor:
