@@ -15,6 +15,7 @@ from cobl.geometry import StaticGeometry
 from cobl.geometry.route import plan_route
 from cobl.guidance import Guidance, StaticField
 from cobl.planners import refine as R
+from cobl.planners.base import rollout_np
 from cobl.types import Scenario
 
 T = 80
@@ -76,7 +77,7 @@ def test_a_plan_stopped_in_front_of_a_door_is_refined_through_it():
     stuck = np.zeros((1, 2, T))
     stuck[0, 0, :30] = 0.5  # to (1.5, -2), then stands
     out = R.refine(stuck, s, route, 0.1, R.Refinement(), seed=0)
-    x = R.scenario_rollout(torch.as_tensor(out), s).numpy()[0]
+    x = rollout_np(s.start, out, s.dt)[0]
     assert np.linalg.norm(x[:, -1] - s.goal) < 1.0
     assert DOOR.distance_np(x.T).min() > s.robot.radius
 

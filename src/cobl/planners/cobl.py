@@ -26,9 +26,9 @@ from cobl.geometry.route import Route, plan_route
 from cobl.guidance import Guidance, ObstacleSet, StaticField
 from cobl.models.unet1d import InferenceUnet
 from cobl.options import DiffusionOptions, GuidedOptions, guidance_config
-from cobl.planners.base import Progress, check_request
+from cobl.planners.base import Progress, check_request, rollout_np
 from cobl.planners.diffusion_common import CheckpointPlanner, check_scenario, plans_in_chunks
-from cobl.planners.refine import Refinement, refine, scenario_rollout
+from cobl.planners.refine import Refinement, refine
 from cobl.planners.selection import best_of
 from cobl.threads import onednn_convolutions, torch_threads
 from cobl.types import Plan, Scenario
@@ -459,7 +459,7 @@ class CoBLPlanner(CheckpointPlanner):
         margin = self.guidance_config.static_margin
         route = None if scenario.static is None else self._route(scenario, scenario.robot.radius + margin)
         controls = refine(np.asarray(plan.controls), scenario, route, margin, self.refinement, seed)
-        states = scenario_rollout(torch.as_tensor(controls), scenario).numpy()
+        states = rollout_np(scenario.start, controls, scenario.dt)
         spent = (time.perf_counter() - began) / plan.n_samples
         return Plan(plan.planner, controls, states, np.asarray(plan.plan_time_s) + spent, dict(plan.info))
 

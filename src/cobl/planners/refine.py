@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from cobl.dynamics import SingleIntegrator
 from cobl.errors import ConfigError
 from cobl.geometry.route import Route
 from cobl.types import Scenario
@@ -72,7 +73,8 @@ def plan_costs(controls: torch.Tensor, scenario: Scenario, route: Route | None, 
     docstring); ``route``: the scenario's route (world frame), or ``None`` for the straight
     distance; ``margin`` m: the wall margin beyond the robot's radius."""
     dt = scenario.dt
-    x = scenario_rollout(controls, scenario)  # [M, 2, T+1]
+    start = torch.as_tensor(scenario.start, dtype=controls.dtype).expand(len(controls), 2)
+    x = SingleIntegrator(scenario.dt).rollout(start, controls)  # [M, 2, T+1]
     end = x[:, :, -1]
     if route is None:
         cost = (end - torch.as_tensor(scenario.goal, dtype=x.dtype)).norm(dim=1)
@@ -92,13 +94,6 @@ def plan_costs(controls: torch.Tensor, scenario: Scenario, route: Route | None, 
         cost = cost + dt * torch.nan_to_num(intrusion, nan=0.0).sum((1, 2))
     change = controls.diff(dim=-1)
     return cost + SMOOTH * dt * change.pow(2).sum((1, 2))
-
-
-def scenario_rollout(controls: torch.Tensor, scenario: Scenario) -> torch.Tensor:
-    """``[M, 2, T]`` m/s -> states ``[M, 2, T+1]`` m from the scenario's start (single integrator)."""
-    start = torch.as_tensor(scenario.start, dtype=controls.dtype)[None, :, None]
-    steps = torch.cumsum(controls * scenario.dt, dim=-1)
-    return torch.cat([start.expand(len(controls), 2, 1), start + steps], dim=-1)
 
 
 def _limit(controls: torch.Tensor, max_speed: float) -> torch.Tensor:
