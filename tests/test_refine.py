@@ -34,23 +34,39 @@ def _walk(velocity) -> np.ndarray:
 
 
 def test_costs_by_hand():
-    # 0.5 m/s along x for 8 s from (0, 0): ends at (4, 0), the goal; no smoothness cost
+    # 0.5 m/s along x for 8 s from (0, 0): ends at (4, 0), the goal; state t is 4 − 0.05 t m short,
+    # 4 − 0.05 · 40.5 = 1.975 m on average over t = 1 … 80; no smoothness cost
     s = _scenario(goal=(4.0, 0.0))
-    assert R.plan_costs(torch.tensor(_walk([0.5, 0.0]), dtype=R.DTYPE), s, None, 0.1).item() == pytest.approx(0.0, abs=1e-5)
-    # standing still: 4 m short; a person standing 0.5 m away the whole time intrudes 0.5 m into the
-    # 1 m barrier radius and 0.25 m into the 0.7 + 0.05 m collision radius for 8 s
+    walk = R.plan_costs(torch.tensor(_walk([0.5, 0.0]), dtype=R.DTYPE), s, None, 0.1).item()
+    assert walk == pytest.approx(R.PROGRESS * 1.975, rel=1e-5)
+    # standing still: 4 m short at the end and on average; a person standing 0.5 m away the whole
+    # time intrudes 0.5 m into the 1 m barrier radius and 0.25 m into the 0.7 + 0.05 m collision
+    # radius for 8 s
     person = np.broadcast_to(np.array([0.0, 0.5])[:, None], (1, 2, T + 1)).copy()
     s = _scenario(people=person)
     cost = R.plan_costs(torch.zeros(1, 2, T, dtype=R.DTYPE), s, None, 0.1).item()
-    assert cost == pytest.approx(4.0 + 8.0 * (R.PEOPLE * 0.5 + R.COLLISION * 0.25), rel=1e-5)
+    assert cost == pytest.approx(4.0 + R.PROGRESS * 4.0 + 8.0 * (R.PEOPLE * 0.5 + R.COLLISION * 0.25), rel=1e-5)
     # standing 2 m from a wall costs nothing for the wall
     s = _scenario(static=WALL)
-    assert R.plan_costs(torch.zeros(1, 2, T, dtype=R.DTYPE), s, None, 0.1).item() == pytest.approx(4.0, rel=1e-6)
-    # a change of control of 1 m/s once
+    assert R.plan_costs(torch.zeros(1, 2, T, dtype=R.DTYPE), s, None, 0.1).item() == pytest.approx(4.0 + R.PROGRESS * 4.0, rel=1e-6)
+    # standing 4 s, then 0.1 m/s to the goal 0.4 m away: 0.4 m short for t = 1 … 40, then
+    # 0.4 − 0.01 k for k = 1 … 40, (16 + 16 − 8.2) / 80 = 0.2975 m on average; one change of
+    # control of 0.1 m/s
     u = torch.zeros(1, 2, T, dtype=R.DTYPE)
     u[0, 0, T // 2:] = 0.1
     s = _scenario(goal=(0.4, 0.0))
-    assert R.plan_costs(u, s, None, 0.1).item() == pytest.approx(R.SMOOTH * 0.1 * 0.1**2, abs=1e-6)  # float32 rollout
+    expected = R.PROGRESS * 0.2975 + R.SMOOTH * 0.1 * 0.1**2
+    assert R.plan_costs(u, s, None, 0.1).item() == pytest.approx(expected, abs=1e-5)  # float32 rollout
+
+
+def test_of_two_plans_that_end_at_the_goal_the_one_that_gets_there_first_costs_less():
+    # 1 m/s for 4 s then standing, against 0.5 m/s for 8 s: both end at (4, 0)
+    s = _scenario(goal=(4.0, 0.0))
+    early = torch.zeros(1, 2, T, dtype=R.DTYPE)
+    early[0, 0, : T // 2] = 1.0
+    late = torch.tensor(_walk([0.5, 0.0]), dtype=R.DTYPE)
+    costs = R.plan_costs(torch.cat([early, late]), s, None, 0.1)
+    assert costs[0] < costs[1] - 0.9  # average shortfall 1.0 against 1.975 m, less one control change
 
 
 def test_refining_never_raises_the_cost_stays_in_the_speed_limit_and_is_reproducible():

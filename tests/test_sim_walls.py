@@ -8,7 +8,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from cobl.config import GuidanceConfig
 from cobl.geometry import StaticGeometry
+from cobl.geometry.route import plan_route
 from cobl.sim import SimConfig
 from cobl.sim.controllers import ORCAPolicy, ScriptedController
 from cobl.sim.episode import run_episode
@@ -110,16 +112,34 @@ def test_simulate_runs_an_office_episode_with_orca_told_the_map(tmp_path, capsys
 def test_the_carrot_lies_along_the_route_when_a_wall_hides_the_goal():
     """In front of a wall at x = 2 (a door at y in [-0.6, 0.6] by hand) the planners' carrot is
     on the route through the door, not 8 m straight through the wall; in line of sight it is the
-    straight carrot as without walls."""
+    straight carrot as without walls when nothing is behind the goal."""
     from cobl.sim.controllers import planning_goal
 
     door = StaticGeometry.build(walls=[[[2.0, -10.0], [2.0, -0.6]], [[2.0, 0.6], [2.0, 10.0]]])
     config = SimConfig()
     position, goal = np.array([0.0, -3.0]), np.array([4.0, -3.0])
     carrot = planning_goal(position, goal, config, door)
-    assert np.linalg.norm(carrot - goal) < 1e-9  # the route through the door is shorter than 8 m
+    route = plan_route(door, position, goal, config.robot_radius + GuidanceConfig().static_margin).vertices
+    length = np.linalg.norm(np.diff(route, axis=0), axis=1).sum()
+    assert len(route) > 2 and length < 8.0  # through the door, shorter than the carrot distance
+    last = (route[-1] - route[-2]) / np.linalg.norm(route[-1] - route[-2])
+    np.testing.assert_allclose(carrot, goal + last * (8.0 - length), atol=1e-9)  # on past the goal
     far = np.array([30.0, -3.0])
     carrot = planning_goal(position, far, config, door)
     assert carrot[0] > 2.0 and abs(carrot[1]) < 3.0  # through the door, on toward the far goal
-    open_goal = np.array([1.0, -3.0])
+    open_goal = np.array([-1.0, -3.0])  # in line of sight, and nothing behind it
     np.testing.assert_allclose(planning_goal(position, open_goal, config, door), planning_goal(position, open_goal, config))
+
+
+def test_the_carrot_past_the_goal_stops_where_the_robot_still_fits():
+    """A wall at x = 4 behind a goal at (3, 0): the straight carrot would lie 8 m from the robot
+    at (8, 0), behind the wall; it stops where the robot's disc and the wall margin still fit,
+    x = 4 − (0.3 + margin), within the 5 cm the extent is checked at."""
+    from cobl.sim.controllers import planning_goal
+
+    wall = StaticGeometry.build(walls=[[[4.0, -10.0], [4.0, 10.0]]])
+    config = SimConfig()
+    clearance = config.robot_radius + GuidanceConfig().static_margin
+    carrot = planning_goal(np.array([0.0, 0.0]), np.array([3.0, 0.0]), config, wall)
+    assert carrot[1] == 0.0 and 4.0 - clearance - 0.05 <= carrot[0] <= 4.0 - clearance
+    np.testing.assert_allclose(planning_goal(np.array([0.0, 0.0]), np.array([3.0, 0.0]), config), [8.0, 0.0])

@@ -169,7 +169,7 @@ class _Recording:
 
 
 def test_the_planner_sees_a_scenario_built_from_the_prediction_and_the_carrot():
-    tracks = np.stack([np.stack([np.linspace(0, 4, 400), np.full(400, 3.0)])])  # walks along +x
+    tracks = np.stack([np.stack([np.linspace(0, 4, 400), np.full(400, -3.0)])])  # walks along +x, behind the robot
     planner = _Recording()
     run_episode(_scene([0, 0], [0, 2], tracks), PlannerController(planner), "replay", SimConfig(timeout_s=0.8))
     first, second = planner.scenarios[:2]
@@ -180,14 +180,31 @@ def test_the_planner_sees_a_scenario_built_from_the_prediction_and_the_carrot():
     np.testing.assert_array_equal(first.obstacles, first.known_obstacles)
     step = 4.0 / 399
     # second replan at tick 4: constant velocity from ticks 3 and 4 of the track
-    np.testing.assert_allclose(second.known_obstacles[0, :, 0], [4 * step, 3.0], atol=1e-12)
-    np.testing.assert_allclose(second.known_obstacles[0, :, 10], [14 * step, 3.0], atol=1e-12)
+    np.testing.assert_allclose(second.known_obstacles[0, :, 0], [4 * step, -3.0], atol=1e-12)
+    np.testing.assert_allclose(second.known_obstacles[0, :, 10], [14 * step, -3.0], atol=1e-12)
 
 
 def test_planning_goal_modes():
     c = SimConfig()
     np.testing.assert_allclose(planning_goal(np.array([1.0, 1.0]), np.array([1.0, 3.0]), c), [1.0, 9.0])
     np.testing.assert_allclose(planning_goal(np.array([1.0, 1.0]), np.array([1.0, 3.0]), c.replace(goal_mode="goal")), [1.0, 3.0])
+
+
+def test_the_carrot_past_the_goal_keeps_the_barrier_radius_from_predicted_people():
+    """Robot at the origin, goal (3, 0): a person standing at (5, 0) stops the carrot 1 m short of
+    them, at (4, 0) (on the 5 cm grid the extent is checked on); the same person walking off at
+    3 m/s along +y is 1 m away from the line by the time a 1 m/s robot gets past the goal, so the
+    carrot is the straight one at (8, 0); a person only predicted at NaN is nobody."""
+    c = SimConfig()
+    T = c.horizon
+    standing = np.repeat(np.array([[5.0], [0.0]]), T + 1, axis=1)[None]  # [1, 2, T+1]
+    np.testing.assert_allclose(planning_goal(np.zeros(2), np.array([3.0, 0.0]), c, people=standing), [4.0, 0.0])
+    t = np.arange(T + 1) * c.dt
+    walking = np.stack([np.full(T + 1, 5.0), 3.0 * t])[None]
+    np.testing.assert_allclose(planning_goal(np.zeros(2), np.array([3.0, 0.0]), c, people=walking), [8.0, 0.0])
+    np.testing.assert_allclose(planning_goal(np.zeros(2), np.array([3.0, 0.0]), c, people=np.full((1, 2, T + 1), np.nan)), [8.0, 0.0])
+    far = np.array([20.0, 0.0])  # beyond the carrot distance: the carrot is on the way, people or not
+    np.testing.assert_allclose(planning_goal(np.zeros(2), far, c, people=standing), [8.0, 0.0])
 
 
 def test_previous_plan_is_passed_only_to_planners_that_take_it():

@@ -127,6 +127,21 @@ def plan_route(geometry, start, goal, clearance: float, preferred: float = PREFE
     return Route(vertices, low, resolution, to_goal)
 
 
+def free_extent(geometry, point, direction, length: float, clearance: float) -> float:
+    """m, how far from ``point [2]`` m along the unit ``direction [2]`` (at most ``length`` m) a
+    robot's centre keeps ``clearance`` m from ``geometry`` (checked every quarter clearance, at
+    most 5 cm); 0 where ``point`` itself is closer."""
+    if length <= 0:
+        return 0.0
+    step = min(max(clearance, 0.02) / 4, 0.05)
+    s = np.append(np.arange(0.0, length, step), length)
+    points = np.asarray(point, np.float64) + s[:, None] * np.asarray(direction, np.float64)
+    blocked = np.flatnonzero(_distance(geometry, points) < clearance - EPS)
+    if blocked.size == 0:
+        return float(length)
+    return float(s[blocked[0] - 1]) if blocked[0] > 0 else 0.0
+
+
 def _distance(geometry, points: np.ndarray) -> np.ndarray:
     with torch.no_grad():
         return geometry.distance(torch.as_tensor(points, dtype=torch.float64)).numpy()

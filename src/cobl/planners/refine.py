@@ -11,13 +11,17 @@ shrinking by ``shrink`` per round) are rolled out and scored, and the mean of th
 the plan itself included, so refining never makes a plan worse by its cost:
 
     cost = route length from the final state to the goal (m, :meth:`~cobl.geometry.route.Route.distance_to_goal`)
+         + PROGRESS · mean_t route length from x_t to the goal (t = 1 … T)
          + Σ_t dt · (WALL · max(0, robot radius + margin − d(x_t)) + CONTACT · max(0, robot radius − d(x_t)))
          + Σ_t dt · Σ_q (PEOPLE · max(0, r_b − g_q,t) + COLLISION · max(0, r_c + COLLISION_MARGIN − g_q,t))
          + SMOOTH · Σ_t dt · ‖u_{t+1} − u_t‖²
 
 with ``d`` the signed distance to the static geometry, ``g_q,t`` the centre distance to the
 known person q, ``r_b`` / ``r_c`` the scenario's barrier and collision radii, every control
-clamped to the robot's speed limit. CONTACT and COLLISION are large enough that no progress
+clamped to the robot's speed limit. The PROGRESS term is the CLF's decrease at every step in
+the refinement's terms: among plans that end equally near the goal it prefers the one that gets
+there first (in receding horizon only a plan's first steps are executed, and a plan that
+dawdles first and hurries later never brings the robot closer). CONTACT and COLLISION are large enough that no progress
 pays for touching a wall or a person. The budget and weights were chosen on the ``-dev`` indoor
 suites (see the design note on walls).
 """
@@ -40,6 +44,7 @@ PEOPLE = 1.0  # per m·s of intrusion into a person's barrier radius
 COLLISION = 1.0e5  # per m·s of intrusion into a person's collision radius (+ COLLISION_MARGIN)
 COLLISION_MARGIN = 0.05  # m
 DTYPE = torch.float32
+PROGRESS = 1.0  # per m of route length left, averaged over the plan's states
 SMOOTH = 0.02  # per m²/s of control change
 
 
@@ -75,13 +80,14 @@ def plan_costs(controls: torch.Tensor, scenario: Scenario, route: Route | None, 
     dt = scenario.dt
     start = torch.as_tensor(scenario.start, dtype=controls.dtype).expand(len(controls), 2)
     x = SingleIntegrator(scenario.dt).rollout(start, controls)  # [M, 2, T+1]
-    end = x[:, :, -1]
+    states = x[:, :, 1:].transpose(1, 2)  # [M, T, 2]
     if route is None:
-        cost = (end - torch.as_tensor(scenario.goal, dtype=x.dtype)).norm(dim=1)
+        left = (states - torch.as_tensor(scenario.goal, dtype=x.dtype)).norm(dim=-1)  # [M, T]
     else:
-        cost = route.distance_to_goal(end)
+        left = route.distance_to_goal(states)
+    cost = left[:, -1] + PROGRESS * left.mean(-1)
     if scenario.static is not None:
-        d = scenario.static.distance(x[:, :, 1:].transpose(1, 2))  # [M, T] (a jump across a wall passes within a step of it)
+        d = scenario.static.distance(states)  # [M, T] (a jump across a wall passes within a step of it)
         intrusion = WALL * (scenario.robot.radius + margin - d).clamp_min(0) + CONTACT * (scenario.robot.radius - d).clamp_min(0)
         cost = cost + dt * intrusion.sum(-1)
     people = torch.as_tensor(scenario.known_obstacles, dtype=x.dtype)  # [Q, 2, T+1], NaN where absent

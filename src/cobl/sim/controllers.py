@@ -6,10 +6,13 @@
   (below) and the predictions (``obstacles`` = ``known_obstacles``), calls
   ``planner.plan(scenario, n_samples, seed)`` and executes the plan's controls until the next
   replan. The planner never knows it runs in a loop. Planning goal (``goal_mode``): ``carrot`` —
-  the point ``preferred_speed · horizon · dt`` (8 m) from the robot toward the goal, so that a
-  plan that must end at its goal after 8 s cruises at the preferred speed instead of slowing as
-  the goal nears (the simulator clips the last step so the robot stops at the goal); where walls
-  hide the goal, the point that far along the route round them; ``goal`` — the goal itself. A planner whose ``plan`` takes a ``previous_plan`` keyword gets the previous
+  the point ``preferred_speed · horizon · dt`` (8 m) from the robot along the way to the goal
+  and on past it, so that a plan that must end at its goal after 8 s cruises at the preferred
+  speed instead of slowing as the goal nears (the simulator clips the last step so the robot
+  stops at the goal); the way is the straight line or, where walls hide the goal, the route
+  round them, and past the goal the carrot stays where the robot may go (not behind a wall, not
+  where people are predicted to stand, so nothing beyond the goal holds the robot back);
+  ``goal`` — the goal itself. A planner whose ``plan`` takes a ``previous_plan`` keyword gets the previous
   plan shifted by the ticks executed since (its first controls dropped, the last repeated; its
   states re-rolled from the robot's position) — for warm starts; others are called without it.
   A replan that raises or returns non-finite controls is a *planner failure*: the robot stands
@@ -39,26 +42,55 @@ from cobl.types import Robot, Scenario
 ORCA_NAME = "orca"
 
 
-def planning_goal(position: np.ndarray, goal: np.ndarray, config: SimConfig, static=None) -> np.ndarray:
-    """The goal handed to the planner (module docstring): ``[2]`` m. Among static geometry that
-    hides the goal, the carrot lies along the route round it (:func:`~cobl.geometry.route.plan_route`),
-    ``carrot_distance`` along it, or at the goal where the route is shorter."""
+def planning_goal(position: np.ndarray, goal: np.ndarray, config: SimConfig, static=None,
+                  people: np.ndarray | None = None) -> np.ndarray:
+    """The goal handed to the planner (module docstring): ``[2]`` m, ``carrot_distance`` along
+    the way to the goal and on past it. The way is the straight line, or among static geometry
+    the route round it (:func:`~cobl.geometry.route.plan_route`); past the goal it goes on along
+    the way's last leg only as far as the robot may go: its disc (with the guidance's wall
+    margin) fits, and it keeps ``barrier_radius`` from where ``people [Q, 2, T+1]`` m are
+    predicted to be when a robot at ``preferred_speed`` would get there."""
+    goal = np.asarray(goal, dtype=np.float64)
     if config.goal_mode == "goal":
-        return np.asarray(goal, dtype=np.float64).copy()
+        return goal.copy()
+    position = np.asarray(position, dtype=np.float64)
+    route = np.stack([position, goal])
     if static is not None:
         from cobl.config import GuidanceConfig
         from cobl.geometry.route import plan_route
 
-        route = plan_route(static, position, goal, config.robot_radius + GuidanceConfig().static_margin).vertices
-        if len(route) > 2:
-            ends = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(route, axis=0), axis=1))])
-            s = min(config.carrot_distance, ends[-1])
-            return np.array([np.interp(s, ends, route[:, 0]), np.interp(s, ends, route[:, 1])])
-    delta = np.asarray(goal, dtype=np.float64) - position
-    distance = float(np.linalg.norm(delta))
-    if distance == 0.0:
-        return np.asarray(goal, dtype=np.float64).copy()
-    return position + delta / distance * config.carrot_distance
+        clearance = config.robot_radius + GuidanceConfig().static_margin
+        route = plan_route(static, position, goal, clearance).vertices
+    legs = np.linalg.norm(np.diff(route, axis=0), axis=1)
+    ends = np.concatenate([[0.0], np.cumsum(legs)])
+    if ends[-1] >= config.carrot_distance:
+        s = config.carrot_distance
+        return np.array([np.interp(s, ends, route[:, 0]), np.interp(s, ends, route[:, 1])])
+    if legs[-1] == 0.0:
+        return goal.copy()
+    direction = (route[-1] - route[-2]) / legs[-1]
+    beyond = config.carrot_distance - ends[-1]
+    if static is not None:
+        from cobl.geometry.route import free_extent
+
+        beyond = free_extent(static, goal, direction, beyond, clearance)
+    if people is not None and len(people) and beyond > 0:
+        beyond = _clear_of_people(goal, direction, beyond, ends[-1], people, config)
+    return goal + direction * beyond
+
+
+def _clear_of_people(goal, direction, length: float, before: float, people: np.ndarray, config: SimConfig) -> float:
+    """m, how far past ``goal`` along ``direction`` (at most ``length``) every point keeps
+    ``barrier_radius`` from ``people [Q, 2, T+1]`` m at the tick a robot at ``preferred_speed``
+    gets there (``before`` m of way lie before the goal; NaN positions are nobody)."""
+    s = np.append(np.arange(0.0, length, 0.05), length)
+    points = goal + s[:, None] * direction  # [S, 2]
+    ticks = np.clip(np.round((before + s) / config.preferred_speed / config.dt).astype(int), 0, people.shape[2] - 1)
+    gap = np.linalg.norm(people[:, :, ticks] - points.T[None], axis=1)  # [Q, S]
+    blocked = np.flatnonzero(np.any(np.nan_to_num(gap, nan=np.inf) < config.barrier_radius, axis=0))
+    if blocked.size == 0:
+        return float(length)
+    return float(s[blocked[0] - 1]) if blocked[0] > 0 else 0.0
 
 
 def accepts_previous_plan(planner) -> bool:
@@ -130,7 +162,7 @@ class PlannerController(_Stats):
         seen = obs.seen
         known = prediction[seen]
         scenario = Scenario(
-            name=f"{self.scene_name}@{obs.tick}", start=obs.robot_position, goal=planning_goal(obs.robot_position, obs.goal, c, self.static),
+            name=f"{self.scene_name}@{obs.tick}", start=obs.robot_position, goal=planning_goal(obs.robot_position, obs.goal, c, self.static, known),
             obstacles=known, known_obstacles=known, dt=c.dt, horizon=c.horizon,
             barrier_radius=c.barrier_radius, collision_radius=c.collision_distance,
             robot=Robot(radius=c.robot_radius, max_speed=c.max_speed), static=self.static,
