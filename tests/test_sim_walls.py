@@ -68,10 +68,15 @@ def test_people_do_not_walk_through_walls(humans):
     assert xs[-1].min() > 0.7  # they did walk toward it (from x = 0.5)
 
 
-def test_orca_told_the_walls_keeps_off_them():
-    ep = run_episode(_scene(), ORCAPolicy(), "orca", SimConfig(timeout_s=20.0))
-    assert ep.outcome != "wall_collision"
+def test_orca_told_the_walls_keeps_off_them_and_follows_the_route_round_them():
+    # the wall at x = 2 spans y in [-3, 3] across the way to the goal at (4, 0): heading straight
+    # at the goal ORCA stops in front of it; heading along the route it goes round an end
+    config = SimConfig(timeout_s=20.0)
+    ep = run_episode(_scene(), ORCAPolicy(), "orca", config)
+    assert ep.outcome == "success"
     assert WALL.distance_np(ep.robot.T).min() >= 0.3
+    straight = run_episode(_scene(), ORCAPolicy(route=False), "orca", config)
+    assert straight.outcome == "timeout" and WALL.distance_np(straight.robot.T).min() >= 0.3
 
 
 def test_the_shipped_office_map_is_what_the_code_draws(tmp_path):

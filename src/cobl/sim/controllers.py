@@ -21,7 +21,9 @@
   baseline, as CrowdNav's ``orca`` policy): every tick a fresh ORCA simulation holds the robot
   (preferred velocity toward the goal at ``preferred_speed``) and every seen person (their
   observed position and velocity, which they are assumed to keep); the robot takes ORCA's new
-  velocity.
+  velocity. Among walls it is told them as RVO2 obstacles, and where they hide the goal its
+  preferred velocity points at the next vertex of the route round them (what a global planner
+  would hand it; ``route=False``: straight at the goal, as CrowdNav's).
 * :class:`ScriptedController` — fixed controls, for tests.
 """
 
@@ -209,12 +211,14 @@ class ORCAPolicy(_Stats):
     Args:
         safety_space: m added to the robot's radius in ORCA (CrowdNav's ``safety_space``).
         time_horizon: s ORCA's look-ahead for other agents.
+        route: among static geometry that hides the goal, head for the route's next vertex.
     """
 
     name = ORCA_NAME
 
     def __init__(self, safety_space: float = 0.0, time_horizon: float = 5.0, neighbor_dist: float = 10.0,
-                 max_neighbors: int = 10) -> None:
+                 max_neighbors: int = 10, route: bool = True) -> None:
+        self.route = bool(route)
         self.safety_space = float(safety_space)
         self.time_horizon = float(time_horizon)
         self.neighbor_dist = float(neighbor_dist)
@@ -223,8 +227,8 @@ class ORCAPolicy(_Stats):
 
     def reset(self, scene, config: SimConfig, seed: int = 0) -> None:
         self.config = config
-        static = getattr(scene, "static", None)
-        self.walls = None if static is None else static.boundary_segments()  # the map the robot has
+        self.static = getattr(scene, "static", None)
+        self.walls = None if self.static is None else self.static.boundary_segments()  # the map the robot has
         self._reset_stats()
 
     def act(self, obs: Observation) -> np.ndarray:
@@ -241,7 +245,7 @@ class ORCAPolicy(_Stats):
         robot = sim.add_agent(tuple(map(float, obs.robot_position)), *args,
                               c.robot_radius + ORCA_RADIUS_MARGIN + self.safety_space, c.preferred_speed,
                               tuple(map(float, obs.robot_velocity)))
-        delta = obs.goal - obs.robot_position
+        delta = self._heading(obs.robot_position, obs.goal) - obs.robot_position
         distance = float(np.linalg.norm(delta))
         speed = min(c.preferred_speed, distance / c.dt)
         pref = delta / distance * speed if distance > 0 else np.zeros(2)
@@ -258,6 +262,19 @@ class ORCAPolicy(_Stats):
         self.replan_ticks.append(obs.tick)
         self.replan_times_s.append(time.perf_counter() - t0)
         return u
+
+
+    def _heading(self, position: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """``[2]`` m: the goal, or among static geometry that hides it the route's next vertex
+        more than ``LOOKAHEAD`` m away (:func:`~cobl.geometry.route.plan_route`)."""
+        if self.static is None or not self.route:
+            return goal
+        from cobl.config import GuidanceConfig
+        from cobl.geometry.route import LOOKAHEAD, plan_route
+
+        vertices = plan_route(self.static, position, goal, self.config.robot_radius + GuidanceConfig().static_margin).vertices
+        far = np.flatnonzero(np.linalg.norm(vertices[1:] - position, axis=1) > LOOKAHEAD)
+        return vertices[1 + far[0]] if far.size else goal
 
 
 class ScriptedController(_Stats):
