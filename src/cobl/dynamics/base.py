@@ -11,7 +11,9 @@ class Dynamics(Protocol):
     """Discrete-time control-affine dynamics x_{t+1} = f_d(x_t, u_t).
 
     ``state_dim`` is n, ``control_dim`` is m. Tensors are batched ``[B, n]`` for a state and
-    ``[B, m, T]`` for a control sequence; everything is differentiable in torch.
+    ``[B, m, T]`` for a control sequence; everything is differentiable in torch. A model with
+    bounds on its controls or states also has ``limit(controls, x0)`` (the controls made
+    admissible from ``x0``) and ``within_limits(controls, x0) -> [B]`` bool.
     """
 
     dt: float

@@ -1,0 +1,151 @@
+"""Unicycle (differential drive): state (x, y, θ), control (v, ω), integrated exactly over a step.
+
+A differential-drive robot holds its wheel speeds over a control period, so over a step of
+``dt`` it drives an arc of constant forward speed v and turn rate ω. :meth:`Unicycle.rollout`
+integrates that arc exactly (zero-order hold) instead of with forward Euler: at a pedestrian's
+2 rad/s and dt = 0.1 s Euler's chord error would be about v·dt·(ω·dt)²/6 per step, small, but
+the exact arc costs the same and leaves no gap between a plan and what the wheels drive. With
+a = ω·dt and the turning chord functions S(a) = sin a / a, C(a) = (1 − cos a) / a (their Taylor
+series near a = 0, so the rollout stays smooth and differentiable through ω = 0):
+
+    x' = x + v·dt·(cos θ·S(a) − sin θ·C(a))
+    y' = y + v·dt·(sin θ·S(a) + cos θ·C(a))
+    θ' = θ + a
+
+Limits: v ∈ [v_min, v_max] m/s, |ω| ≤ omega_max rad/s (:meth:`Unicycle.limit`).
+
+:meth:`Unicycle.controls_from_positions` turns a recorded track into controls: the heading at
+each recorded point is the direction of its velocity (central differences), ω the change of
+heading from the state the controls so far have reached to the next point's, and v the arc
+speed whose chord, along the arc's direction, reaches the next point's projection on it (so
+position errors do not add up over the track). Where the pedestrian is slower than
+``still_speed`` (standing or shuffling, their direction of motion is noise) the heading is held
+from the last point that moved (the first one that moves, before it; 0 for a track that never
+moves).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+
+SERIES_BELOW = 1e-3  # |a| (rad per step) below which S and C use their Taylor series
+STILL_SPEED = 0.2  # m/s, recorded steps slower than this keep the heading
+
+
+def _chord_factors(a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """S(a) = sin a / a and C(a) = (1 − cos a) / a (module docstring), elementwise."""
+    small = a.abs() < SERIES_BELOW
+    safe = torch.where(small, torch.ones_like(a), a)
+    a2 = a * a
+    s = torch.where(small, 1 - a2 / 6, torch.sin(safe) / safe)
+    c = torch.where(small, a / 2 - a * a2 / 24, (1 - torch.cos(safe)) / safe)
+    return s, c
+
+
+def wrap_angle(angle: torch.Tensor) -> torch.Tensor:
+    """``angle`` rad wrapped to [−π, π)."""
+    return torch.remainder(angle + math.pi, 2 * math.pi) - math.pi
+
+
+@dataclass(frozen=True)
+class Unicycle:
+    """Planar unicycle; state = ``[x, y, θ]`` (m, m, rad), control = ``[v, ω]`` (m/s, rad/s).
+
+    Attributes:
+        dt: s, the control period.
+        v_min, v_max: m/s, the forward speed's range (v_min < 0 lets it reverse).
+        omega_max: rad/s, the turn rate's bound.
+    """
+
+    dt: float = 0.1
+    v_min: float = 0.0
+    v_max: float = 2.0
+    omega_max: float = 2.0
+    state_dim: int = 3
+    control_dim: int = 2
+
+    def __post_init__(self) -> None:
+        if not (self.dt > 0 and self.v_max > 0 and self.v_min <= self.v_max and self.omega_max > 0):
+            raise ValueError(f"unicycle limits must satisfy dt > 0, v_min <= v_max, v_max > 0, omega_max > 0; "
+                             f"got dt={self.dt}, v=[{self.v_min}, {self.v_max}], omega_max={self.omega_max}")
+
+    def step(self, state: torch.Tensor, control: torch.Tensor) -> torch.Tensor:
+        """``state [B, 3]``, ``control [B, 2]`` -> the state one exact arc later ``[B, 3]``."""
+        theta, v, omega = state[:, 2], control[:, 0], control[:, 1]
+        a = omega * self.dt
+        s, c = _chord_factors(a)
+        cos, sin = torch.cos(theta), torch.sin(theta)
+        return torch.stack([state[:, 0] + v * self.dt * (cos * s - sin * c),
+                            state[:, 1] + v * self.dt * (sin * s + cos * c),
+                            theta + a], dim=1)
+
+    def rollout(self, x0: torch.Tensor, controls: torch.Tensor) -> torch.Tensor:
+        """``x0 [B, 3]``, ``controls [B, 2, T]`` (as given: :meth:`limit` them first) -> states
+        ``[B, 3, T+1]``. Closed form: the headings are a cumulative sum of ω·dt, so every step's
+        arc follows from its heading without a Python loop over time."""
+        if controls.ndim != 3 or controls.shape[1] != 2:
+            raise ValueError(f"controls must have shape [B, 2, T], got {tuple(controls.shape)}")
+        if x0.shape != (controls.shape[0], 3):
+            raise ValueError(f"x0 must have shape [{controls.shape[0]}, 3] to match controls, got {tuple(x0.shape)}")
+        v, a = controls[:, 0], controls[:, 1] * self.dt  # [B, T]
+        theta = torch.cat([x0[:, 2:3], x0[:, 2:3] + torch.cumsum(a, dim=-1)], dim=-1)  # [B, T+1]
+        s, c = _chord_factors(a)
+        cos, sin = torch.cos(theta[:, :-1]), torch.sin(theta[:, :-1])
+        dx = v * self.dt * (cos * s - sin * c)
+        dy = v * self.dt * (sin * s + cos * c)
+        x = torch.cat([x0[:, 0:1], x0[:, 0:1] + torch.cumsum(dx, dim=-1)], dim=-1)
+        y = torch.cat([x0[:, 1:2], x0[:, 1:2] + torch.cumsum(dy, dim=-1)], dim=-1)
+        return torch.stack([x, y, theta], dim=1)
+
+    def position(self, states: torch.Tensor) -> torch.Tensor:
+        """``states [B, 3, T+1]`` -> positions ``[B, 2, T+1]`` m."""
+        return states[:, :2]
+
+    def limit(self, controls: torch.Tensor, x0: torch.Tensor | None = None) -> torch.Tensor:
+        """``controls [B, 2, T]`` (from any ``x0``: the limits do not depend on the state) clamped into the limits (v to [v_min, v_max], ω to ±omega_max)."""
+        return torch.stack([controls[:, 0].clamp(self.v_min, self.v_max),
+                            controls[:, 1].clamp(-self.omega_max, self.omega_max)], dim=1)
+
+    def within_limits(self, controls: torch.Tensor, x0: torch.Tensor | None = None, tolerance: float = 1e-6) -> torch.Tensor:
+        """``controls [B, 2, T]`` -> ``[B]`` bool, every control inside the limits."""
+        v, omega = controls[:, 0], controls[:, 1]
+        ok = (v >= self.v_min - tolerance) & (v <= self.v_max + tolerance) & (omega.abs() <= self.omega_max + tolerance)
+        return ok.all(dim=-1)
+
+    def headings(self, positions: torch.Tensor, still_speed: float = STILL_SPEED) -> torch.Tensor:
+        """``positions [B, 2, T+1]`` m -> headings ``[B, T+1]`` rad: the direction of each point's
+        velocity (central differences, one-sided at the ends), held through points slower than
+        ``still_speed`` (module docstring)."""
+        p = positions
+        velocity = torch.cat([p[:, :, 1:2] - p[:, :, 0:1], (p[:, :, 2:] - p[:, :, :-2]) / 2, p[:, :, -1:] - p[:, :, -2:-1]], dim=-1) / self.dt
+        moving = velocity.norm(dim=1) >= still_speed  # [B, T+1]
+        raw = torch.atan2(velocity[:, 1], velocity[:, 0])
+        index = torch.arange(p.shape[-1]).expand_as(raw)
+        last = torch.cummax(torch.where(moving, index, torch.full_like(index, -1)), dim=-1).values  # the last moving point so far
+        first = torch.where(moving.any(-1), moving.float().argmax(-1), torch.zeros(p.shape[0], dtype=torch.long))
+        source = torch.where(last >= 0, last, first[:, None].expand_as(last))
+        held = torch.gather(raw, 1, source)
+        return torch.where(moving.any(-1, keepdim=True), held, torch.zeros_like(held))
+
+    def controls_from_positions(self, positions: torch.Tensor, still_speed: float = STILL_SPEED) -> tuple[torch.Tensor, torch.Tensor]:
+        """A recorded track ``positions [B, 2, T+1]`` m -> (initial state ``[B, 3]``, controls
+        ``[B, 2, T]``) that drive it (module docstring), inside the limits."""
+        N = positions.shape[-1]
+        heading = self.headings(positions, still_speed)  # [B, T+1]
+        state = torch.cat([positions[:, :, 0], heading[:, :1]], dim=1)
+        x0, controls = state.clone(), []
+        for t in range(N - 1):
+            turn = wrap_angle(heading[:, t + 1] - state[:, 2])
+            a = turn.clamp(-self.omega_max * self.dt, self.omega_max * self.dt)
+            s, c = _chord_factors(a)
+            direction = state[:, 2] + a / 2  # the arc's chord points half-way through its turn
+            chord = positions[:, :, t + 1] - state[:, :2]
+            along = chord[:, 0] * torch.cos(direction) + chord[:, 1] * torch.sin(direction)
+            v = (along / (self.dt * torch.sqrt(s * s + c * c))).clamp(self.v_min, self.v_max)
+            u = torch.stack([v, a / self.dt], dim=1)
+            controls.append(u)
+            state = self.step(state, u)
+        return x0, torch.stack(controls, dim=-1)
