@@ -16,7 +16,7 @@ from cobl.geometry.route import plan_route
 from cobl.guidance import Guidance, StaticField
 from cobl.planners import refine as R
 from cobl.planners.base import rollout_np
-from cobl.types import Scenario
+from cobl.types import Robot, Scenario
 
 T = 80
 WALL = StaticGeometry.build(walls=[[[2.0, -10.0], [2.0, 10.0]]])  # a wall at x = 2
@@ -112,6 +112,33 @@ def test_hold_off_pushes_a_finished_plan_off_a_wall():
     assert (held - u).abs().max().item() > 0  # it did push
     none = Guidance(GuidanceConfig(hold_off_iterations=0), dt).hold_off(rollout, torch.zeros(1, 2, dtype=torch.float64), u, field)
     assert torch.equal(none, u)
+
+
+def test_the_route_walk_goes_at_walk_speed_or_faster_where_the_route_is_long():
+    near = _scenario(goal=(0.5, 0.0))
+    np.testing.assert_allclose(R.route_walk(near, None)[0, :5], R.WALK_SPEED)  # 0.5 m at 1 m/s: 5 steps
+    assert np.abs(R.route_walk(near, None)[:, 5:]).max() == 0.0
+    far = _scenario(goal=(16.0, 0.0))  # 16 m in 8 s: 2 m/s, the speed limit
+    np.testing.assert_allclose(R.route_walk(far, None)[0], 2.0)
+    slow = Scenario("refine", start=[0.0, 0.0], goal=[16.0, 0.0], obstacles=np.zeros((0, 2, T + 1)),
+                    robot=Robot(max_speed=1.5))
+    np.testing.assert_allclose(R.route_walk(slow, None)[0], 1.5)
+
+
+def test_a_plan_that_wanders_near_its_goal_is_replaced_by_the_refined_route_walk():
+    """The goal is 0.5 m away; the plan walks a circle of 0.6 m radius for 8 s, ending where it
+    started. Refined on its own it still loiters; with the walk start it is within 5 cm of the
+    goal after 0.6 s, and costs less."""
+    s = _scenario(goal=(0.5, 0.0))
+    angle = 2 * np.pi * np.arange(T) / T
+    circle = (2 * np.pi * 0.6 / (T * 0.1)) * np.stack([-np.sin(angle), np.cos(angle)])[None]  # [1, 2, T]
+    alone = R.refine(circle, s, None, 0.1, R.Refinement(samples=64, iterations=8, walk_start=False), seed=0)
+    walked = R.refine(circle, s, None, 0.1, R.Refinement(samples=64, iterations=8), seed=0)
+    costs = R.plan_costs(torch.tensor(np.concatenate([alone, walked]), dtype=R.DTYPE), s, None, 0.1)
+    assert costs[1] < costs[0] - 0.1
+    x = rollout_np(s.start, walked, s.dt)[0]
+    assert np.linalg.norm(x[:, 6] - s.goal) < 0.05
+    assert np.linalg.norm(rollout_np(s.start, alone, s.dt)[0][:, 6] - s.goal) > 0.2
 
 
 @pytest.mark.parametrize("field,value", [("samples", 0), ("iterations", 1.5), ("noise", -0.1), ("knot_s", 0.0),

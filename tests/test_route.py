@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from cobl.geometry import StaticGeometry
-from cobl.geometry.route import plan_route, route_goals
+from cobl.geometry.route import plan_route, route_goals, walk
 
 F64 = torch.float64
 # a wall at x = 0 with a door 1.2 m wide at y in [-0.6, 0.6], 10 m up and down (too far to go round)
@@ -88,3 +88,17 @@ def test_a_goal_per_state_is_the_same_reward_as_one_goal_broadcast():
         torch.testing.assert_close(a, b)
     for a, b in zip(dclf_reward(x, u, goal, 0.1, 0.1), dclf_reward(x, u, each, 0.1, 0.1)):
         torch.testing.assert_close(a, b)
+
+
+def test_a_polyline_walked_by_hand():
+    # (0, 0) -> (1, 0) -> (1, 0.5) at 1 m/s, dt 0.1: ten steps of (1, 0) m/s, five of (0, 1),
+    # then standing; at 3 m/s the corner falls inside step 4 (0.9 -> 1.2 m along the way)
+    u = walk([[0.0, 0.0], [1.0, 0.0], [1.0, 0.5]], 20, 0.1, 1.0)
+    expected = np.zeros((2, 20))
+    expected[0, :10] = 1.0
+    expected[1, 10:15] = 1.0
+    np.testing.assert_allclose(u, expected, atol=1e-12)
+    fast = walk([[0.0, 0.0], [1.0, 0.0], [1.0, 0.5]], 6, 0.1, 3.0)
+    np.testing.assert_allclose(fast[:, 3], [1.0, 2.0], atol=1e-12)  # 0.1 m along x, 0.2 m up
+    np.testing.assert_allclose(fast[:, 4], [0.0, 3.0], atol=1e-12)
+    np.testing.assert_allclose(fast[:, 5], [0.0, 0.0], atol=1e-12)  # 0.5 m up reached at step 5

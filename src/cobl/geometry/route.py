@@ -127,6 +127,18 @@ def plan_route(geometry, start, goal, clearance: float, preferred: float = PREFE
     return Route(vertices, low, resolution, to_goal)
 
 
+def walk(vertices, steps: int, dt: float, speed: float) -> np.ndarray:
+    """``[2, steps]`` m/s: the polyline ``vertices [K + 1, 2]`` m walked from its first vertex at
+    ``speed`` m/s, standing once at its last (the step that gets there goes only the rest of the
+    way)."""
+    vertices = np.asarray(vertices, np.float64)
+    legs = np.linalg.norm(np.diff(vertices, axis=0), axis=1)
+    ends = np.concatenate([[0.0], np.cumsum(legs)])
+    arc = np.minimum(speed * dt * np.arange(steps + 1), ends[-1])  # [steps + 1] m along it
+    points = np.stack([np.interp(arc, ends, vertices[:, 0]), np.interp(arc, ends, vertices[:, 1])])
+    return np.diff(points, axis=1) / dt
+
+
 def free_extent(geometry, point, direction, length: float, clearance: float) -> float:
     """m, how far from ``point [2]`` m along the unit ``direction [2]`` (at most ``length`` m) a
     robot's centre keeps ``clearance`` m from ``geometry`` (checked every quarter clearance, at

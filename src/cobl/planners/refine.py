@@ -8,7 +8,14 @@ a plan is the mean of a Gaussian over control sequences; for ``iterations`` roun
 smooth perturbations of it (knots ``knot_s`` s apart, linearly interpolated, ``noise`` m/s,
 shrinking by ``shrink`` per round) are rolled out and scored, and the mean of the best
 ``elite`` fraction becomes the next mean. The plan returned is the lowest-cost sequence seen,
-the plan itself included, so refining never makes a plan worse by its cost:
+the plan itself included, so refining never makes a plan worse by its cost. With
+``walk_start`` the route itself, walked at ``WALK_SPEED`` (faster where it is longer than the
+horizon covers at that speed, never over the speed limit) and standing at the goal, is refined
+beside the plans, and a plan whose own result costs more is replaced by the walk's: a local
+search cannot unwind a sample that wanders for 8 s into one that steps 0.5 m to a goal and
+stands there (every knot would have to cancel the sample's own motion), and a robot near its
+goal in the closed loop then loiters instead of arriving.
+
 
     cost = route length from the final state to the goal (m, :meth:`~cobl.geometry.route.Route.distance_to_goal`)
          + PROGRESS · mean_t route length from x_t to the goal (t = 1 … T)
@@ -35,7 +42,7 @@ import torch
 
 from cobl.dynamics import SingleIntegrator
 from cobl.errors import ConfigError
-from cobl.geometry.route import Route
+from cobl.geometry.route import Route, walk
 from cobl.types import Scenario
 
 WALL = 100.0  # per m·s of intrusion into the wall margin
@@ -46,6 +53,8 @@ COLLISION_MARGIN = 0.05  # m
 DTYPE = torch.float32
 PROGRESS = 1.0  # per m of route length left, averaged over the plan's states
 SMOOTH = 0.02  # per m²/s of control change
+WALK_SPEED = 1.0  # m/s, the speed of the route walk refined beside the plans (walk_start)
+WALK_KEY = 2**31  # the route walk's perturbation stream (plan j's is j)
 
 
 @dataclass(frozen=True)
@@ -60,6 +69,7 @@ class Refinement:
     knot_s: float = 1.0
     shrink: float = 0.85
     elite: float = 0.1
+    walk_start: bool = True
 
     def __post_init__(self) -> None:
         for name in ("samples", "iterations"):
@@ -107,15 +117,45 @@ def _limit(controls: torch.Tensor, max_speed: float) -> torch.Tensor:
     return controls * (max_speed / speed.clamp_min(max_speed))
 
 
+def route_walk(scenario: Scenario, route: Route | None) -> np.ndarray:
+    """``[2, T]`` m/s: ``route`` (``None``: the straight line to the goal) walked at
+    ``WALK_SPEED``, or at the speed that covers it in the horizon where that is faster, within
+    the robot's speed limit; standing at the goal."""
+    vertices = np.stack([scenario.start, scenario.goal]) if route is None else route.vertices
+    length = float(np.linalg.norm(np.diff(vertices, axis=0), axis=1).sum())
+    speed = min(max(WALK_SPEED, length / (scenario.horizon * scenario.dt)), scenario.robot.max_speed)
+    return walk(vertices, scenario.horizon, scenario.dt, speed)
+
+
 def refine(controls: np.ndarray, scenario: Scenario, route: Route | None, margin: float,
            config: Refinement, seed: int) -> np.ndarray:
-    """``controls [n, 2, T]`` m/s, each refined on its own (module docstring; all ``n`` in one
-    batch) -> ``[n, 2, T]``. Reproducible: plan j's perturbations depend only on ``seed``, j and
-    the scenario's name, so sample j of a plan is the same however many are drawn."""
+    """``controls [n, 2, T]`` m/s, each refined on its own (module docstring; all ``n``, and the
+    route walk where ``config.walk_start``, in one batch) -> ``[n, 2, T]``. Reproducible: plan
+    j's perturbations depend only on ``seed``, j and the scenario's name, the walk's on ``seed``
+    and the name, so sample j of a plan is the same however many are drawn."""
+    n = len(controls)
+    starts = np.asarray(controls, dtype=np.float64)
+    keys = list(range(n))
+    if config.walk_start:
+        starts = np.concatenate([starts, route_walk(scenario, route)[None]])
+        keys.append(WALK_KEY)
+    best, best_cost = _search(starts, keys, scenario, route, margin, config, seed)
+    if config.walk_start:
+        walked = best_cost[:n] > best_cost[n]
+        best = torch.where(walked[:, None, None], best[n:], best[:n])
+    return best.double().numpy()
+
+
+
+def _search(controls: np.ndarray, keys: list[int], scenario: Scenario, route: Route | None, margin: float,
+            config: Refinement, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The cross-entropy method from each of ``controls [n, 2, T]`` m/s, start j drawing its
+    perturbations from stream ``keys[j]`` -> the cheapest sequences seen ``[n, 2, T]`` and
+    their costs ``[n]``."""
     n, _, T = controls.shape
     M = config.samples
-    generators = [torch.Generator().manual_seed(int(np.random.SeedSequence([seed, j, *scenario.name.encode()]).generate_state(1)[0]))
-                  for j in range(n)]
+    generators = [torch.Generator().manual_seed(int(np.random.SeedSequence([seed, key, *scenario.name.encode()]).generate_state(1)[0]))
+                  for key in keys]
     knots = int(np.ceil(T * scenario.dt / config.knot_s)) + 1
     where = torch.linspace(0, knots - 1, T, dtype=DTYPE)
     low = where.floor().long().clamp(max=knots - 2)
@@ -140,4 +180,4 @@ def refine(controls: np.ndarray, scenario: Scenario, route: Route | None, margin
             best_cost = torch.where(better, cost[rows, order[:, 0]], best_cost)
             mean = torch.gather(trial, 1, order[:, :elite, None, None].expand(n, elite, 2, T)).mean(1)
             noise *= config.shrink
-    return best.double().numpy()
+    return best, best_cost
