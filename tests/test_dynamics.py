@@ -38,14 +38,14 @@ def test_rollout_rejects_bad_shapes(x0_shape, u_shape):
         SingleIntegrator().rollout(torch.zeros(x0_shape), torch.zeros(u_shape))
 
 
-def test_controls_from_states_inverts_rollout():
+def test_controls_from_positions_inverts_rollout():
     gen = torch.Generator().manual_seed(0)
     dyn = SingleIntegrator(dt=0.1)
     u = torch.randn(3, 2, 7, generator=gen, dtype=torch.float64)
     x0 = torch.randn(3, 2, generator=gen, dtype=torch.float64)
-    torch.testing.assert_close(dyn.controls_from_states(dyn.rollout(x0, u)), u, rtol=0, atol=1e-12)
+    torch.testing.assert_close(dyn.controls_from_positions(dyn.rollout(x0, u))[1], u, rtol=0, atol=1e-12)
     states = torch.randn(3, 2, 8, generator=gen, dtype=torch.float64)
-    back = dyn.rollout(states[:, :, 0], dyn.controls_from_states(states))
+    back = dyn.rollout(*dyn.controls_from_positions(states))
     torch.testing.assert_close(back, states, rtol=0, atol=1e-12)
 
 

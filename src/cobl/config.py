@@ -90,8 +90,21 @@ class DataSourceConfig:
 
 
 @dataclass(frozen=True)
+class RobotConfig:
+    """The robot a model plans for: its dynamics (:mod:`cobl.dynamics`) and their limits. The
+    single integrator (the paper's) has none: its speed limit is the scenario's."""
+
+    dynamics: str = "single-integrator"  # "single-integrator" | "unicycle" | "double-integrator"
+    v_min: float = 0.0  # m/s, unicycle: the lowest forward speed (below 0 it may reverse)
+    v_max: float = 2.0  # m/s, unicycle and double integrator: the highest speed
+    omega_max: float = 2.0  # rad/s, unicycle: the turn rate's bound
+    a_max: float = 3.0  # m/s², double integrator: the acceleration's bound
+
+
+@dataclass(frozen=True)
 class TrainRunConfig:
     data: DataSourceConfig = field(default_factory=DataSourceConfig)
+    robot: RobotConfig = field(default_factory=RobotConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
     diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
@@ -204,9 +217,18 @@ def check_ranges(config: TrainRunConfig) -> None:
     from cobl.data.eth_ucy import INTERPOLATION
     from cobl.devices import PRECISIONS
 
-    d, m, t = config.data, config.model, config.train
+    from cobl.dynamics import DYNAMICS
+
+    d, m, t, r = config.data, config.model, config.train, config.robot
     levels = len(m.channel_mults)
     rules = [
+        ("robot.dynamics", r.dynamics in DYNAMICS, " or ".join(map(repr, DYNAMICS))),
+        ("robot.v_max", r.v_max > 0 and math.isfinite(r.v_max), "a finite number > 0"),
+        ("robot.v_min", r.v_min <= r.v_max and math.isfinite(r.v_min), "a finite number <= robot.v_max"),
+        ("robot.omega_max", r.omega_max > 0 and math.isfinite(r.omega_max), "a finite number > 0"),
+        ("robot.a_max", r.a_max > 0 and math.isfinite(r.a_max), "a finite number > 0"),
+        ("model.kind", r.dynamics == "single-integrator" or m.kind == "cobl",
+         "'cobl' for a robot other than the single integrator (Diffuser's sequences are velocities)"),
         ("data.source", d.source in ("eth_ucy", "synthetic"), "'eth_ucy' or 'synthetic'"),
         ("data.interpolation", d.interpolation in INTERPOLATION, " or ".join(map(repr, INTERPOLATION))),
         ("data.horizon", d.horizon >= 1 and d.horizon % 2 ** max(levels - 1, 0) == 0,

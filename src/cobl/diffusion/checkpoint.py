@@ -45,6 +45,7 @@ from safetensors.torch import save as save_safetensors
 from cobl.config import TrainRunConfig, config_from_dict, config_to_dict
 from cobl.diffusion.forward import ForwardProcess
 from cobl.diffusion.schedule import make_schedule, temporal_weights
+from cobl.dynamics import robot_dynamics
 from cobl.errors import CoblError, ConfigError
 from cobl.models import TemporalUnet
 from cobl.output import folder_mode, write_bytes
@@ -263,6 +264,7 @@ def build_model(config: TrainRunConfig, seed: int = 0) -> TemporalUnet:
                 state_condition=m.state_condition and cobl,
                 goal_embedding=m.goal_embedding and cobl,
                 position_scale=m.position_scale,
+                initial_size=robot_dynamics(config.robot, config.data.dt).initial_size if cobl else 0,
             )
     except (ValueError, RuntimeError, IndexError) as error:  # e.g. groups not dividing the channels
         raise ConfigError(f"model: cannot build the network: {error}") from None

@@ -73,19 +73,24 @@ def cobl_losses(
     snr_weighting: bool = True,
     i: torch.Tensor | None = None,
     noise: torch.Tensor | None = None,
+    initial: torch.Tensor | None = None,
 ) -> dict[str, torch.Tensor]:
     """CoBL training losses on a batch.
 
     Args:
-        model: ``model(u_i, i, states_cond) -> ε̂`` (``[B, 2, T]``).
-        controls: ``[B, 2, T]`` m/s ground-truth controls; ``states``: ``[B, 2, T+1]`` m their rollout.
-        rollout: ``rollout(x0 [B, 2], u [B, 2, T]) -> [B, 2, T+1]`` (the robot dynamics).
+        model: ``model(u_i, i, states_cond[, initial]) -> ε̂`` (``[B, 2, T]``).
+        controls: ``[B, 2, T]`` ground-truth controls (the robot's: m/s, or (m/s, rad/s), or
+            m/s²); ``states``: ``[B, 2, T+1]`` m the positions they drive.
+        rollout: ``rollout(x0 [B, 2], u [B, 2, T]) -> [B, 2, T+1]`` m (the robot dynamics from
+            a start position; :func:`~cobl.diffusion.train.position_rollout`).
         traj_weight: weight of L_traj.
         snr_weighting: scale each sample's L_traj by ᾱ_i, which keeps it bounded at high noise
             where û0 divides by √ᾱ_i → 0 (our choice; the paper does not say).
         i, noise: the diffusion steps ``[B]`` and noise ``[B, 2, T]`` to use; drawn from
             ``generator`` on the CPU (steps first, then noise) when not given. The trainer passes
             its slice of a global batch's draws here (distributed training).
+        initial: ``[B, k]`` features of the robot's initial state beside its position, passed to
+            the model (``None`` for the single integrator).
 
     Returns:
         ``{"loss", "simple", "traj"}`` scalars.
@@ -100,7 +105,7 @@ def cobl_losses(
     u_i = process.q_sample(controls, i, noise)
     start, goal = states[:, :, 0], states[:, :, -1]
     cond = condition_states(rollout, start, u_i, goal)
-    eps = model(u_i, i, cond)
+    eps = model(u_i, i, cond) if initial is None else model(u_i, i, cond, initial)
     simple = (eps - noise).pow(2).mean()
     denoised = rollout(start, process.predict_x0(u_i, i, eps))
     per_sample = (denoised - states).pow(2).mean(dim=(1, 2))

@@ -50,7 +50,7 @@ from cobl.diffusion.checkpoint import (
 from cobl.diffusion.distributed import Distributed, session
 from cobl.devices import PRECISIONS, resolve_device
 from cobl.diffusion.forward import cobl_losses, diffuser_losses
-from cobl.dynamics import SingleIntegrator
+from cobl.dynamics import robot_dynamics
 from cobl.errors import ConfigError, OutputError
 from cobl.output import MARKER, output_folder
 from cobl.threads import torch_threads
@@ -107,6 +107,28 @@ def load_training_data(config: TrainRunConfig, data_dir: str | Path | None = Non
     return TrainingData(states[~is_val], states[is_val], checksums, files)
 
 
+def robot_targets(dynamics, positions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """A batch of recorded windows ``positions [B, 2, T+1]`` m as the robot's training targets:
+    (initial states ``[B, n]``, controls ``[B, 2, T]`` within its limits, the positions those
+    controls drive ``[B, 2, T+1]`` m). The single integrator's are the windows themselves."""
+    x0, controls = dynamics.controls_from_positions(positions)
+    if dynamics.state_dim == 2:
+        return x0, controls, positions
+    x0 = dynamics.limit_state(x0)
+    controls = dynamics.limit(controls, x0)
+    return x0, controls, dynamics.position(dynamics.rollout(x0, controls))
+
+
+def position_rollout(dynamics, x0: torch.Tensor):
+    """``rollout(start [B, 2], controls [B, 2, T]) -> positions [B, 2, T+1]`` m of ``dynamics``
+    from ``start`` with the rest of the initial states ``x0 [B, n]`` (heading, velocity): the
+    form :func:`~cobl.diffusion.forward.cobl_losses` integrates with."""
+    if dynamics.state_dim == 2:
+        return dynamics.rollout
+    rest = x0[:, 2:]
+    return lambda start, controls: dynamics.position(dynamics.rollout(torch.cat([start, rest], dim=1), controls))
+
+
 def _device(name: str) -> torch.device:
     """``train.device`` as a torch device ("auto": CUDA when present, else the CPU)."""
     return resolve_device(name, "train.device")
@@ -127,7 +149,7 @@ class Trainer:
         if self.amp_dtype is torch.bfloat16 and not torch.cuda.is_bf16_supported():
             raise ConfigError(f"train.precision: 'bf16', but {torch.cuda.get_device_name(self.device)} does not support bf16; use 'fp16'")
         self.scaler = torch.amp.GradScaler("cuda") if self.amp_dtype is torch.float16 else None
-        self.dynamics = SingleIntegrator(dt=config.data.dt)
+        self.dynamics = robot_dynamics(config.robot, config.data.dt)
         self.model = build_model(config, seed=t.seed).to(self.device)
         self.ema = copy.deepcopy(self.model).eval()
         self.net = self.dist.wrap(self.model)  # what the training step calls (DDP with several processes)
@@ -152,10 +174,11 @@ class Trainer:
             if self.config.model.kind == "diffuser":
                 return diffuser_losses(model, self.process, states, self.config.data.dt, self.config.model.position_scale,
                                        generator, i=i, noise=noise)
-            controls = self.dynamics.controls_from_states(states)
+            x0, controls, states = robot_targets(self.dynamics, states)
             d = self.config.diffusion
-            return cobl_losses(model, self.process, self.dynamics.rollout, controls, states, generator,
-                               d.traj_loss_weight, d.traj_loss_snr_weighting, i=i, noise=noise)
+            initial = self.dynamics.initial_features(x0) if self.dynamics.initial_size else None
+            return cobl_losses(model, self.process, position_rollout(self.dynamics, x0), controls, states, generator,
+                               d.traj_loss_weight, d.traj_loss_snr_weighting, i=i, noise=noise, initial=initial)
 
     def _draw(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """This rank's slice of one global batch: ``(states [b, 2, T+1] m, steps [b], noise [b, C, T])``

@@ -33,6 +33,7 @@ class DoubleIntegrator:
     v_max: float = 2.0
     state_dim: int = 4
     control_dim: int = 2
+    initial_size: int = 2  # initial-state features beside the position: the velocity
 
     def __post_init__(self) -> None:
         if not (self.dt > 0 and self.a_max > 0 and self.v_max > 0):
@@ -54,6 +55,15 @@ class DoubleIntegrator:
     def position(self, states: torch.Tensor) -> torch.Tensor:
         """``states [B, 4, T+1]`` -> positions ``[B, 2, T+1]`` m."""
         return states[:, :2]
+
+    def initial_features(self, x0: torch.Tensor) -> torch.Tensor:
+        """``x0 [B, 4]`` -> ``[B, 2]``: the initial velocity, m/s."""
+        return x0[:, 2:]
+
+    def limit_state(self, x0: torch.Tensor) -> torch.Tensor:
+        """``x0 [B, 4]`` with its velocity scaled into ``v_max``."""
+        v = x0[:, 2:]
+        return torch.cat([x0[:, :2], v * (self.v_max / v.norm(dim=1, keepdim=True).clamp_min(self.v_max))], dim=1)
 
     def limit(self, controls: torch.Tensor, x0: torch.Tensor) -> torch.Tensor:
         """``controls [B, 2, T]`` m/s² from state ``x0 [B, 4]`` (its speed within ``v_max``) ->

@@ -14,6 +14,7 @@ class SingleIntegrator:
     dt: float = 0.1
     state_dim: int = 2
     control_dim: int = 2
+    initial_size: int = 0  # initial-state features beside the position (none)
 
     def rollout(self, x0: torch.Tensor, controls: torch.Tensor) -> torch.Tensor:
         """``x0 [B, 2]`` m, ``controls [B, 2, T]`` m/s -> states ``[B, 2, T+1]`` m."""
@@ -26,9 +27,14 @@ class SingleIntegrator:
         steps = torch.cumsum(controls * self.dt, dim=-1)
         return torch.cat([x0[:, :, None], x0[:, :, None] + steps], dim=-1)
 
-    def controls_from_states(self, states: torch.Tensor) -> torch.Tensor:
-        """Inverse of :meth:`rollout`: ``states [B, 2, T+1]`` m -> ``[B, 2, T]`` m/s."""
-        return torch.diff(states, dim=-1) / self.dt
+    def controls_from_positions(self, positions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Inverse of :meth:`rollout`: ``positions [B, 2, T+1]`` m -> (initial state ``[B, 2]``,
+        controls ``[B, 2, T]`` m/s)."""
+        return positions[:, :, 0], torch.diff(positions, dim=-1) / self.dt
+
+    def initial_features(self, x0: torch.Tensor) -> torch.Tensor:
+        """``x0 [B, 2]`` -> ``[B, 0]``: a single integrator starts from its position alone."""
+        return x0[:, :0]
 
     def position(self, states: torch.Tensor) -> torch.Tensor:
         return states

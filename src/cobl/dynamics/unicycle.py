@@ -66,6 +66,7 @@ class Unicycle:
     omega_max: float = 2.0
     state_dim: int = 3
     control_dim: int = 2
+    initial_size: int = 2  # initial-state features beside the position: (cos θ, sin θ)
 
     def __post_init__(self) -> None:
         if not (self.dt > 0 and self.v_max > 0 and self.v_min <= self.v_max and self.omega_max > 0):
@@ -103,6 +104,14 @@ class Unicycle:
     def position(self, states: torch.Tensor) -> torch.Tensor:
         """``states [B, 3, T+1]`` -> positions ``[B, 2, T+1]`` m."""
         return states[:, :2]
+
+    def initial_features(self, x0: torch.Tensor) -> torch.Tensor:
+        """``x0 [B, 3]`` -> ``[B, 2]``: the heading as (cos θ, sin θ), continuous across ±π."""
+        return torch.stack([torch.cos(x0[:, 2]), torch.sin(x0[:, 2])], dim=1)
+
+    def limit_state(self, x0: torch.Tensor) -> torch.Tensor:
+        """``x0 [B, 3]`` as it is: a heading has no bound."""
+        return x0
 
     def limit(self, controls: torch.Tensor, x0: torch.Tensor | None = None) -> torch.Tensor:
         """``controls [B, 2, T]`` (from any ``x0``: the limits do not depend on the state) clamped into the limits (v to [v_min, v_max], ω to ±omega_max)."""

@@ -79,6 +79,9 @@ class TemporalUnet(nn.Module):
         state_condition: encode a state trajectory ``[B, 2, T+1]`` and inject it at every level.
         goal_embedding: add an embedding of the state condition's ``x_T − x_0`` to the step embedding.
         position_scale: m, positions are divided by it before entering the network.
+        initial_size: k, features of the robot's initial state beside its position (its heading,
+            its velocity: :meth:`~cobl.dynamics.Unicycle.initial_features`) embedded with the
+            goal's displacement; 0 for the single integrator, which starts from its position alone.
     """
 
     def __init__(
@@ -92,10 +95,14 @@ class TemporalUnet(nn.Module):
         state_condition: bool = True,
         goal_embedding: bool = True,
         position_scale: float = 5.0,
+        initial_size: int = 0,
     ) -> None:
         super().__init__()
         if goal_embedding and not state_condition:
             raise ValueError("goal_embedding needs state_condition")
+        if initial_size and not goal_embedding:
+            raise ValueError("an initial-state condition (initial_size > 0) needs goal_embedding")
+        self.initial_size = initial_size
         self.channels = channels
         self.levels = len(channel_mults)
         self.state_condition = state_condition
@@ -103,7 +110,8 @@ class TemporalUnet(nn.Module):
         cond_ch = 4 if state_condition else 0
         self.step_mlp = nn.Sequential(nn.Linear(embed_dim, 2 * embed_dim), nn.Mish(), nn.Linear(2 * embed_dim, embed_dim))
         self.goal_mlp = (
-            nn.Sequential(nn.Linear(2, embed_dim), nn.Mish(), nn.Linear(embed_dim, embed_dim)) if goal_embedding else None
+            nn.Sequential(nn.Linear(2 + initial_size, embed_dim), nn.Mish(), nn.Linear(embed_dim, embed_dim))
+            if goal_embedding else None
         )
         self.embed_dim = embed_dim
         widths = [base_channels * m for m in channel_mults]
@@ -148,8 +156,21 @@ class TemporalUnet(nn.Module):
             pyramid.append(nn.functional.avg_pool1d(pyramid[-1], 2))
         return pyramid
 
-    def forward(self, x: torch.Tensor, steps: torch.Tensor, states: torch.Tensor | None = None) -> torch.Tensor:
-        """``x [B, C, T]``, ``steps [B]`` int, ``states [B, 2, T+1]`` m (when conditioned)."""
+    def task(self, goal_displacement: torch.Tensor, initial: torch.Tensor | None = None) -> torch.Tensor:
+        """The goal embedding's input ``[B, 2 + k]``: ``x_T − x_0 [B, 2]`` m scaled, then the
+        initial-state features ``initial [B, k]`` (required when ``initial_size`` k > 0)."""
+        scaled = goal_displacement / self.position_scale
+        if not self.initial_size:
+            return scaled
+        if initial is None or initial.shape != (scaled.shape[0], self.initial_size):
+            got = None if initial is None else tuple(initial.shape)
+            raise ValueError(f"initial must have shape [{scaled.shape[0]}, {self.initial_size}], got {got}")
+        return torch.cat([scaled, initial.to(scaled.dtype)], dim=1)
+
+    def forward(self, x: torch.Tensor, steps: torch.Tensor, states: torch.Tensor | None = None,
+                initial: torch.Tensor | None = None) -> torch.Tensor:
+        """``x [B, C, T]``, ``steps [B]`` int, ``states [B, 2, T+1]`` m (when conditioned),
+        ``initial [B, k]`` the initial-state features (when ``initial_size`` k > 0)."""
         T = x.shape[-1]
         if T % (2 ** (self.levels - 1)):
             raise ValueError(f"sequence length {T} must be divisible by {2 ** (self.levels - 1)}")
@@ -162,7 +183,7 @@ class TemporalUnet(nn.Module):
             cond = [None] * self.levels
         emb = self.step_mlp(sinusoidal_embedding(steps, self.embed_dim))
         if self.goal_mlp is not None:
-            emb = emb + self.goal_mlp((states[:, :, -1] - states[:, :, 0]) / self.position_scale)
+            emb = emb + self.goal_mlp(self.task(states[:, :, -1] - states[:, :, 0], initial))
         h = self.inp(x)
         skips = []
         for level, (res1, res2, down) in enumerate(self.down):
@@ -219,14 +240,16 @@ class InferenceUnet:
                 self.cond_bias.append(torch.cat([b.cond.bias for b in members]).detach().clone())
                 self.cond_sizes.append([b.cond.out_channels for b in members])
 
-    def step_biases(self, steps: torch.Tensor, goal_displacement: torch.Tensor) -> list[torch.Tensor]:
+    def step_biases(self, steps: torch.Tensor, goal_displacement: torch.Tensor,
+                    initial: torch.Tensor | None = None) -> list[torch.Tensor]:
         """Per residual block, in call order, the step-embedding term ``[B, c_out, 1]`` for steps
-        ``[B]`` and the state condition's ``x_T − x_0`` ``[B, 2]`` m."""
+        ``[B]``, the state condition's ``x_T − x_0`` ``[B, 2]`` m and the initial-state features
+        ``initial [B, k]`` (:meth:`TemporalUnet.task`)."""
         m = self.model
         with torch.no_grad():
             emb = m.step_mlp(sinusoidal_embedding(steps, self.embed_dim))
             if m.goal_mlp is not None:
-                emb = emb + m.goal_mlp(goal_displacement / self.position_scale)
+                emb = emb + m.goal_mlp(m.task(goal_displacement, initial))
             proj = nn.functional.linear(nn.functional.mish(emb), self.embed_weight, self.embed_bias)
         return [p[:, :, None] for p in proj.split(self.embed_sizes, dim=1)]
 
