@@ -124,6 +124,25 @@ def test_a_hand_made_pedestrian_track_to_unicycle_controls_and_back():
     assert (back - track).norm(dim=1)[0, 50:].max() < 0.05  # standing: within the noise
 
 
+def test_a_slow_sideways_shuffle_is_followed_by_turning_toward_it():
+    """1 s east at 1 m/s, then 4 s drifting north at 0.1 m/s (slower than
+    STILL_SPEED, so the recorded heading stays east). Holding the heading would leave the
+    unicycle 0.4 m south of the track; it turns toward the drift once CATCH_UP behind and stays
+    within 0.1 m, every control inside the limits."""
+    from cobl.dynamics.unicycle import CATCH_UP, STILL_SPEED
+
+    dt = 0.1
+    walk = torch.stack([torch.arange(11, dtype=torch.float64) * 0.1, torch.zeros(11, dtype=torch.float64)])
+    drift = torch.stack([torch.ones(40, dtype=torch.float64), torch.arange(1, 41, dtype=torch.float64) * 0.01])
+    track = torch.cat([walk, drift], dim=1)[None]  # [1, 2, 51]
+    assert 0.1 < STILL_SPEED and CATCH_UP < 0.1
+    uni = Unicycle(dt)
+    x0, u = uni.controls_from_positions(track)
+    driven = uni.position(uni.rollout(x0, u))
+    assert (driven - track).norm(dim=1).max().item() < 0.1
+    assert bool(uni.within_limits(u).all())
+
+
 def test_a_parabola_to_double_integrator_controls_and_back_is_exact():
     di = DoubleIntegrator(dt=DT)
     t = DT * np.arange(T + 1)
