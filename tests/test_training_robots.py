@@ -12,8 +12,8 @@ import torch
 
 from cobl.config import RobotConfig, check_ranges
 from cobl.diffusion.checkpoint import build_model
-from cobl.diffusion.train import Trainer, load_training_data, position_rollout, robot_targets
-from cobl.dynamics import DoubleIntegrator, SingleIntegrator, Unicycle, robot_dynamics
+from cobl.diffusion.train import Trainer, load_training_data, robot_targets
+from cobl.dynamics import DoubleIntegrator, SingleIntegrator, Unicycle, planar, robot_dynamics
 from cobl.errors import ConfigError
 
 from test_training import TINY
@@ -61,13 +61,13 @@ def test_the_single_integrator_targets_are_the_windows_themselves():
     x0, u, driven = robot_targets(si, track)
     assert driven is track
     torch.testing.assert_close(u, track.diff(dim=-1) / DT)
-    assert position_rollout(si, x0) == si.rollout
+    assert planar(si, x0) is si
 
 
 def test_the_position_rollout_starts_from_the_initial_heading():
     x0 = torch.tensor([[0.0, 0.0, math.pi / 2]], dtype=torch.float64)
     u = torch.tensor([[1.0], [0.0]], dtype=torch.float64).expand(1, 2, 10).clone()
-    positions = position_rollout(Unicycle(DT), x0)(torch.tensor([[1.0, 2.0]], dtype=torch.float64), u)
+    positions = planar(Unicycle(DT), x0).rollout(torch.tensor([[1.0, 2.0]], dtype=torch.float64), u)
     torch.testing.assert_close(positions[0, :, -1], torch.tensor([1.0, 3.0], dtype=torch.float64))  # 1 m north
 
 

@@ -82,7 +82,7 @@ def cobl_losses(
         controls: ``[B, 2, T]`` ground-truth controls (the robot's: m/s, or (m/s, rad/s), or
             m/s²); ``states``: ``[B, 2, T+1]`` m the positions they drive.
         rollout: ``rollout(x0 [B, 2], u [B, 2, T]) -> [B, 2, T+1]`` m (the robot dynamics from
-            a start position; :func:`~cobl.diffusion.train.position_rollout`).
+            a start position; :func:`~cobl.dynamics.planar`).
         traj_weight: weight of L_traj.
         snr_weighting: scale each sample's L_traj by ᾱ_i, which keeps it bounded at high noise
             where û0 divides by √ᾱ_i → 0 (our choice; the paper does not say).

@@ -50,7 +50,7 @@ from cobl.diffusion.checkpoint import (
 from cobl.diffusion.distributed import Distributed, session
 from cobl.devices import PRECISIONS, resolve_device
 from cobl.diffusion.forward import cobl_losses, diffuser_losses
-from cobl.dynamics import robot_dynamics
+from cobl.dynamics import planar, robot_dynamics
 from cobl.errors import ConfigError, OutputError
 from cobl.output import MARKER, output_folder
 from cobl.threads import torch_threads
@@ -119,16 +119,6 @@ def robot_targets(dynamics, positions: torch.Tensor) -> tuple[torch.Tensor, torc
     return x0, controls, dynamics.position(dynamics.rollout(x0, controls))
 
 
-def position_rollout(dynamics, x0: torch.Tensor):
-    """``rollout(start [B, 2], controls [B, 2, T]) -> positions [B, 2, T+1]`` m of ``dynamics``
-    from ``start`` with the rest of the initial states ``x0 [B, n]`` (heading, velocity): the
-    form :func:`~cobl.diffusion.forward.cobl_losses` integrates with."""
-    if dynamics.state_dim == 2:
-        return dynamics.rollout
-    rest = x0[:, 2:]
-    return lambda start, controls: dynamics.position(dynamics.rollout(torch.cat([start, rest], dim=1), controls))
-
-
 def _device(name: str) -> torch.device:
     """``train.device`` as a torch device ("auto": CUDA when present, else the CPU)."""
     return resolve_device(name, "train.device")
@@ -177,7 +167,7 @@ class Trainer:
             x0, controls, states = robot_targets(self.dynamics, states)
             d = self.config.diffusion
             initial = self.dynamics.initial_features(x0) if self.dynamics.initial_size else None
-            return cobl_losses(model, self.process, position_rollout(self.dynamics, x0), controls, states, generator,
+            return cobl_losses(model, self.process, planar(self.dynamics, x0).rollout, controls, states, generator,
                                d.traj_loss_weight, d.traj_loss_snr_weighting, i=i, noise=noise, initial=initial)
 
     def _draw(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:

@@ -2,10 +2,12 @@
 
 from cobl.dynamics.base import Dynamics
 from cobl.dynamics.double_integrator import DoubleIntegrator
+from cobl.dynamics.planar import PositionRollout, planar, velocities
 from cobl.dynamics.single_integrator import SingleIntegrator
 from cobl.dynamics.unicycle import Unicycle
 
-__all__ = ["DYNAMICS", "DoubleIntegrator", "Dynamics", "SingleIntegrator", "Unicycle", "get_dynamics", "robot_dynamics"]
+__all__ = ["DYNAMICS", "DoubleIntegrator", "Dynamics", "PositionRollout", "SingleIntegrator", "Unicycle", "get_dynamics", "planar",
+           "robot_dynamics", "velocities"]
 
 DYNAMICS = {"single-integrator": SingleIntegrator, "unicycle": Unicycle, "double-integrator": DoubleIntegrator}
 

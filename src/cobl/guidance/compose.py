@@ -27,8 +27,8 @@ import numpy as np
 import torch
 
 from cobl.config import GuidanceConfig
-from cobl.dynamics import SingleIntegrator
-from cobl.errors import OptionError
+from cobl.dynamics import SingleIntegrator, velocities
+from cobl.errors import ConfigError, OptionError
 from cobl.geometry.route import route_goals
 from cobl.guidance.cbf import cbf_reward, dcbf_reward
 from cobl.guidance.clf import clf_reward, dclf_reward, per_state
@@ -331,6 +331,9 @@ class Guidance:
             terms = self._closed_form(integrator.dt, rollout, start, u, goal, obstacles, use_safety, use_goal, static)
         elif c.gradient in ("dynamics", "autograd"):
             terms = self._autograd(rollout, start, u, goal, obstacles, use_safety, use_goal, static)
+        elif integrator is not None and not isinstance(integrator, SingleIntegrator):
+            raise ConfigError("guidance gradient 'direct' (the paper's L_g h, a gradient in the velocity) needs the "
+                              "single integrator; use 'dynamics' for this robot")
         else:
             terms = self._direct(rollout, start, u, goal, obstacles, use_safety, use_goal, static)
         g = torch.zeros_like(u)
@@ -366,8 +369,10 @@ class Guidance:
             else:
                 with torch.enable_grad():
                     v = u.detach().requires_grad_(True)
-                    reached = static.distance(rollout(start, v)[..., 1:])
-                    (g,) = torch.autograd.grad((first * ((normal * v).sum(dim=1) + alpha * reached)).sum(), v)
+                    path = rollout(start, v)
+                    reached = static.distance(path[..., 1:])
+                    push = (normal * velocities(rollout, path, v)).sum(dim=1) + alpha * reached
+                    (g,) = torch.autograd.grad((first * push).sum(), v)
             largest = g.norm(dim=1).amax(dim=1).clamp_min(1e-12)  # [B] m/s
             u = u + (HOLD_OFF_STEP / largest)[:, None, None] * g
         return u
@@ -431,17 +436,18 @@ class Guidance:
         with torch.enable_grad():
             u = u.detach().requires_grad_(True)
             x = rollout(start, u)
+            velocity = velocities(rollout, x, u)  # u itself for the single integrator
             sums = []
             if use_safety:
-                value, _, select = self.safety_terms(x, u, obstacles)
+                value, _, select = self.safety_terms(x, velocity, obstacles)
                 weight = self._weight(value, select)
                 sums.append((c.safety_coef, (weight * value).sum()))
             if static is not None:
                 _, normal = static.distance_and_gradient(x[..., :-1].detach())  # held constant
-                value = (normal * u).sum(dim=1) + c.alpha * (static.distance(x[..., :-1]) - static.radius)
+                value = (normal * velocity).sum(dim=1) + c.alpha * (static.distance(x[..., :-1]) - static.radius)
                 sums.append((c.static_coef, (self._weight(value) * value).sum()))
             if use_goal:
-                value, _ = self.goal_terms(x, u, goal)
+                value, _ = self.goal_terms(x, velocity, goal)
                 weight = self._weight(value)
                 sums.append((c.goal_coef, (weight * value).sum()))
             if c.normalize == "none" and sums:

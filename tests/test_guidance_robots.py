@@ -1,0 +1,99 @@
+"""Guidance for a unicycle and a double integrator: the barrier and Lyapunov terms act on the
+positions of the rolled-out states, with the gradient through the nonlinear rollout (checked
+against finite differences); a unicycle driving at a person is steered round it by its turn
+rate, which reaches the positions only through the heading (relative degree 2), so a gradient
+that did not run through the horizon would leave it driving straight on."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from cobl.config import GuidanceConfig
+from cobl.dynamics import DoubleIntegrator, Unicycle, planar, velocities
+from cobl.errors import ConfigError
+from cobl.guidance import Guidance, ObstacleSet
+
+DT = 0.1
+T = 30
+
+
+def _person(at, steps: int = T) -> ObstacleSet:
+    positions = np.broadcast_to(np.asarray(at, float)[None, None, :, None], (1, 1, 2, steps + 1)).copy()
+    return ObstacleSet.from_arrays(positions, 1.0, DT, dtype=torch.float64)
+
+
+def _straight(v: float = 1.0) -> torch.Tensor:
+    u = torch.zeros(1, 2, T, dtype=torch.float64)
+    u[:, 0] = v
+    return u
+
+
+@pytest.mark.parametrize("robot,x0", [(Unicycle(DT), [0.0, 0.0, 0.2]), (DoubleIntegrator(DT), [0.0, 0.0, 0.8, 0.1])])
+def test_the_guidance_gradient_matches_finite_differences_through_the_rollout(robot, x0):
+    x0 = torch.tensor([x0], dtype=torch.float64)
+    rollout = planar(robot, x0).rollout
+    guidance = Guidance(GuidanceConfig(mask=False, iterations=1), DT)  # unmasked: a smooth sum
+    obstacles = _person([2.0, 0.4])
+    goal = torch.tensor([[3.0, 1.0]], dtype=torch.float64)
+    u = _straight(0.5) + 0.1 * torch.randn(1, 2, T, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    g = guidance.gradient(rollout, x0[:, :2], u, goal, obstacles)
+    c = guidance.config
+
+    def total(v):
+        x = rollout(x0[:, :2], v)
+        vel = velocities(rollout, x, v)
+        safety, _, _ = guidance.safety_terms(x, vel, obstacles)
+        goal_value, _ = guidance.goal_terms(x, vel, goal)
+        return c.safety_coef * safety.sum() + c.goal_coef * goal_value.sum()
+
+    for index in [(0, 0, 0), (0, 1, 0), (0, 1, 5), (0, 0, 12), (0, 1, T - 1)]:
+        e = torch.zeros_like(u)
+        e[index] = 1e-6
+        fd = (total(u + e) - total(u - e)).item() / 2e-6
+        assert g[index].item() == pytest.approx(fd, rel=1e-5, abs=1e-8)
+
+
+def test_a_unicycle_driving_at_a_person_is_steered_round_them_by_its_turn_rate():
+    """Heading east at 1 m/s at a person 2 m ahead, 0.2 m to the north: the barrier's gradient
+    turns the early controls clockwise (ω < 0, away from the person) and, pushed along it, the
+    path keeps more than the barrier radius, by turning, not by stopping."""
+    x0 = torch.tensor([[0.0, 0.0, 0.0]], dtype=torch.float64)
+    robot = Unicycle(DT)
+    rollout = planar(robot, x0).rollout
+    guidance = Guidance(GuidanceConfig(goal="none"), DT)
+    person = _person([2.0, 0.2])
+    u = _straight()
+    g = guidance.gradient(rollout, x0[:, :2], u, x0[:, :2], person)
+    assert g[0, 1, :5].sum().item() < 0  # turn clockwise, away from the person
+    before = (rollout(x0[:, :2], u)[0] - torch.tensor([[2.0], [0.2]], dtype=torch.float64)).norm(dim=0).min().item()
+    for _ in range(100):
+        u = robot.limit(u + 0.05 * guidance.gradient(rollout, x0[:, :2], u, x0[:, :2], person))
+    x = rollout(x0[:, :2], u)[0]
+    after = (x - torch.tensor([[2.0], [0.2]], dtype=torch.float64)).norm(dim=0).min().item()
+    assert before < 0.3 and after > 1.0
+    assert x[1, 20].item() < 0  # it went round on the south side
+    assert u[0, 0].min().item() > 0.3  # by turning, not by stopping
+
+
+def test_the_direct_gradient_is_refused_for_a_robot_other_than_the_single_integrator():
+    x0 = torch.tensor([[0.0, 0.0, 0.0]], dtype=torch.float64)
+    guidance = Guidance(GuidanceConfig(gradient="direct"), DT)
+    with pytest.raises(ConfigError, match="single integrator"):
+        guidance.gradient(planar(Unicycle(DT), x0).rollout, x0[:, :2], _straight(), x0[:, :2], _person([2.0, 0.2]))
+
+
+def test_velocities_are_the_controls_for_the_single_integrator_and_the_mean_step_velocity_otherwise():
+    from cobl.dynamics import SingleIntegrator
+
+    si = SingleIntegrator(DT)
+    u = _straight(0.7)
+    x = si.rollout(torch.zeros(1, 2, dtype=torch.float64), u)
+    assert velocities(si.rollout, x, u) is u
+    x0 = torch.tensor([[0.0, 0.0, math.pi / 2]], dtype=torch.float64)
+    rollout = planar(Unicycle(DT), x0).rollout
+    x = rollout(x0[:, :2], u)
+    torch.testing.assert_close(velocities(rollout, x, u)[0, :, 0], torch.tensor([0.0, 0.7], dtype=torch.float64))
