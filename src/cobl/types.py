@@ -1,8 +1,11 @@
 """Core value types shared by every layer.
 
 Shape conventions (used throughout the package):
-  controls  ``[n, 2, T]``    m/s   single-integrator velocities u_0 … u_{T-1}
-  states    ``[n, 2, T+1]``  m     positions x_0 … x_T, x_{t+1} = x_t + dt·u_t
+  controls  ``[n, 2, T]``          the robot's controls u_0 … u_{T-1}: single-integrator
+                                   velocities m/s (the paper's, and the default), unicycle
+                                   (v m/s, ω rad/s) or double-integrator accelerations m/s²
+  states    ``[n, 2, T+1]``  m     positions x_0 … x_T the controls drive (:meth:`Robot.positions`;
+                                   x_{t+1} = x_t + dt·u_t for the single integrator)
   obstacles ``[Q, 2, T+1]``  m     obstacle centre positions over the horizon; NaN where an
                                    obstacle is absent (it entered late or left early)
 Arrays are NumPy ``float64`` at this level; the diffusion code works on torch tensors and
@@ -35,25 +38,86 @@ def _as_points(value, name: str, length: int | None = None) -> np.ndarray:
     return arr
 
 
+ROBOT_DYNAMICS: tuple[str, ...] = ("single-integrator", "unicycle", "double-integrator")
+
+
 @dataclass(frozen=True)
 class Robot:
-    """The robot a scenario plans for.
+    """The robot a scenario plans for: what it is, and how it is moving at the start.
 
     Attributes:
         radius: m, the disc around the robot's centre that must not touch a wall, a polygon or
             an occupied map cell (people keep the scenario's barrier and collision radii, which
             are centre distances).
-        max_speed: m/s, the speed limit ‖u‖ of the classical planners.
+        max_speed: m/s, the speed limit (‖u‖ of the single integrator; v of the unicycle, ‖v‖
+            of the double integrator).
+        dynamics: ``single-integrator`` (the paper's: controls are velocities),
+            ``unicycle`` (differential drive: forward speed v ≥ 0 and turn rate ω) or
+            ``double-integrator`` (controls are accelerations); :mod:`cobl.dynamics`.
+        heading: rad, the unicycle's heading at the start; ``None``: facing the goal.
+        velocity: ``(vx, vy)`` m/s, the double integrator's velocity at the start.
+        omega_max: rad/s, the unicycle's turn-rate bound.
+        a_max: m/s², the double integrator's acceleration bound.
     """
 
     radius: float = 0.3
     max_speed: float = 2.0
+    dynamics: str = "single-integrator"
+    heading: float | None = None
+    velocity: tuple[float, float] = (0.0, 0.0)
+    omega_max: float = 2.0
+    a_max: float = 3.0
 
     def __post_init__(self) -> None:
-        for name in ("radius", "max_speed"):
+        for name in ("radius", "max_speed", "omega_max", "a_max"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (np.isfinite(value) and value > 0):
                 raise ValueError(f"robot {name} must be a positive number, got {value!r}")
+        if self.dynamics not in ROBOT_DYNAMICS:
+            raise ValueError(f"robot dynamics must be one of {', '.join(ROBOT_DYNAMICS)}, got {self.dynamics!r}")
+        if self.heading is not None and not (isinstance(self.heading, (int, float)) and not isinstance(self.heading, bool)
+                                             and np.isfinite(self.heading)):
+            raise ValueError(f"robot heading must be a finite number of radians or None, got {self.heading!r}")
+        velocity = tuple(float(v) for v in np.asarray(self.velocity, dtype=np.float64).reshape(-1))
+        if len(velocity) != 2 or not all(np.isfinite(velocity)):
+            raise ValueError(f"robot velocity must be two finite numbers (m/s), got {self.velocity!r}")
+        if np.hypot(*velocity) > self.max_speed + 1e-9:
+            raise ValueError(f"robot velocity {list(velocity)} is faster than its max_speed {self.max_speed} m/s")
+        object.__setattr__(self, "velocity", velocity)
+
+    def model(self, dt: float):
+        """Its :mod:`cobl.dynamics` model at step ``dt`` s, with its limits."""
+        from cobl.dynamics import DoubleIntegrator, SingleIntegrator, Unicycle
+
+        if self.dynamics == "unicycle":
+            return Unicycle(dt=dt, v_min=0.0, v_max=self.max_speed, omega_max=self.omega_max)
+        if self.dynamics == "double-integrator":
+            return DoubleIntegrator(dt=dt, a_max=self.a_max, v_max=self.max_speed)
+        return SingleIntegrator(dt=dt)
+
+    def initial_state(self, start, goal) -> np.ndarray:
+        """``[n]``: its state at ``start [2]`` m (position; then the unicycle's heading, facing
+        ``goal [2]`` m unless :attr:`heading` says; the double integrator's velocity)."""
+        start = np.asarray(start, dtype=np.float64)
+        if self.dynamics == "unicycle":
+            heading = self.heading
+            if heading is None:
+                delta = np.asarray(goal, dtype=np.float64) - start
+                heading = float(np.arctan2(delta[1], delta[0])) if np.any(delta) else 0.0
+            return np.array([start[0], start[1], heading])
+        if self.dynamics == "double-integrator":
+            return np.array([start[0], start[1], *self.velocity])
+        return start.copy()
+
+    def positions(self, start, goal, controls, dt: float) -> np.ndarray:
+        """``controls [n, 2, T]`` driven from :meth:`initial_state` -> positions ``[n, 2, T+1]`` m."""
+        import torch
+
+        u = torch.as_tensor(np.asarray(controls, dtype=np.float64))
+        state = self.initial_state(start, goal)
+        x0 = torch.as_tensor(np.broadcast_to(state, (u.shape[0], len(state))).copy())
+        dynamics = self.model(dt)
+        return dynamics.position(dynamics.rollout(x0, u)).numpy()
 
 
 @dataclass(frozen=True)

@@ -73,6 +73,9 @@ class BasePlanner:
 
     def plan(self, scenario: Scenario, n_samples: int = 1, seed: int = 0) -> Plan:
         n_samples, seed = check_request(n_samples, seed)
+        if scenario.robot.dynamics != "single-integrator":
+            raise ConfigError(f"{self.name} plans velocities for a single-integrator robot; scenario {scenario.name!r} "
+                              f"has a {scenario.robot.dynamics} robot")
         rng = np.random.default_rng(seed)
         t0 = time.perf_counter()
         controls = np.asarray(self._plan(scenario, n_samples, rng), dtype=np.float64)

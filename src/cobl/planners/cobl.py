@@ -20,13 +20,13 @@ from cobl.config import GuidanceConfig
 from cobl.devices import AutocastNetwork
 from cobl.diffusion.forward import ForwardProcess
 from cobl.diffusion.noise import sample_noise
-from cobl.dynamics import SingleIntegrator
+from cobl.dynamics import SingleIntegrator, planar
 from cobl.errors import ConfigError, OptionError
 from cobl.geometry.route import Route, plan_route
 from cobl.guidance import Guidance, ObstacleSet, StaticField
 from cobl.models.unet1d import InferenceUnet
 from cobl.options import DiffusionOptions, GuidedOptions, guidance_config
-from cobl.planners.base import Progress, check_request, rollout_np
+from cobl.planners.base import Progress, check_request
 from cobl.planners.diffusion_common import CheckpointPlanner, check_scenario, plans_in_chunks
 from cobl.planners.refine import Refinement, refine
 from cobl.planners.selection import best_of
@@ -125,7 +125,7 @@ def guided_sample(
     model,
     process: ForwardProcess,
     sampler,
-    dynamics: SingleIntegrator,
+    dynamics,
     guidance: Guidance | None,
     start: torch.Tensor,
     goal: torch.Tensor,
@@ -134,10 +134,15 @@ def guided_sample(
     initial_states: torch.Tensor | None = None,
     warm: torch.Tensor | None = None,
     warm_steps: int = 0,
+    initial: torch.Tensor | None = None,
 ) -> torch.Tensor:
-    """Algorithm 1 for a batch. Returns controls ``[B, 2, T]`` m/s.
+    """Algorithm 1 for a batch. Returns controls ``[B, 2, T]`` (the robot's; m/s for the
+    single integrator).
 
     Args:
+        dynamics: the robot as positions, ``dynamics.rollout(start [B, 2], u) -> [B, 2, T+1]``
+            m: a :class:`~cobl.dynamics.SingleIntegrator` or :func:`~cobl.dynamics.planar`'s
+            view of another robot from its initial states.
         model: a :class:`~cobl.models.unet1d.TemporalUnet`, or a :class:`FastNetwork` of it
             (the same numbers up to float32 rounding, less overhead per call).
         start, goal: ``[B, 2]`` m (the planner's frame; the model was trained on windows that
@@ -151,6 +156,8 @@ def guided_sample(
             ``warm_steps`` from the end, u^i = √ᾱ_i·warm + √(1−ᾱ_i)·v⊙(noise row 0), and only
             the last ``warm_steps`` steps run, the first of them guided with ``warm`` as its
             clean estimate. ``warm_steps`` = 0 or ``warm=None``: the full reverse process.
+        initial: ``[B, k]`` the initial-state features the model is told (a model trained for
+            a unicycle or a double integrator); ``None`` for the single integrator.
     """
     B, T = start.shape[0], process.v.shape[0]
     dtype = start.dtype
@@ -172,7 +179,8 @@ def guided_sample(
             disp = torch.cat([prior, to_goal.repeat(K - 1, 1)])
         else:
             disp = to_goal.repeat(len(visited), 1)
-        biases = [b.reshape(len(visited), B, *b.shape[1:]) for b in model.step_biases(steps_all, disp)]
+        told = None if initial is None else initial.repeat(len(visited), 1)
+        biases = [b.reshape(len(visited), B, *b.shape[1:]) for b in model.step_biases(steps_all, disp, told)]
     v = process.weights(start.new_zeros(1))
     guided = guidance is not None and guidance.active
     pushes = guidance.fused_pushes(dynamics.rollout, obstacles) if guided else None
@@ -204,7 +212,7 @@ def guided_sample(
             eps = model(u, x_hat, [b[k - first_step] for b in biases])
         else:
             steps = torch.full((B,), i, dtype=torch.long, device=start.device)
-            eps = model(u, steps, x_hat)
+            eps = model(u, steps, x_hat) if initial is None else model(u, steps, x_hat, initial)
         result = sampler.step(eps, k, u, noise=noise[:, k + 1])
         u, pred_x0 = result.prev, result.pred_x0
     if guided and guidance.config.final_guidance:
@@ -435,10 +443,11 @@ class CoBLPlanner(CheckpointPlanner):
         for s in scenarios:
             check_scenario(self.train_config, s)
         groups: dict[tuple[GuidanceConfig, int, int], list[int]] = {}
-        for j, s in enumerate(scenarios):  # a batch shares its guidance, candidates and static geometry
-            groups.setdefault((self._guidance_for(s).config, self.candidates_for(s), id(s.static)), []).append(j)
+        for j, s in enumerate(scenarios):  # a batch shares its guidance, candidates, static geometry and robot model
+            groups.setdefault((self._guidance_for(s).config, self.candidates_for(s), id(s.static), s.robot.model(s.dt)),
+                              []).append(j)
         plans: list[Plan | None] = [None] * len(scenarios)
-        for (config, candidates, _), members in groups.items():
+        for (config, candidates, _, _), members in groups.items():
             guidance = Guidance(config, scenarios[members[0]].dt)
 
             def sample(batch, indices, guidance=guidance, candidates=candidates):
@@ -459,7 +468,7 @@ class CoBLPlanner(CheckpointPlanner):
         margin = self.guidance_config.static_margin
         route = None if scenario.static is None else self._route(scenario, scenario.robot.radius + margin)
         controls = refine(np.asarray(plan.controls), scenario, route, margin, self.refinement, seed)
-        states = rollout_np(scenario.start, controls, scenario.dt)
+        states = scenario.robot.positions(scenario.start, scenario.goal, controls, scenario.dt)
         spent = (time.perf_counter() - began) / plan.n_samples
         return Plan(plan.planner, controls, states, np.asarray(plan.plan_time_s) + spent, dict(plan.info))
 
@@ -519,6 +528,10 @@ class CoBLPlanner(CheckpointPlanner):
                                                           route))
         obstacles = obstacles.to(self.device)
         noise = sample_noise(seed, [s.name for s in scenarios], indices, (len(self.sampler.timesteps) + 1, 2, T1 - 1))
+        robot = scenarios[0].robot.model(scenarios[0].dt)  # one kind and one set of limits per batch (plan_many)
+        x0 = torch.as_tensor(np.stack([s.robot.initial_state(np.zeros(2), g) for s, g in zip(scenarios, goals)]),
+                             dtype=torch.float32, device=self.device)  # [B, n], planning frame
+        initial = robot.initial_features(x0) if robot.initial_size else None
         small = self.device.type == "cpu" and len(scenarios) < SINGLE_THREAD_BELOW
         tiny = self.device.type == "cpu" and len(scenarios) <= IM2COL_UP_TO
         with torch_threads(1 if small else None), onednn_convolutions(not tiny):
@@ -526,13 +539,16 @@ class CoBLPlanner(CheckpointPlanner):
                 self._denoiser(),
                 self.process,
                 self.sampler,
-                SingleIntegrator(scenarios[0].dt),
+                planar(robot, x0),
                 guidance,
-                torch.zeros((len(scenarios), 2), device=self.device),
+                x0[:, :2],
                 torch.as_tensor(goals, dtype=torch.float32, device=self.device),
                 obstacles,
                 noise.to(self.device),
                 warm=None if warm is None else warm.to(self.device),
                 warm_steps=self.warm_start if warm is not None else 0,
+                initial=initial,
             )
+            if not isinstance(robot, SingleIntegrator):
+                u = robot.limit(u, x0)
         return u.double().cpu().numpy()

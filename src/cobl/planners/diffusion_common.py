@@ -13,7 +13,7 @@ from cobl.checkpoints import shipped
 from cobl.devices import AutocastNetwork, autocast_dtype, resolve_device
 from cobl.diffusion.checkpoint import CheckpointError, load_checkpoint
 from cobl.errors import ConfigError
-from cobl.planners.base import MAX_SAMPLES, BasePlanner, Progress, rollout_np
+from cobl.planners.base import MAX_SAMPLES, BasePlanner, Progress
 from cobl.types import Plan, Scenario
 
 # ``sample(batch, indices) -> (controls [B, 2, T] m/s, counts {key: [B] int})`` for a batch of
@@ -60,13 +60,18 @@ class CheckpointPlanner(BasePlanner):
 
 
 def check_scenario(config, scenario: Scenario) -> None:
-    """:class:`ConfigError` unless ``scenario`` has the horizon and dt the model was trained for."""
+    """:class:`ConfigError` unless ``scenario`` has the horizon and dt the model was trained for,
+    and a robot of the kind it plans for."""
     d = config.data
     if scenario.horizon != d.horizon or abs(scenario.dt - d.dt) > 1e-9:
         raise ConfigError(
             f"scenario {scenario.name!r} has horizon {scenario.horizon} and dt {scenario.dt}, but the model was "
             f"trained for horizon {d.horizon} and dt {d.dt}"
         )
+    trained = config.robot.dynamics
+    if scenario.robot.dynamics != trained:
+        raise ConfigError(f"scenario {scenario.name!r} has a {scenario.robot.dynamics} robot, but the model plans for "
+                          f"a {trained} robot; choose the model for that robot (--robot {scenario.robot.dynamics})")
 
 
 def plans_in_chunks(name: str, scenarios: Sequence[Scenario], n_samples: int, batch_size: int,
@@ -103,6 +108,6 @@ def plans_in_chunks(name: str, scenarios: Sequence[Scenario], n_samples: int, ba
     for j, s in enumerate(scenarios):
         mine = owners == j
         info = {key: int(values[mine].sum()) for key, values in counts.items()}
-        states = rollout_np(s.start, controls[mine], s.dt)
+        states = s.robot.positions(s.start, s.goal, controls[mine], s.dt)
         plans.append(Plan(name, controls[mine], states, np.full(n_samples, times[j] / n_samples), info))
     return plans

@@ -24,8 +24,8 @@ goal in the closed loop then loiters instead of arriving.
          + SMOOTH · Σ_t dt · ‖u_{t+1} − u_t‖²
 
 with ``d`` the signed distance to the static geometry, ``g_q,t`` the centre distance to the
-known person q, ``r_b`` / ``r_c`` the scenario's barrier and collision radii, every control
-clamped to the robot's speed limit. The PROGRESS term is the CLF's decrease at every step in
+known person q, ``r_b`` / ``r_c`` the scenario's barrier and collision radii, ``x_t`` driven
+by the scenario's robot (:class:`~cobl.types.Robot`) and every control kept within its limits. The PROGRESS term is the CLF's decrease at every step in
 the refinement's terms: among plans that end equally near the goal it prefers the one that gets
 there first (in receding horizon only a plan's first steps are executed, and a plan that
 dawdles first and hurries later never brings the robot closer). CONTACT and COLLISION are large enough that no progress
@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from cobl.dynamics import SingleIntegrator
+from cobl.dynamics import SingleIntegrator, planar
 from cobl.errors import ConfigError
 from cobl.geometry.route import Route, walk
 from cobl.types import Scenario
@@ -89,7 +89,7 @@ def plan_costs(controls: torch.Tensor, scenario: Scenario, route: Route | None, 
     distance; ``margin`` m: the wall margin beyond the robot's radius."""
     dt = scenario.dt
     start = torch.as_tensor(scenario.start, dtype=controls.dtype).expand(len(controls), 2)
-    x = SingleIntegrator(scenario.dt).rollout(start, controls)  # [M, 2, T+1]
+    x = _robot(scenario, len(controls), controls.dtype).rollout(start, controls)  # [M, 2, T+1] m
     states = x[:, :, 1:].transpose(1, 2)  # [M, T, 2]
     if route is None:
         left = (states - torch.as_tensor(scenario.goal, dtype=x.dtype)).norm(dim=-1)  # [M, T]
@@ -112,9 +112,26 @@ def plan_costs(controls: torch.Tensor, scenario: Scenario, route: Route | None, 
     return cost + SMOOTH * dt * change.pow(2).sum((1, 2))
 
 
-def _limit(controls: torch.Tensor, max_speed: float) -> torch.Tensor:
-    speed = controls.norm(dim=1, keepdim=True)
-    return controls * (max_speed / speed.clamp_min(max_speed))
+def _robot(scenario: Scenario, n: int, dtype):
+    """The scenario's robot from its start, for ``n`` control sequences, as positions
+    (:func:`~cobl.dynamics.planar`)."""
+    robot = scenario.robot.model(scenario.dt)
+    if isinstance(robot, SingleIntegrator):
+        return robot
+    x0 = torch.as_tensor(scenario.robot.initial_state(scenario.start, scenario.goal), dtype=dtype).expand(n, -1)
+    return planar(robot, x0)
+
+
+def _limit(controls: torch.Tensor, scenario: Scenario) -> torch.Tensor:
+    """``controls [M, 2, T]`` within the scenario's robot's limits (its speed disc for the
+    single integrator)."""
+    robot = scenario.robot.model(scenario.dt)
+    if isinstance(robot, SingleIntegrator):
+        max_speed = scenario.robot.max_speed
+        speed = controls.norm(dim=1, keepdim=True)
+        return controls * (max_speed / speed.clamp_min(max_speed))
+    x0 = torch.as_tensor(scenario.robot.initial_state(scenario.start, scenario.goal), dtype=controls.dtype)
+    return robot.limit(controls, x0.expand(len(controls), -1))
 
 
 def route_walk(scenario: Scenario, route: Route | None) -> np.ndarray:
@@ -124,7 +141,14 @@ def route_walk(scenario: Scenario, route: Route | None) -> np.ndarray:
     vertices = np.stack([scenario.start, scenario.goal]) if route is None else route.vertices
     length = float(np.linalg.norm(np.diff(vertices, axis=0), axis=1).sum())
     speed = min(max(WALK_SPEED, length / (scenario.horizon * scenario.dt)), scenario.robot.max_speed)
-    return walk(vertices, scenario.horizon, scenario.dt, speed)
+    velocities = walk(vertices, scenario.horizon, scenario.dt, speed)
+    robot = scenario.robot.model(scenario.dt)
+    if isinstance(robot, SingleIntegrator):
+        return velocities
+    # another robot: the controls that track the walk, within its limits, from where it starts
+    points = np.concatenate([vertices[:1].T, vertices[:1].T + np.cumsum(velocities, axis=1) * scenario.dt], axis=1)
+    _, controls = robot.controls_from_positions(torch.as_tensor(points[None]))
+    return _limit(controls, scenario)[0].numpy()
 
 
 def refine(controls: np.ndarray, scenario: Scenario, route: Route | None, margin: float,
@@ -170,7 +194,7 @@ def _search(controls: np.ndarray, keys: list[int], scenario: Scenario, route: Ro
             k = torch.stack([torch.randn((M, 2, knots), generator=g, dtype=DTYPE) for g in generators]) * noise
             perturbation = k[..., low] * (1 - frac) + k[..., low + 1] * frac
             perturbation[:, 0] = 0.0  # the mean itself
-            trial = _limit((mean[:, None] + perturbation).reshape(n * M, 2, T), scenario.robot.max_speed)
+            trial = _limit((mean[:, None] + perturbation).reshape(n * M, 2, T), scenario)
             cost = plan_costs(trial, scenario, route, margin).reshape(n, M)
             trial = trial.reshape(n, M, 2, T)
             order = cost.argsort(dim=1)
