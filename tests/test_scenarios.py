@@ -3,6 +3,7 @@ the human suite's windows against the raw file (with data)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -12,7 +13,7 @@ from cobl.scenarios import SUITES, ScenarioFormatError, get_suite, load_scenario
 from cobl.scenarios.io import scenario_from_dict
 from cobl.scenarios.knowledge import LEVELS, extrapolate, known_index, with_knowledge
 from cobl.scenarios.single_agent import single_agent_scenario
-from cobl.types import Scenario
+from cobl.types import Robot, Scenario
 
 
 # ---------------------------------------------------------------- single agent
@@ -155,6 +156,12 @@ def _nan_point():
         (_valid(obstacles=[{"shape": "circle"}]), "obstacles[0]", "expected a 'trajectory'"),
         (_valid(obstacles={"trajectory": []}), "obstacles", "expected a list"),
         (_valid(name=""), "name", "non-empty string"),
+        (_valid(robot={"dynamics": "tank"}), "robot.dynamics", "expected one of"),
+        (_valid(robot={"wheels": 2}), "robot", "unknown keys ['wheels']"),
+        (_valid(robot={"heading": 7.0}), "robot.heading", "within ±2π"),
+        (_valid(robot={"velocity": [2.5, 0.0]}), "robot.velocity", "above the robot's max_speed 2"),
+        (_valid(robot={"max_speed": 0}), "robot.max_speed", "must be positive"),
+        (_valid(robot=[1]), "robot", "expected an object"),
         ([1, 2], "(top level)", "expected a JSON object"),
     ],
 )
@@ -195,6 +202,19 @@ def test_round_trip_keeps_everything(tmp_path):
     np.testing.assert_array_equal(back.goal, s.goal)
     np.testing.assert_array_equal(back.obstacles, s.obstacles)  # NaN positions compare equal here
     assert json.loads(path.read_text())["obstacles"][1]["trajectory"][35] is None
+
+
+def test_a_robot_round_trips_and_defaults_to_a_single_integrator_at_rest(tmp_path):
+    robot = Robot(dynamics="unicycle", radius=0.25, max_speed=1.2, heading=-0.5, omega_max=3.0)
+    s = Scenario("robot", start=[0.0, 0.0], goal=[4.0, 1.0], obstacles=np.zeros((0, 2, 81)), robot=robot)
+    save_scenario(s, tmp_path / "r.json")
+    assert load_scenario(tmp_path / "r.json").robot == robot
+    di = Robot(dynamics="double-integrator", velocity=(0.5, -0.5), a_max=1.5)
+    save_scenario(dataclasses.replace(s, robot=di), tmp_path / "d.json")
+    assert load_scenario(tmp_path / "d.json").robot == di
+    save_scenario(dataclasses.replace(s, robot=Robot()), tmp_path / "s.json")
+    assert "robot" not in json.loads((tmp_path / "s.json").read_text())
+    assert load_scenario(tmp_path / "s.json").robot == Robot()
 
 
 # ---------------------------------------------------------------- suites

@@ -13,6 +13,13 @@ Schema (metres, seconds, m/s)::
       "walls": [[[x1, y1], [x2, y2]], ...],  optional, wall segments (at most MAX_WALLS)
       "polygons": [[[x, y], ...], ...],       optional, solid polygons of >= 3 vertices
       "map": "floor.yaml",                   optional, a ROS map_server map, relative to this file
+      "robot": {                             optional, default: a single integrator at rest
+        "dynamics": "unicycle",              single-integrator | unicycle | double-integrator
+        "radius": 0.3, "max_speed": 2.0,     m, m/s
+        "heading": 0.0,                      rad, the unicycle's heading (default: facing the goal)
+        "velocity": [vx, vy],                m/s, the double integrator's velocity (default 0)
+        "omega_max": 2.0, "a_max": 3.0       rad/s (unicycle), m/s² (double integrator)
+      },
       "obstacles": [                         required (may be empty, at most MAX_OBSTACLES)
         {"trajectory": [[x, y], ...]},       horizon + 1 points; a point may be null
                                              (the obstacle is absent at that step)
@@ -47,10 +54,14 @@ from cobl.errors import CoblError, ConfigError
 from cobl.geometry import Polygons, Segments, StaticGeometry
 from cobl.geometry.occupancy import OccupancyGrid
 from cobl.files import FileLimitError, read_bounded
-from cobl.types import DT, HORIZON, MAX_COORDINATE, Scenario
+from cobl.types import DT, HORIZON, MAX_COORDINATE, ROBOT_DYNAMICS, Robot, Scenario
 
 TOP_LEVEL_KEYS = ("name", "dt", "horizon", "start", "goal", "barrier_radius", "collision_radius", "obstacles",
-                  "walls", "polygons", "map")
+                  "walls", "polygons", "map", "robot")
+ROBOT_KEYS = ("dynamics", "radius", "max_speed", "heading", "velocity", "omega_max", "a_max")
+MAX_ROBOT_SPEED = 20.0  # m/s, robot max_speed
+MAX_TURN_RATE = 100.0  # rad/s, robot omega_max
+MAX_ACCELERATION = 100.0  # m/s², robot a_max
 REQUIRED_KEYS = ("start", "goal", "obstacles")
 DEFAULTS = {"dt": DT, "horizon": HORIZON, "barrier_radius": 1.0, "collision_radius": 1.0}
 
@@ -224,6 +235,34 @@ def _map(value, path: str | Path | None):
         raise ScenarioFormatError("map", str(error)) from None
 
 
+def _robot(value) -> Robot:
+    """The ``robot`` object (module docstring) as a :class:`~cobl.types.Robot`."""
+    if not isinstance(value, dict):
+        raise ScenarioFormatError("robot", f"expected an object, got {type(value).__name__}")
+    _check_keys(value, ROBOT_KEYS, "robot")
+    fields: dict = {}
+    if "dynamics" in value:
+        if value["dynamics"] not in ROBOT_DYNAMICS:
+            raise ScenarioFormatError("robot.dynamics", f"expected one of {', '.join(ROBOT_DYNAMICS)}, got {_show(value['dynamics'])}")
+        fields["dynamics"] = value["dynamics"]
+    for key, high, unit in (("radius", MAX_RADIUS, "m"), ("max_speed", MAX_ROBOT_SPEED, "m/s"),
+                            ("omega_max", MAX_TURN_RATE, "rad/s"), ("a_max", MAX_ACCELERATION, "m/s²")):
+        if key in value:
+            fields[key] = _bounded(value[key], f"robot.{key}", 0.0, high, unit)
+    if "heading" in value:
+        heading = _number(value["heading"], "robot.heading")
+        if abs(heading) > 2 * math.pi:
+            raise ScenarioFormatError("robot.heading", f"must be within ±2π rad, got {_show(value['heading'])}")
+        fields["heading"] = float(heading)
+    if "velocity" in value:
+        velocity = _point(value["velocity"], "robot.velocity", MAX_ROBOT_SPEED, "m/s")
+        speed, limit = float(np.hypot(*velocity)), fields.get("max_speed", Robot.max_speed)
+        if speed > limit:
+            raise ScenarioFormatError("robot.velocity", f"speed {speed:g} m/s is above the robot's max_speed {limit:g} m/s")
+        fields["velocity"] = tuple(float(v) for v in velocity)
+    return Robot(**fields)
+
+
 def _horizon(value) -> int:
     if isinstance(value, float) and value.is_integer():  # 80.0 is an integer to JSON Schema too
         value = int(value)
@@ -281,6 +320,7 @@ def scenario_from_dict(data, name: str = "scenario", path: str | Path | None = N
             horizon=horizon,
             metadata={"suite": "file", "source": None if path is None else str(path)},
             static=static,
+            robot=_robot(data["robot"]) if "robot" in data else Robot(),
             **radii,
         )
     except ScenarioFormatError as err:
@@ -332,6 +372,25 @@ def scenario_schema() -> dict:
             "map": {"type": "string", "minLength": 1,
                     "description": "a ROS map_server YAML file (image, resolution, origin, negate, occupied_thresh, "
                                    "free_thresh), relative to the scenario file"},
+            "robot": {
+                "type": "object", "additionalProperties": False,
+                "description": "the robot; default: a single integrator at rest, radius 0.3 m, max_speed 2 m/s",
+                "properties": {
+                    "dynamics": {"enum": list(ROBOT_DYNAMICS), "default": Robot.dynamics},
+                    "radius": {**radius, "default": Robot.radius, "description": "m"},
+                    "max_speed": {"type": "number", "exclusiveMinimum": 0, "maximum": MAX_ROBOT_SPEED,
+                                  "default": Robot.max_speed, "description": "m/s"},
+                    "heading": {"type": "number", "minimum": -2 * math.pi, "maximum": 2 * math.pi,
+                                "description": "rad, the unicycle's heading at the start (default: facing the goal)"},
+                    "velocity": {"type": "array", "items": {"type": "number", "minimum": -MAX_ROBOT_SPEED, "maximum": MAX_ROBOT_SPEED},
+                                 "minItems": 2, "maxItems": 2,
+                                 "description": "[vx, vy] m/s, the double integrator's velocity at the start (speed at most max_speed)"},
+                    "omega_max": {"type": "number", "exclusiveMinimum": 0, "maximum": MAX_TURN_RATE,
+                                  "default": Robot.omega_max, "description": "rad/s, the unicycle's turn-rate bound"},
+                    "a_max": {"type": "number", "exclusiveMinimum": 0, "maximum": MAX_ACCELERATION,
+                              "default": Robot.a_max, "description": "m/s², the double integrator's acceleration bound"},
+                },
+            },
             "obstacles": {
                 "type": "array", "maxItems": MAX_OBSTACLES,
                 "items": {"oneOf": [
@@ -424,7 +483,14 @@ def scenario_to_dict(scenario: Scenario) -> dict:
         "collision_radius": float(scenario.collision_radius),
         "obstacles": obstacles,
         **static,
+        **({} if scenario.robot == Robot() else {"robot": _robot_dict(scenario.robot)}),
     }
+
+
+def _robot_dict(robot: Robot) -> dict:
+    data = {"dynamics": robot.dynamics, "radius": float(robot.radius), "max_speed": float(robot.max_speed),
+            "velocity": [float(v) for v in robot.velocity], "omega_max": float(robot.omega_max), "a_max": float(robot.a_max)}
+    return data if robot.heading is None else {**data, "heading": float(robot.heading)}
 
 
 def save_scenario(scenario: Scenario, path: str | Path) -> None:
