@@ -71,7 +71,8 @@ def check_scenario(config, scenario: Scenario) -> None:
     trained = config.robot.dynamics
     if scenario.robot.dynamics != trained:
         raise ConfigError(f"scenario {scenario.name!r} has a {scenario.robot.dynamics} robot, but the model plans for "
-                          f"a {trained} robot; choose the model for that robot (--robot {scenario.robot.dynamics})")
+                          f"a {trained} robot; plan with a model trained for it (--checkpoint, trained from a config whose "
+                          f"robot.dynamics is {scenario.robot.dynamics})")
 
 
 def plans_in_chunks(name: str, scenarios: Sequence[Scenario], n_samples: int, batch_size: int,
