@@ -70,6 +70,7 @@ class BasePlanner:
 
     name: str = "base"
     deterministic: bool = True
+    robot_dynamics: str = "single-integrator"  # the robot it plans for: its controls are velocities
 
     def plan(self, scenario: Scenario, n_samples: int = 1, seed: int = 0) -> Plan:
         n_samples, seed = check_request(n_samples, seed)

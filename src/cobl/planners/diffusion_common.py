@@ -54,6 +54,11 @@ class CheckpointPlanner(BasePlanner):
         self.model, self.process, self.train_config, self.meta = load_model(
             checkpoint, shipped_checkpoint, self.model_kind, name, str(self.device))
 
+    @property
+    def robot_dynamics(self) -> str:
+        """The robot the model plans for (its training config's ``robot.dynamics``)."""
+        return self.train_config.robot.dynamics
+
     def _autocast(self, network):
         """``network`` under CUDA autocast at :attr:`precision` (itself for fp32)."""
         return network if self.amp_dtype is None else AutocastNetwork(network, self.device, self.amp_dtype)

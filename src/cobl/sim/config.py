@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cobl.errors import ConfigError, quoted
+from cobl.types import ROBOT_DYNAMICS, Robot
 
 PREDICTORS: tuple[str, ...] = ("cv", "full")
 GOAL_MODES: tuple[str, ...] = ("carrot", "goal")
@@ -35,6 +36,9 @@ class SimConfig:
     barrier_radius: float = 1.0  # m, the r the planners keep from people's centres (Scenario.barrier_radius)
     preferred_speed: float = 1.0  # m/s, the robot's cruise speed: sets the carrot distance (below)
     max_speed: float = 2.0  # m/s, the executed control's speed is clipped to this
+    robot_dynamics: str = "single-integrator"  # the robot: "single-integrator" | "unicycle" | "double-integrator"
+    omega_max: float = 2.0  # rad/s, the unicycle's turn-rate bound
+    a_max: float = 3.0  # m/s², the double integrator's acceleration bound
     goal_mode: str = "carrot"  # "carrot": plan to a point preferred_speed·horizon·dt ahead toward the goal
     #                            (an 8 s plan then cruises instead of decelerating); "goal": the goal itself
     sensing_radius: float | None = None  # m, people farther than this from the robot are unseen (None: all seen)
@@ -46,7 +50,7 @@ class SimConfig:
 
     def __post_init__(self) -> None:
         positive = ("dt", "goal_tolerance", "robot_radius", "human_radius", "barrier_radius",
-                    "preferred_speed", "max_speed")
+                    "preferred_speed", "max_speed", "omega_max", "a_max")
         for name in positive:
             value = getattr(self, name)
             if not (_number(value) and value > 0):
@@ -57,6 +61,9 @@ class SimConfig:
                 raise ConfigError(f"sim config {name}: expected a positive integer, got {quoted(value)}")
         if self.replan_every > self.horizon:
             raise ConfigError(f"sim config replan_every ({self.replan_every}) exceeds the plan horizon ({self.horizon})")
+        if self.robot_dynamics not in ROBOT_DYNAMICS:
+            raise ConfigError(f"sim config robot_dynamics: expected one of {', '.join(ROBOT_DYNAMICS)}, "
+                              f"got {quoted(self.robot_dynamics)}")
         if self.predictor not in PREDICTORS:
             raise ConfigError(f"sim config predictor: expected one of {', '.join(PREDICTORS)}, got {quoted(self.predictor)}")
         if self.goal_mode not in GOAL_MODES:
@@ -71,6 +78,17 @@ class SimConfig:
             value = getattr(self, name)
             if not isinstance(value, (bool, np.bool_)):
                 raise ConfigError(f"sim config {name}: expected true or false, got {quoted(value)}")
+
+    def robot(self, state=None) -> Robot:
+        """The robot as a planner sees it (:class:`~cobl.types.Robot`), in ``state [n]`` (the
+        world's robot state: its heading or velocity; ``None``: at rest, facing the goal)."""
+        heading, velocity = None, (0.0, 0.0)
+        if state is not None and self.robot_dynamics == "unicycle":
+            heading = float(state[2])
+        if state is not None and self.robot_dynamics == "double-integrator":
+            velocity = (float(state[2]), float(state[3]))
+        return Robot(radius=self.robot_radius, max_speed=self.max_speed, dynamics=self.robot_dynamics, heading=heading,
+                     velocity=velocity, omega_max=self.omega_max, a_max=self.a_max)
 
     @property
     def collision_distance(self) -> float:

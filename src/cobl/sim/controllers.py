@@ -39,6 +39,7 @@ from cobl.planners.selection import select_sample
 from cobl.sim.config import SimConfig
 from cobl.sim.predictors import make_predictor
 from cobl.sim.records import Observation
+from cobl.sim.tracking import track_velocity
 from cobl.types import Robot, Scenario
 
 ORCA_NAME = "orca"
@@ -139,6 +140,14 @@ class PlannerController(_Stats):
         self.config = config
         self.scene_name = scene.name
         self.static = getattr(scene, "static", None)  # the map the robot has
+        planned = getattr(self.planner, "robot_dynamics", "single-integrator")
+        if planned not in (config.robot_dynamics, "single-integrator"):
+            from cobl.errors import ConfigError
+
+            raise ConfigError(f"{self.name} plans for a {planned} robot; the robot here is a {config.robot_dynamics}")
+        # a velocity planner on another robot: its plan is tracked (cobl.sim.tracking)
+        self.tracked = planned != config.robot_dynamics
+        self.robot_model = config.robot().model(config.dt)
         self.seed = int(seed)
         self.predictor = make_predictor(config.predictor)
         self.predictor.reset()
@@ -147,15 +156,20 @@ class PlannerController(_Stats):
         self.plan_tick = 0
         self._reset_stats()
 
+    def _robot(self, obs: Observation) -> Robot:
+        """The robot the planner plans for now: the world's, in its current state, or (tracked)
+        a single integrator of the same size and speed limit."""
+        c = self.config
+        return Robot(radius=c.robot_radius, max_speed=c.max_speed) if self.tracked else c.robot(obs.robot_state)
+
     def _previous_plan(self, obs: Observation):
-        from cobl.planners.base import rollout_np
         from cobl.types import Plan
 
         if self.current is None or not np.all(np.isfinite(self.current)):
             return None
         k = obs.tick - self.plan_tick
         controls = np.concatenate([self.current[:, k:], np.repeat(self.current[:, -1:], k, axis=1)], axis=1)[None]
-        states = rollout_np(obs.robot_position, controls, self.config.dt)
+        states = self._robot(obs).positions(obs.robot_position, obs.goal, controls, self.config.dt)
         return Plan(self.name, controls, states, np.zeros(1))
 
     def replan(self, obs: Observation) -> None:
@@ -167,7 +181,7 @@ class PlannerController(_Stats):
             name=f"{self.scene_name}@{obs.tick}", start=obs.robot_position, goal=planning_goal(obs.robot_position, obs.goal, c, self.static, known),
             obstacles=known, known_obstacles=known, dt=c.dt, horizon=c.horizon,
             barrier_radius=c.barrier_radius, collision_radius=c.collision_distance,
-            robot=Robot(radius=c.robot_radius, max_speed=c.max_speed), static=self.static,
+            robot=self._robot(obs), static=self.static,
             metadata={"suite": "closed-loop", "tick": obs.tick},
         )
         kwargs = {}
@@ -202,6 +216,8 @@ class PlannerController(_Stats):
         if k is None or k >= self.config.replan_every or k >= self.current.shape[1]:
             self.replan(obs)
             k = 0
+        if self.tracked:
+            return track_velocity(self.current[:, k], obs.robot_state, self.robot_model)
         return self.current[:, k].copy()
 
 
@@ -229,6 +245,7 @@ class ORCAPolicy(_Stats):
         self.config = config
         self.static = getattr(scene, "static", None)
         self.walls = None if self.static is None else self.static.boundary_segments()  # the map the robot has
+        self.robot_model = config.robot().model(config.dt)  # its velocity is tracked on other robots
         self._reset_stats()
 
     def act(self, obs: Observation) -> np.ndarray:
@@ -258,7 +275,7 @@ class ORCAPolicy(_Stats):
             sim.set_agent_pref_velocity(agent, (float(v[0]), float(v[1])))
         sim.do_step()
         out = sim.get_agent_velocity(robot)
-        u = np.array([out.x, out.y], dtype=np.float64)
+        u = track_velocity(np.array([out.x, out.y], dtype=np.float64), obs.robot_state, self.robot_model)
         self.replan_ticks.append(obs.tick)
         self.replan_times_s.append(time.perf_counter() - t0)
         return u

@@ -23,9 +23,15 @@ def controller_seed(seed: int, index: int) -> int:
 
 
 def make_world(scene, humans: str, config: SimConfig, seed: int = 0, index: int = 0, dynamics=None) -> World:
-    """The :class:`World` of episode ``index`` (people of kind ``humans`` on ``scene``)."""
+    """The :class:`World` of episode ``index`` (people of kind ``humans`` on ``scene``); the robot
+    moves through ``dynamics`` (default: ``config.robot()``'s model)."""
     people = make_people(humans, scene, config.dt, config.human_radius, invisible=config.invisible)
-    return World(scene, people, config, dynamics=dynamics, rng=np.random.default_rng([int(seed), int(index), 1]))
+    initial_state = None
+    if dynamics is None:  # the config's robot, at rest at the start, facing the goal
+        robot = config.robot()
+        dynamics, initial_state = robot.model(config.dt), robot.initial_state(scene.start, scene.goal)
+    return World(scene, people, config, dynamics=dynamics, initial_state=initial_state,
+                 rng=np.random.default_rng([int(seed), int(index), 1]))
 
 
 def record_episode(world: World, controller, index: int, seed: int, wall_time_s: float, humans: str = "") -> Episode:

@@ -13,7 +13,8 @@ A tick k (time k·dt → (k+1)·dt):
 2. the controller turns the observation into a control ``u_k`` (a planner replans every
    ``replan_every`` ticks and executes its plan's next control in between);
 3. :meth:`World.step` — ``u_k``'s speed is clipped to ``max_speed`` (:func:`clip_speed`: a
-   huge finite control keeps its direction); if the robot's motion in this tick passes within
+   huge finite control keeps its direction; a unicycle's or double integrator's control is kept
+   within that robot's bounds, ``Dynamics.limit``); if the robot's motion in this tick passes within
    ``goal_tolerance`` of the goal it is shortened to end at the point of closest approach (no
    overshoot, no oscillation about the goal); the robot moves through the ``Dynamics`` object
    while the people take their own step seeing the robot's state at the tick's start (position
@@ -224,7 +225,10 @@ class World:
             raise ValueError(f"control must have shape [{self.dynamics.control_dim}], got {u.shape}")
         if not np.all(np.isfinite(u)):
             u = np.zeros_like(u)
-        u[:2] = clip_speed(u[:2], c.max_speed)
+        if isinstance(self.dynamics, SingleIntegrator) or not hasattr(self.dynamics, "limit"):
+            u[:2] = clip_speed(u[:2], c.max_speed)
+        else:  # the robot's own bounds (turn rate, acceleration, speed)
+            u = self.dynamics.limit(torch.as_tensor(u)[None, :, None], torch.as_tensor(self.state)[None])[0, :, 0].numpy().copy()
         p0 = self.position
         next_state = self._next_state(self.state, u)
         p1 = self._position(next_state)
