@@ -16,6 +16,7 @@ from pathlib import Path
 from cobl.argtypes import names as _names, non_negative_int as _non_negative_int, positive_int as _positive_int, seed as _seed
 from cobl.errors import ConfigError
 from cobl.options import add_planner_options, planner_options
+from cobl.types import ROBOT_DYNAMICS
 
 DEFAULT_PLANNERS = ("vo", "cbf-qp", "orca", "cobl", "cobl-select")
 GENERATED_SCENES = ("circle", "square", "corridor", "doorway", "room", "office")  # people drawn per episode
@@ -52,6 +53,11 @@ def add_parser(sub) -> None:
     p.add_argument("--sensing-radius", type=float, default=None, help="m, people farther away are unseen (default: all seen)")
     p.add_argument("--position-noise", type=float, default=0.0, help="m, σ of the noise on observed positions (default 0)")
     p.add_argument("--samples", type=_positive_int, default=1, help="plans per replan; the safest is executed (default 1)")
+    p.add_argument("--robot", choices=ROBOT_DYNAMICS, default="single-integrator",
+                   help="the robot's dynamics (default single-integrator); velocity planners (orca, vo, cbf-qp, straight "
+                        "and CoBL models of the single integrator) are tracked on the others")
+    p.add_argument("--omega-max", type=float, default=2.0, help="rad/s, the unicycle's turn-rate bound (default 2)")
+    p.add_argument("--a-max", type=float, default=3.0, help="m/s², the double integrator's acceleration bound (default 3)")
     p.add_argument("--data-dir", default=None, help="ETH/UCY folder (default: $COBL_DATA_DIR, else the user cache)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     add_planner_options(p)
@@ -77,7 +83,7 @@ def _validate(args) -> tuple[str, str]:
         raise ConfigError(f"--people applies to the generated scenes ({', '.join(GENERATED_SCENES)}), not {scene}")
     if len(set(args.planners)) != len(args.planners):
         raise ConfigError(f"--planners lists a planner twice: {','.join(args.planners)}")
-    for name in ("timeout", "goal_tolerance", "barrier_radius", "sensing_radius"):
+    for name in ("timeout", "goal_tolerance", "barrier_radius", "sensing_radius", "omega_max", "a_max"):
         value = getattr(args, name)
         if value is not None and not value > 0:
             raise ConfigError(f"--{name.replace('_', '-')} must be positive, got {value}")
@@ -99,7 +105,7 @@ def run(args) -> int:
         replan_every=args.replan_every, predictor=args.predictor, goal_tolerance=args.goal_tolerance,
         timeout_s=args.timeout, barrier_radius=args.barrier_radius, goal_mode=args.goal_mode,
         sensing_radius=args.sensing_radius, position_noise=args.position_noise, invisible=args.invisible,
-        samples=args.samples,
+        samples=args.samples, robot_dynamics=args.robot, omega_max=args.omega_max, a_max=args.a_max,
     )
     label = scene if scene in GENERATED_SCENES + RECORDED_SCENES else Path(scene).stem
     out = args.out if args.out is not None else Path("out") / "simulate" / label
