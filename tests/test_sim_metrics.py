@@ -47,6 +47,18 @@ def test_jerk_of_a_velocity_step():
     np.testing.assert_allclose(jerks(ep), [100, 100])
 
 
+def test_turning_of_a_right_angle_and_the_median_jerk():
+    # east 0.2 m, then north 0.2 m: one turn of π/2; a straight path turns 0
+    ep = _episode([0.0, 0.1, 0.2, 0.2, 0.2], robot_y=[0.0, 0.0, 0.0, 0.1, 0.2])
+    assert episode_metrics(ep)["turning"] == pytest.approx(np.pi / 2)
+    assert episode_metrics(_episode(X))["turning"] == pytest.approx(0.0)
+    # per-episode mean jerks 0, 100 and 0 m/s³: the median is 0, the mean 33.3
+    summary = summarize([_episode(X), _episode([0.0, 0.0, 0.0, 0.1, 0.2]), _episode(X)])
+    assert summary["jerk"]["median"] == pytest.approx(0.0, abs=1e-9)
+    assert summary["jerk"]["mean"] == pytest.approx(100 / 3)
+    assert summary["turning"]["mean"] == pytest.approx(0.0)
+
+
 def test_min_distance_between_ticks_and_intrusion():
     # a person standing at (0.5, 1.1): the robot passes under it between x = 0.3 and 0.6
     person = np.repeat(np.array([[0.5, 1.1]])[:, :, None], 5, axis=2)

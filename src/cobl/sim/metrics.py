@@ -16,6 +16,8 @@ acceleration            m/s²   ‖v_{k+1} − v_k‖ / dt of the executed veloc
                                v_k = (x_{k+1} − x_k)/dt, k = 0..N−1 (the start from rest is
                                not counted); mean and max over the episode
 jerk                    m/s³   ‖a_{k+1} − a_k‖ / dt of those accelerations; mean and max
+turning                 rad    Σ |Δheading| of the executed path between consecutive ticks on
+                               which the robot moves (:func:`cobl.eval.metrics.turning_angle`)
 approach_backtrack      m      after the robot first comes within 1 m of the goal, the largest
                                increase of its distance to the goal over its running minimum
                                (0: it closed in monotonically; > 0: it oscillated or backed off)
@@ -28,7 +30,8 @@ appearance_overlaps     –      recorded people who appeared already inside the
 
 :func:`summarize` aggregates a planner's episodes (the ``results.json`` entry): rates in % of
 episodes; ``time_to_goal``, ``path_length`` and ``approach_time`` over successful episodes;
-the others over all; mean ± population std; replan time percentiles over every replan pooled;
+the others over all; mean ± population std (jerk also the median of the episodes' means);
+replan time percentiles over every replan pooled;
 real-time factor = Σ simulated time / Σ wall time. Every value is a finite float or None.
 """
 
@@ -39,6 +42,7 @@ from typing import Sequence
 
 import numpy as np
 
+from cobl.eval.metrics import turning_angle
 from cobl.sim.records import OUTCOMES, Episode
 
 INTRUSION_RADIUS = 1.2  # m, personal space (centre distance)
@@ -148,6 +152,7 @@ def episode_metrics(ep: Episode) -> dict:
         "acceleration_max": _finite(acc.max()) if acc.size else None,
         "jerk_mean": _finite(jerk.mean()) if jerk.size else None,
         "jerk_max": _finite(jerk.max()) if jerk.size else None,
+        "turning": _finite(turning_angle(ep.robot[None], ep.dt)[0]),
         "approach_backtrack": _finite(approach_backtrack(ep)),
         "approach_time": _finite(approach_time(ep)),
         "replans": int(ep.replan_times_s.size),
@@ -197,6 +202,9 @@ def summarize(episodes: Sequence[Episode]) -> dict:
     out["intrusion"] = _mean_std(p["intrusion"] for p in per)
     out["acceleration"] = _mean_std_max([p["acceleration_mean"] for p in per], [p["acceleration_max"] for p in per])
     out["jerk"] = _mean_std_max([p["jerk_mean"] for p in per], [p["jerk_max"] for p in per])
+    means = [p["jerk_mean"] for p in per if p["jerk_mean"] is not None]
+    out["jerk"]["median"] = _finite(np.median(means)) if means else None
+    out["turning"] = _mean_std(p["turning"] for p in per)
     out["approach_backtrack"] = _mean_std_max([p["approach_backtrack"] for p in per], [p["approach_backtrack"] for p in per])
     out["approach_time"] = _mean_std(p["approach_time"] for p in success)
     times = np.concatenate([ep.replan_times_s for ep in episodes]) if episodes else np.zeros(0)
