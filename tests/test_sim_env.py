@@ -161,3 +161,25 @@ def test_the_observation_scans_walls_and_is_empty_in_open_space():
     assert np.all(open_env.reset(seed=0)[0]["scan"] == SCAN_RANGE)
     wall = StaticGeometry.build(walls=[[[1.0, -5.0], [1.0, 5.0]]])
     assert range_scan(wall, [0.0, 0.0], beams=4, max_range=6.0).tolist() == pytest.approx([1.0, 6.0, 6.0, 6.0], abs=0.011)
+
+
+@pytest.mark.parametrize("robot", ["unicycle", "double-integrator"])
+def test_the_action_space_and_the_observation_follow_the_robot(robot):
+    env = CrowdNavEnv("circle", "orca", people=2, config={"robot_dynamics": robot, "omega_max": 1.5, "a_max": 2.5})
+    check_env(env, skip_render_check=True)
+    if robot == "unicycle":
+        np.testing.assert_allclose(env.action_space.low, [0.0, -1.5])
+        np.testing.assert_allclose(env.action_space.high, [2.0, 1.5])
+    else:
+        np.testing.assert_allclose(env.action_space.high, [2.5, 2.5])
+    obs, _ = env.reset(seed=0)
+    assert obs["robot"].shape == ((5,) if robot == "unicycle" else (4,))
+    for _ in range(5):
+        obs, *_ = env.step(np.array([1.0, 1.0], np.float32))
+    if robot == "unicycle":  # ω = 1 rad/s for 0.5 s: the heading turned by 0.5 rad
+        start = np.arctan2(*(env.scene.goal - env.scene.start)[::-1])
+        assert obs["robot"][4] == pytest.approx(start + 0.5, abs=1e-5)
+    else:  # 1 m/s² along (1, 1)/√2·√2 for 0.5 s from rest: v = (0.5, 0.5) m/s
+        np.testing.assert_allclose(obs["robot"][2:], [0.5, 0.5], atol=1e-5)
+    with pytest.raises(ConfigError, match="m/s" if robot == "unicycle" else "m/s²"):
+        env.step(np.array([np.nan, 0.0]))

@@ -8,7 +8,8 @@ controller of :mod:`cobl.sim.controllers` can act as its policy (:class:`Control
 
 Spaces (float32, metres and m/s, scene frame):
 
-* observation ``Dict``: ``robot`` ``[4]`` = (x, y, vx, vy); ``goal`` ``[2]`` = goal − robot
+* observation ``Dict``: ``robot`` ``[4]`` = (x, y, vx, vy) (the velocity of the last tick; a
+  double integrator's velocity state), and for a unicycle ``[5]`` with its heading θ (rad) last; ``goal`` ``[2]`` = goal − robot
   position; ``people`` ``[K, 4]`` = the K nearest seen people's position and velocity relative
   to the robot's, nearest first, zero rows as padding; ``mask`` ``[K]`` (MultiBinary) = 1 for a
   real row; ``scan`` ``[SCAN_BEAMS]`` = a 2-D laser scan of the walls, furniture and map
@@ -16,10 +17,13 @@ Spaces (float32, metres and m/s, scene frame):
   from +x, up to :data:`SCAN_RANGE`; all :data:`SCAN_RANGE` in open space). A scan rather than a
   patch of the distance field: it is what a robot's 2-D lidar gives, it does not depend on the
   map's resolution, and a policy sees walls and furniture the same way.
-* action ``Box(−v_max, v_max, (2,))`` = the velocity command (m/s); its norm is clipped to
+* action: the robot's control (``config.robot_dynamics``). The single integrator's
+  ``Box(−v_max, v_max, (2,))`` velocity command (m/s) has its norm clipped to
   ``config.max_speed`` (2 m/s) as in the simulator, keeping its direction however large it is
-  (``[1e200, 0]`` runs at 2 m/s along x). An action that is not two finite numbers (NaN, ±inf:
-  an overflowed policy output has no meaningful direction) is a :class:`~cobl.errors.ConfigError`.
+  (``[1e200, 0]`` runs at 2 m/s along x); a unicycle's ``Box([0, −ω_max], [v_max, ω_max])``
+  (v m/s, ω rad/s) and a double integrator's ``Box(−a_max, a_max, (2,))`` acceleration (m/s²)
+  are kept within the robot's bounds. An action that is not two finite numbers (NaN, ±inf: an
+  overflowed policy output has no meaningful direction) is a :class:`~cobl.errors.ConfigError`.
 
 ``reset`` refuses a scene whose robot starts inside a person (:mod:`cobl.sim.world`); stepping
 a finished episode is an error until the next ``reset``.
@@ -50,6 +54,17 @@ DISCOMFORT_DISTANCE = 0.2  # m (CrowdNav discomfort_dist)
 DISCOMFORT_FACTOR = 0.5  # CrowdNav discomfort_penalty_factor
 SCAN_BEAMS = 72  # rays of the observation's laser scan, 5° apart
 SCAN_RANGE = 6.0  # m, its maximum range
+
+
+ACTION_UNITS = {"single-integrator": "m/s", "unicycle": "v m/s, ω rad/s", "double-integrator": "m/s²"}
+
+
+def _action_space(config: SimConfig) -> spaces.Box:
+    """The robot's control as a Box (module docstring)."""
+    if config.robot_dynamics == "unicycle":
+        return spaces.Box(np.array([0.0, -config.omega_max], np.float32), np.array([config.max_speed, config.omega_max], np.float32))
+    bound = np.float32(config.a_max if config.robot_dynamics == "double-integrator" else config.max_speed)
+    return spaces.Box(-bound, bound, (2,), np.float32)
 
 
 class CrowdNavEnv(gym.Env):
@@ -94,15 +109,15 @@ class CrowdNavEnv(gym.Env):
             raise ConfigError(f"max_people must be >= 1, got {self.K}")
         self._pool = None  # scenes of recorded kinds, loaded on first reset
         inf = np.float32(np.inf)
+        self.unicycle = self.config.robot_dynamics == "unicycle"
         self.observation_space = spaces.Dict({
-            "robot": spaces.Box(-inf, inf, (4,), np.float32),
+            "robot": spaces.Box(-inf, inf, (5 if self.unicycle else 4,), np.float32),
             "goal": spaces.Box(-inf, inf, (2,), np.float32),
             "people": spaces.Box(-inf, inf, (self.K, 4), np.float32),
             "mask": spaces.MultiBinary(self.K),
             "scan": spaces.Box(np.float32(0.0), np.float32(SCAN_RANGE), (SCAN_BEAMS,), np.float32),
         })
-        v = np.float32(self.config.max_speed)
-        self.action_space = spaces.Box(-v, v, (2,), np.float32)
+        self.action_space = _action_space(self.config)
         self.world = None
         self.scene = None
 
@@ -151,7 +166,8 @@ class CrowdNavEnv(gym.Env):
         except (TypeError, ValueError, OverflowError):
             u = None
         if u is None or u.size != 2 or not np.all(np.isfinite(u)):
-            raise ConfigError(f"action: expected 2 finite numbers (m/s), got {quoted(action)}")
+            raise ConfigError(f"action: expected 2 finite numbers ({ACTION_UNITS[self.config.robot_dynamics]}), "
+                              f"got {quoted(action)}")
         result = self.world.step(u.reshape(2))
         outcome = result["outcome"]
         if outcome in ("collision", "wall_collision"):
@@ -192,7 +208,9 @@ class CrowdNavEnv(gym.Env):
     # ------------------------------------------------------------------ helpers
     def _observation(self) -> dict:
         obs = self.world.observe()
-        x, v = obs.robot_position, obs.robot_velocity
+        x, v = obs.robot_position, obs.robot_velocity  # v: the last tick's mean velocity
+        if self.config.robot_dynamics == "double-integrator":
+            v = obs.robot_state[2:4]  # its velocity now (a state of its own)
         people = np.zeros((self.K, 4), dtype=np.float32)
         mask = np.zeros(self.K, dtype=np.int8)
         seen = obs.seen
@@ -203,8 +221,9 @@ class CrowdNavEnv(gym.Env):
             people[: order.size, :2] = rel[order]
             people[: order.size, 2:] = vel[order]
             mask[: order.size] = 1
+        robot = np.concatenate([x, v, obs.robot_state[2:3]]) if self.unicycle else np.concatenate([x, v])
         return {
-            "robot": np.concatenate([x, v]).astype(np.float32),
+            "robot": robot.astype(np.float32),
             "goal": (obs.goal - x).astype(np.float32),
             "people": people,
             "mask": mask,
