@@ -80,6 +80,7 @@ nav:
   - User guide:
       - Command line: guide/cli.md
       - Scenario files: guide/scenarios.md
+      - Robots: guide/robots.md
       - Python API: guide/python-api.md
       - Closed-loop simulator: guide/simulator.md
       - Gymnasium environment: guide/gym.md
