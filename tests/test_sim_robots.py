@@ -94,3 +94,19 @@ def test_the_single_integrator_world_is_unchanged():
     assert episode.outcome == "success" and episode.ticks == 8
     with pytest.raises(ConfigError, match="robot_dynamics"):
         SimConfig(robot_dynamics="tank")
+
+
+def test_a_unicycle_episode_records_its_headings_and_draws_them(tmp_path):
+    from cobl.sim.animate import animate_episode
+    from cobl.sim.runner import SimulationResult, episode_arrays
+
+    config = SimConfig(robot_dynamics="unicycle")
+    ep = run_episode(_scene([0, 0], [0, 3]), _constant([1.0, 0.5], n=8), "replay", config)
+    assert ep.headings.shape == (ep.ticks + 1,)
+    turned = 0.05 * np.minimum(np.arange(ep.ticks + 1), 8)  # 0.5 rad/s for 8 ticks, then standing
+    np.testing.assert_allclose(ep.headings, math.pi / 2 + turned, atol=1e-12)
+    assert run_episode(_scene([0, 0], [0, 3]), _constant([1.0, 0.5], n=8), "replay", SimConfig()).headings is None
+    arrays = episode_arrays(SimulationResult("s", "replay", 0, config, {"scripted": [ep]}))
+    np.testing.assert_array_equal(arrays["scripted/0/heading"], ep.headings)
+    path = animate_episode(ep, tmp_path / "uni", fmt="gif")
+    assert path.stat().st_size > 0

@@ -78,6 +78,7 @@ def animate_episode(ep: Episode, path: str | Path, fps: int | None = None, dpi: 
     ax.add_collection(predictions)
     robot = Circle(tuple(ep.robot[:, 0]), ep.robot_radius, color="tab:blue", zorder=4)
     ax.add_patch(robot)
+    nose, = ax.plot([], [], color="white", lw=2, zorder=5)  # a unicycle's heading
     circles = [Circle((0, 0), ep.human_radius, facecolor="tab:red", edgecolor="darkred", alpha=0.6, zorder=3)
                for _ in range(people.shape[0])]
     for c in circles:
@@ -89,6 +90,9 @@ def animate_episode(ep: Episode, path: str | Path, fps: int | None = None, dpi: 
     def draw(k: int):
         trail.set_data(ep.robot[0, : k + 1], ep.robot[1, : k + 1])
         robot.center = tuple(ep.robot[:, k])
+        if ep.headings is not None:
+            tip = ep.robot[:, k] + ep.robot_radius * np.array([np.cos(ep.headings[k]), np.sin(ep.headings[k])])
+            nose.set_data([ep.robot[0, k], tip[0]], [ep.robot[1, k], tip[1]])
         for p, c in enumerate(circles):
             pos = people[p, :, k]
             visible = bool(np.all(np.isfinite(pos)))
@@ -101,7 +105,7 @@ def animate_episode(ep: Episode, path: str | Path, fps: int | None = None, dpi: 
         if ep.predictions is not None and 0 <= r < len(ep.predictions):
             predictions.set_segments([q.T for q in ep.predictions[r]])
         title.set_text(f"{ep.planner} · {ep.scene} · t = {k * ep.dt:4.1f} s (ends: {ep.outcome})")
-        return [trail, robot, plan_line, predictions, title, *circles]
+        return [trail, robot, nose, plan_line, predictions, title, *circles]
 
     anim = animation.FuncAnimation(fig, draw, frames=frames, blit=False)
     try:

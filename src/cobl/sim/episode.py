@@ -72,6 +72,7 @@ def record_episode(world: World, controller, index: int, seed: int, wall_time_s:
         predictions=list(controller.predictions) if c.record_predictions and getattr(controller, "predictions", None) else None,
         metadata={**world.scene.metadata, "humans": humans, "invisible": c.invisible, "predictor": c.predictor},
         static=getattr(world.scene, "static", None),
+        headings=world.headings(),
     )
 
 

@@ -94,6 +94,7 @@ class Episode:
         predictions: per replan, the ``[Q, 2, T+1]`` predicted people (only when recorded).
         metadata: scene details (seed of the scene, pedestrian id, …).
         static: the scene's walls, polygons and maps (for pictures), or None.
+        headings: ``[N+1]`` rad, a unicycle's heading at every tick; None for robots without one.
     """
 
     scene: str
@@ -123,6 +124,7 @@ class Episode:
     predictions: list | None = None
     metadata: dict = field(default_factory=dict)
     static: object = None
+    headings: np.ndarray | None = None
 
     @property
     def ticks(self) -> int:

@@ -4,7 +4,9 @@ Every controller runs the same scenes with the same seeds (see :mod:`cobl.sim.ep
 ``episodes.npz`` holds, for controller ``NAME`` and episode ``i``: ``NAME/i/robot [2, N+1]`` m,
 ``NAME/i/controls [2, N]`` m/s, ``NAME/i/people [P, 2, N+1]`` m (NaN where absent),
 ``NAME/i/start [2]``, ``NAME/i/goal [2]``, ``NAME/i/plans [R, 2, T+1]`` m (planned states of
-every replan; ``[R, 2, 0]`` for per-tick policies) and ``NAME/i/replan_ticks [R]``.
+every replan; ``[R, 2, 0]`` for per-tick policies), ``NAME/i/replan_ticks [R]`` and, for a
+unicycle robot, ``NAME/i/heading [N+1]`` rad (``controls`` are then (v m/s, ω rad/s); a double
+integrator's are accelerations m/s²).
 """
 
 from __future__ import annotations
@@ -134,6 +136,8 @@ def episode_arrays(result: SimulationResult) -> dict[str, np.ndarray]:
             arrays[f"{key}/goal"] = ep.goal
             arrays[f"{key}/plans"] = ep.plans
             arrays[f"{key}/replan_ticks"] = ep.replan_ticks
+            if ep.headings is not None:
+                arrays[f"{key}/heading"] = ep.headings
     return arrays
 
 

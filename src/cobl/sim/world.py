@@ -39,7 +39,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from cobl.dynamics import Dynamics, SingleIntegrator
+from cobl.dynamics import Dynamics, SingleIntegrator, Unicycle
 from cobl.errors import ConfigError
 from cobl.sim.config import SimConfig
 from cobl.sim.people import PeopleModelError
@@ -140,6 +140,7 @@ class World:
         self.velocity = np.zeros(2)
         position = self._position(self.state)
         self.robot_positions = [position]
+        self.robot_states = [self.state.copy()]
         self.controls: list[np.ndarray] = []
         self.people_positions = [people.positions]
         self.people_velocities = [people.velocities]
@@ -249,6 +250,7 @@ class World:
         self.velocity = (p1 - p0) / c.dt
         self.tick += 1
         self.robot_positions.append(p1)
+        self.robot_states.append(next_state.copy())
         self.controls.append(u)
         self.people_positions.append(np.asarray(after, dtype=np.float64).copy())
         self.people_velocities.append(np.asarray(velocities, dtype=np.float64).copy())
@@ -296,6 +298,12 @@ class World:
         return exempt
 
     # ------------------------------------------------------------------ records
+    def headings(self) -> np.ndarray | None:
+        """``[N+1]`` rad, a unicycle robot's heading at every tick so far; None for others."""
+        if not isinstance(self.dynamics, Unicycle):
+            return None
+        return np.array([state[2] for state in self.robot_states])
+
     def trajectories(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """robot ``[2, N+1]`` m, controls ``[m, N]``, people ``[P, 2, N+1]`` m so far."""
         robot = np.stack(self.robot_positions, axis=-1)
