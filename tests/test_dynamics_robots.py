@@ -157,3 +157,34 @@ def test_get_dynamics_knows_the_three_robots():
     assert isinstance(get_dynamics("unicycle", 0.1), Unicycle)
     assert isinstance(get_dynamics("double-integrator", 0.2), DoubleIntegrator)
     assert get_dynamics("double-integrator", 0.2).dt == 0.2
+
+
+@pytest.mark.parametrize("model", ["unicycle", "double-integrator"])
+def test_the_closed_form_adjoint_of_the_rollout_equals_autograd(model):
+    gen = torch.Generator().manual_seed(3)
+    robot = Unicycle(0.1) if model == "unicycle" else DoubleIntegrator(0.1)
+    n = robot.state_dim
+    x0 = torch.randn(4, n, generator=gen, dtype=torch.float64)
+    u = torch.randn(4, 2, 12, generator=gen, dtype=torch.float64)
+    if model == "unicycle":
+        u[0, 1] = 1e-4 * torch.randn(12, generator=gen, dtype=torch.float64)  # turns inside the series
+        u[1, 1] = 0.0
+    grad = torch.randn(4, 2, 13, generator=gen, dtype=torch.float64)
+    v = u.clone().requires_grad_(True)
+    (reference,) = torch.autograd.grad((robot.position(robot.rollout(x0, v)) * grad).sum(), v)
+    torch.testing.assert_close(robot.positions_vjp(x0, u, grad), reference, rtol=1e-9, atol=1e-12)
+
+
+def test_the_chord_factors_are_smooth_across_the_series_in_float32():
+    from cobl.dynamics.unicycle import SERIES_BELOW, _chord_factor_slopes, _chord_factors
+
+    a = torch.tensor([SERIES_BELOW * (1 - 1e-6), SERIES_BELOW * (1 + 1e-6), 1e-3, 0.5], dtype=torch.float64)
+    s, c = _chord_factors(a)
+    torch.testing.assert_close(s, torch.sin(a) / a, rtol=1e-12, atol=0)
+    torch.testing.assert_close(c, (1 - torch.cos(a)) / a, rtol=1e-9, atol=0)
+    _, _, ds, dc = _chord_factor_slopes(a)
+    torch.testing.assert_close(ds, (a * torch.cos(a) - torch.sin(a)) / a**2, rtol=1e-6, atol=0)
+    torch.testing.assert_close(dc, (a * torch.sin(a) - 1 + torch.cos(a)) / a**2, rtol=1e-6, atol=0)
+    # in float32 the series keeps S'(1e-3) = −3.33e-4 to 6 digits
+    _, _, ds32, _ = _chord_factor_slopes(torch.tensor([1e-3], dtype=torch.float32))
+    assert ds32.item() == pytest.approx(-1e-3 / 3, rel=1e-6)

@@ -97,3 +97,20 @@ def test_velocities_are_the_controls_for_the_single_integrator_and_the_mean_step
     rollout = planar(Unicycle(DT), x0).rollout
     x = rollout(x0[:, :2], u)
     torch.testing.assert_close(velocities(rollout, x, u)[0, :, 0], torch.tensor([0.0, 0.7], dtype=torch.float64))
+
+
+@pytest.mark.parametrize("robot,x0", [(Unicycle(DT), [0.0, 0.0, 0.3]), (DoubleIntegrator(DT), [0.0, 0.0, 0.5, 0.2])])
+def test_the_closed_form_gradient_equals_autograd_with_people_walls_and_the_goal(robot, x0):
+    from cobl.geometry import StaticGeometry
+    from cobl.guidance import StaticField
+
+    x0 = torch.tensor([x0], dtype=torch.float64)
+    rollout = planar(robot, x0).rollout
+    wall = StaticGeometry.build(walls=[[[-5.0, 0.8], [5.0, 0.8]]])
+    obstacles = _person([1.5, -0.3]).with_static(StaticField(wall, torch.zeros(1, 2, dtype=torch.float64), 0.4))
+    u = _straight(0.8) + 0.2 * torch.randn(1, 2, T, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    goal = torch.tensor([[3.0, 0.5]], dtype=torch.float64)
+    closed = Guidance(GuidanceConfig(gradient="dynamics"), DT).gradient(rollout, x0[:, :2], u, goal, obstacles)
+    auto = Guidance(GuidanceConfig(gradient="autograd"), DT).gradient(rollout, x0[:, :2], u, goal, obstacles)
+    assert closed.abs().max().item() > 1e-3
+    torch.testing.assert_close(closed, auto, rtol=1e-9, atol=1e-11)

@@ -56,6 +56,18 @@ class DoubleIntegrator:
         """``states [B, 4, T+1]`` -> positions ``[B, 2, T+1]`` m."""
         return states[:, :2]
 
+    def positions_vjp(self, x0: torch.Tensor, controls: torch.Tensor, grad: torch.Tensor) -> torch.Tensor:
+        """``∂S/∂controls [B, 2, T]`` of a scalar S of the positions that ``controls`` drive,
+        given ``grad = ∂S/∂positions [B, 2, T+1]``: the positions are linear in the
+        accelerations, p_t = p_0 + t·dt·v_0 + dt²·Σ_{s<t} (t − s − ½)·a_s, so
+        ∂S/∂a_s = dt²·Σ_{t>s} (t − s − ½)·grad_t."""
+        T = controls.shape[-1]
+        t = torch.arange(T + 1, dtype=grad.dtype, device=grad.device)
+        tail = grad[..., 1:]  # t = 1..T
+        count = tail.flip(-1).cumsum(-1).flip(-1)  # Σ_{t>s} grad_t, s = 0..T-1
+        moment = (tail * t[1:]).flip(-1).cumsum(-1).flip(-1)  # Σ_{t>s} t·grad_t
+        return self.dt * self.dt * (moment - (t[:-1] + 0.5) * count)
+
     def initial_features(self, x0: torch.Tensor) -> torch.Tensor:
         """``x0 [B, 4]`` -> ``[B, 2]``: the initial velocity, m/s."""
         return x0[:, 2:]

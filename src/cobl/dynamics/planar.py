@@ -27,8 +27,15 @@ class PositionRollout:
 
     def rollout(self, start: torch.Tensor, controls: torch.Tensor) -> torch.Tensor:
         """``start [B, 2]`` m, ``controls [B, 2, T]`` -> positions ``[B, 2, T+1]`` m."""
-        x0 = torch.cat([start, self.rest.to(device=start.device, dtype=start.dtype)], dim=1)
-        return self.dynamics.position(self.dynamics.rollout(x0, controls))
+        return self.dynamics.position(self.dynamics.rollout(self._x0(start), controls))
+
+    def vjp(self, start: torch.Tensor, controls: torch.Tensor, grad: torch.Tensor) -> torch.Tensor:
+        """``∂S/∂controls [B, 2, T]`` from ``grad = ∂S/∂positions [B, 2, T+1]`` (the robot's
+        ``positions_vjp``: its rollout's adjoint in closed form)."""
+        return self.dynamics.positions_vjp(self._x0(start), controls, grad)
+
+    def _x0(self, start: torch.Tensor) -> torch.Tensor:
+        return torch.cat([start, self.rest.to(device=start.device, dtype=start.dtype)], dim=1)
 
 
 def planar(dynamics: Dynamics, x0: torch.Tensor) -> SingleIntegrator | PositionRollout:

@@ -35,7 +35,9 @@ from dataclasses import dataclass
 
 import torch
 
-SERIES_BELOW = 1e-3  # |a| (rad per step) below which S and C use their Taylor series
+SERIES_BELOW = 0.1  # |a| (rad per step) below which S, C and their derivatives use Taylor series
+# (their closed forms cancel in float32 near 0: sin a / a's derivative cos a / a − sin a / a² loses
+# a third of its digits at a = 1e-3; the series to a⁷ are exact to 1e-13 below 0.1)
 STILL_SPEED = 0.2  # m/s, recorded steps slower than this keep the heading
 CATCH_UP = 0.05  # m, a slow point this far ahead of the unicycle turns it toward the point
 
@@ -45,9 +47,23 @@ def _chord_factors(a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     small = a.abs() < SERIES_BELOW
     safe = torch.where(small, torch.ones_like(a), a)
     a2 = a * a
-    s = torch.where(small, 1 - a2 / 6, torch.sin(safe) / safe)
-    c = torch.where(small, a / 2 - a * a2 / 24, (1 - torch.cos(safe)) / safe)
+    s = torch.where(small, 1 - a2 / 6 * (1 - a2 / 20 * (1 - a2 / 42)), torch.sin(safe) / safe)
+    c = torch.where(small, a / 2 * (1 - a2 / 12 * (1 - a2 / 30 * (1 - a2 / 56))), (1 - torch.cos(safe)) / safe)
     return s, c
+
+
+def _chord_factor_slopes(a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """S(a), C(a), S'(a) and C'(a), elementwise (Taylor series below ``SERIES_BELOW``), sharing
+    one sine, one cosine and one mask."""
+    small = a.abs() < SERIES_BELOW
+    safe = torch.where(small, torch.ones_like(a), a)
+    sin, cos = torch.sin(safe), torch.cos(safe)
+    a2 = a * a
+    s = torch.where(small, 1 - a2 / 6 * (1 - a2 / 20 * (1 - a2 / 42)), sin / safe)
+    c = torch.where(small, a / 2 * (1 - a2 / 12 * (1 - a2 / 30 * (1 - a2 / 56))), (1 - cos) / safe)
+    ds = torch.where(small, -a / 3 * (1 - a2 / 10 * (1 - a2 / 28)), (cos - s) / safe)
+    dc = torch.where(small, 0.5 - a2 / 8 * (1 - a2 / 18 * (1 - a2 / 40)), (sin - c) / safe)
+    return s, c, ds, dc
 
 
 def wrap_angle(angle: torch.Tensor) -> torch.Tensor:
@@ -109,6 +125,26 @@ class Unicycle:
     def position(self, states: torch.Tensor) -> torch.Tensor:
         """``states [B, 3, T+1]`` -> positions ``[B, 2, T+1]`` m."""
         return states[:, :2]
+
+    def positions_vjp(self, x0: torch.Tensor, controls: torch.Tensor, grad: torch.Tensor) -> torch.Tensor:
+        """``∂S/∂controls [B, 2, T]`` of a scalar S of the positions that ``controls [B, 2, T]``
+        drive from ``x0 [B, 3]``, given ``grad = ∂S/∂positions [B, 2, T+1]``: the adjoint of
+        :meth:`rollout` in closed form. Step t moves the robot by d_t = v_t·dt·R(θ_t)(S(a_t), C(a_t));
+        with A_t = Σ_{k>t} grad_k, ∂S/∂v_t = A_t·d_t / v_t, ∂S/∂θ_t = A_t·d_t⊥, and ω_r reaches
+        S through a_r = ω_r·dt directly and through every later heading θ_t, t > r."""
+        v, a = controls[:, 0], controls[:, 1] * self.dt  # [B, T]
+        theta = x0[:, 2:3] + torch.cat([torch.zeros_like(a[:, :1]), torch.cumsum(a, dim=-1)[:, :-1]], dim=-1)  # θ_0..θ_{T-1}
+        s, c, ds, dc = _chord_factor_slopes(a)
+        cos, sin = torch.cos(theta), torch.sin(theta)
+        ahead = grad[..., 1:].flip(-1).cumsum(-1).flip(-1)  # A_t = Σ_{k>t} grad_k, [B, 2, T]
+        unit = torch.stack([cos * s - sin * c, sin * s + cos * c], dim=1)  # d_t / (v_t·dt)
+        turn = torch.stack([cos * ds - sin * dc, sin * ds + cos * dc], dim=1)  # ∂(d_t / (v_t·dt))/∂a_t
+        perp = torch.stack([-unit[:, 1], unit[:, 0]], dim=1)
+        g_v = self.dt * (ahead * unit).sum(dim=1)
+        g_theta = v * self.dt * (ahead * perp).sum(dim=1)  # ∂S/∂θ_t
+        later = g_theta.flip(-1).cumsum(-1).flip(-1) - g_theta  # Σ_{t>r} ∂S/∂θ_t
+        g_a = v * self.dt * (ahead * turn).sum(dim=1) + later
+        return torch.stack([g_v, g_a * self.dt], dim=1)
 
     def initial_features(self, x0: torch.Tensor) -> torch.Tensor:
         """``x0 [B, 3]`` -> ``[B, 2]``: the heading as (cos θ, sin θ), continuous across ±π."""

@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 from cobl.config import GuidanceConfig
-from cobl.dynamics import SingleIntegrator, velocities
+from cobl.dynamics import PositionRollout, SingleIntegrator, velocities
 from cobl.errors import ConfigError, OptionError
 from cobl.geometry.route import route_goals
 from cobl.guidance.cbf import cbf_reward, dcbf_reward
@@ -327,7 +327,7 @@ class Guidance:
         if use_goal and obstacles is not None and obstacles.static is not None:
             goal = obstacles.static.goals(rollout(start, u), goal)
         integrator = getattr(rollout, "__self__", None)
-        if c.gradient == "dynamics" and isinstance(integrator, SingleIntegrator):
+        if c.gradient == "dynamics" and isinstance(integrator, (SingleIntegrator, PositionRollout)):
             terms = self._closed_form(integrator.dt, rollout, start, u, goal, obstacles, use_safety, use_goal, static)
         elif c.gradient in ("dynamics", "autograd"):
             terms = self._autograd(rollout, start, u, goal, obstacles, use_safety, use_goal, static)
@@ -361,11 +361,11 @@ class Guidance:
                 break
             first = torch.zeros_like(d).scatter_(1, close.to(torch.uint8).argmax(dim=1, keepdim=True), 1.0)
             first = first * close.any(dim=1, keepdim=True).to(d.dtype)  # [B, T] one state per sample
-            if isinstance(integrator, SingleIntegrator):
-                # W = n·u_{t-1} + α(d(x_t) − r) at the first close state t: ∂W/∂x_t = α n, ∂W/∂u_{t-1} = n
+            if isinstance(integrator, (SingleIntegrator, PositionRollout)):
+                # W = n·v_{t-1} + α(d(x_t) − r) at the first close state t: ∂W/∂x_t = α n, ∂W/∂v_{t-1} = n
                 wn = first[:, None] * normal
                 gx = torch.cat([torch.zeros_like(wn[..., :1]), alpha * wn], dim=-1)
-                g = closed_form_gradient(gx, wn, integrator.dt)
+                g = adjoint(integrator, start, u, gx, wn)
             else:
                 with torch.enable_grad():
                     v = u.detach().requires_grad_(True)
@@ -403,28 +403,34 @@ class Guidance:
 
     def _closed_form(self, dt: float, rollout, start, u, goal, obstacles, use_safety: bool, use_goal: bool,
                      static=None) -> list:
-        """As :meth:`_autograd` for the single integrator with step ``dt``, without autograd:
-        each reward's ``∂S/∂x [B, 2, T+1]`` and direct ``∂S/∂u [B, 2, T]`` in closed form, then
-        :func:`closed_form_gradient`."""
+        """As :meth:`_autograd` with step ``dt``, without autograd: each reward's partials
+        ``∂S/∂x [B, 2, T+1]`` and ``∂S/∂v [B, 2, T]`` (v the velocity the rewards see,
+        :func:`~cobl.dynamics.velocities`) in closed form, then the rollout's adjoint
+        (:func:`adjoint`)."""
         c = self.config
         x = rollout(start, u)
-        terms = []
+        velocity = velocities(rollout, x, u)
+        integrator = rollout.__self__
+        partials = []  # (coef, ∂S/∂x, ∂S/∂v) per reward
         if use_safety:
-            value, _, select = self.safety_terms(x, u, obstacles)
+            value, _, select = self.safety_terms(x, velocity, obstacles)
             weight = self._weight(value, select)
-            gx, gu = _safety_partials(c, self.dt, x, u, obstacles, weight)
-            terms.append((c.safety_coef, closed_form_gradient(gx, gu, dt)))
+            partials.append((c.safety_coef, *_safety_partials(c, self.dt, x, velocity, obstacles, weight)))
         if static is not None:
-            # W_t = n_t·u_t + α(d(x_t) − r), n held constant: ∂W/∂x_t = α·n_t, ∂W/∂u_t = n_t
-            value, normal = self.static_terms(x, u, static)
+            # W_t = n_t·v_t + α(d(x_t) − r), n held constant: ∂W/∂x_t = α·n_t, ∂W/∂v_t = n_t
+            value, normal = self.static_terms(x, velocity, static)
             wn = self._weight(value)[:, None] * normal
-            gx = torch.cat([c.alpha * wn, torch.zeros_like(wn[..., :1])], dim=-1)
-            terms.append((c.static_coef, closed_form_gradient(gx, wn, dt)))
+            partials.append((c.static_coef, torch.cat([c.alpha * wn, torch.zeros_like(wn[..., :1])], dim=-1), wn))
         if use_goal:
-            value, _ = self.goal_terms(x, u, goal)
+            value, _ = self.goal_terms(x, velocity, goal)
             weight = self._weight(value)
-            gx, gu = _goal_partials(c, self.dt, x, u, goal, weight)
-            terms.append((c.goal_coef, closed_form_gradient(gx, gu, dt)))
+            partials.append((c.goal_coef, *_goal_partials(c, self.dt, x, velocity, goal, weight)))
+        if c.normalize == "none" and partials and not isinstance(integrator, SingleIntegrator):
+            # one adjoint of the weighted sum (the rollout's adjoint is the costly part)
+            gx = sum(coef * gx for coef, gx, _ in partials)
+            gus = [coef * gu for coef, _, gu in partials if gu is not None]
+            return [(1.0, adjoint(integrator, start, u, gx, sum(gus) if gus else None))]
+        terms = [(coef, adjoint(integrator, start, u, gx, gu)) for coef, gx, gu in partials]
         if c.normalize == "none" and terms:
             terms = [(1.0, sum(coef * t for coef, t in terms))]
         return terms
@@ -459,6 +465,21 @@ class Guidance:
                 (g,) = torch.autograd.grad(s, u, retain_graph=n + 1 < len(sums))
                 terms.append((coef, g))
         return terms
+
+
+def adjoint(integrator, start: torch.Tensor, u: torch.Tensor, grad_x: torch.Tensor, grad_v: torch.Tensor | None) -> torch.Tensor:
+    """``∂S/∂u [B, 2, T]`` from the partials ``grad_x = ∂S/∂x [B, 2, T+1]`` and ``grad_v =
+    ∂S/∂v [B, 2, T]`` of the velocities the rewards see: :func:`closed_form_gradient` for the
+    single integrator (v = u); for another robot (a :class:`~cobl.dynamics.PositionRollout`)
+    v_t = (x_{t+1} − x_t)/dt folds ``grad_v`` into the positions, then the rollout's
+    closed-form adjoint (``vjp``)."""
+    if isinstance(integrator, SingleIntegrator):
+        return closed_form_gradient(grad_x, grad_v, integrator.dt)
+    g = grad_x
+    if grad_v is not None:
+        pad = torch.zeros_like(grad_v[..., :1])
+        g = g + (torch.cat([pad, grad_v], dim=-1) - torch.cat([grad_v, pad], dim=-1)) / integrator.dt
+    return integrator.vjp(start, u, g)
 
 
 def closed_form_gradient(grad_x: torch.Tensor, grad_u: torch.Tensor | None, dt: float) -> torch.Tensor:
