@@ -19,7 +19,7 @@ from cobl.scenarios.single_agent import single_agent_scenario
 from cobl.types import Scenario
 from cobl.viz import plot_scene, plot_trajectories
 
-AGGREGATE_KEYS = {"episodes", "invalid", "invalid_rate", "collision_rate", "wall_collision_rate", "goal_error",
+AGGREGATE_KEYS = {"episodes", "invalid", "invalid_rate", "collision_rate", "wall_collision_rate", "out_of_limits_rate", "goal_error",
                   "smoothness", "min_clearance", "wall_clearance", "path_length", "path_length_ratio", "turning", "loops",
                   "plan_time_s"}
 

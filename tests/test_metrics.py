@@ -103,7 +103,7 @@ def test_aggregate_numbers_and_json():
     assert agg["plan_time_s"] == pytest.approx({"mean": 1.0, "std": 0.5})
     assert set(agg) == {"episodes", "invalid", "invalid_rate", "collision_rate", "wall_collision_rate", "goal_error",
                         "smoothness", "min_clearance", "wall_clearance", "path_length", "path_length_ratio", "turning",
-                        "loops", "plan_time_s"}
+                        "loops", "plan_time_s", "out_of_limits_rate"}
     assert agg["wall_collision_rate"] == 0.0 and agg["wall_clearance"] == {"mean": None, "std": None}
     assert agg["invalid"] == 0 and agg["invalid_rate"] == 0.0
     assert json.loads(json.dumps(agg, allow_nan=False)) == agg
@@ -274,3 +274,21 @@ def test_wall_collisions_and_clearance_by_hand():
     assert m["wall_collision"].tolist() == [False, True] and not m["collision"].any()
     agg = aggregate(m)
     assert agg["wall_collision_rate"] == 50.0 and agg["wall_clearance"]["mean"] == pytest.approx(0.0)
+
+
+def test_controls_outside_the_robots_bounds_are_counted():
+    from cobl.eval.metrics import out_of_limits
+    from cobl.types import Robot
+
+    s = Scenario("limits", start=[0, 0], goal=[1, 0], obstacles=np.zeros((0, 2, 4)), horizon=3)
+    fast = np.array([[[1.0, 2.5, 1.0], [0.0, 0.0, 0.0]], [[1.0, 1.0, 1.0], [1.0, 1.0, 1.0]]])  # 2.5 m/s; √2 m/s
+    np.testing.assert_array_equal(out_of_limits(fast, s), [True, False])
+    uni = dataclasses.replace(s, robot=Robot(dynamics="unicycle", omega_max=1.0))
+    turns = np.array([[[1.0, 1.0, 1.0], [0.5, 1.5, 0.0]], [[1.0, -0.1, 1.0], [0.0, 0.0, 0.0]], [[1.0, 1.0, 1.0], [1.0, -1.0, 0.0]]])
+    np.testing.assert_array_equal(out_of_limits(turns, uni), [True, True, False])  # ω 1.5 > 1; v < 0; inside
+    di = dataclasses.replace(s, robot=Robot(dynamics="double-integrator", a_max=2.0, max_speed=0.25))
+    acc = np.array([[[1.0, 0.0, 0.0], [0.0, 0.0, 0.0]], [[1.0, 1.0, 0.0], [0.0, 0.0, 0.0]]])  # v reaches 0.1, then 0.2 m/s
+    np.testing.assert_array_equal(out_of_limits(acc, di), [False, False])
+    np.testing.assert_array_equal(out_of_limits(acc * 3, di), [True, True])  # 3 m/s² > 2
+    nan = np.full((1, 2, 3), np.nan)
+    assert out_of_limits(nan, s)[0]

@@ -16,7 +16,11 @@ key                    unit    definition
 ``goal_error``         m       ‖x_T − goal‖ (paper: "root squared error between goal and final
                                point")
 ``smoothness``         m/s     max_t ‖u_{t+1} − u_t‖, t = 0..T−2 (paper: "worst-case root squared
-                               difference in control inputs"); 0 when T = 1
+                               difference in control inputs"); 0 when T = 1; for a unicycle or
+                               a double integrator u_t is the velocity (x_{t+1} − x_t)/dt
+``out_of_limits``      bool    some control outside the robot's bounds (``Robot``: the single
+                               integrator's speed limit, the unicycle's v and ω ranges, the double
+                               integrator's acceleration and speed), checked, not assumed
 ``min_clearance``      m       min over t, present q of ‖x_t − x_{q,t}‖; ``inf`` if none is present
 ``wall_collision``     bool    some t ∈ 0..T with d(x_t) < robot radius: the robot's disc touches
                                a wall, a polygon or an occupied map cell (``scenario.static``,
@@ -50,13 +54,34 @@ MOVING_SPEED = 0.05  # m/s, segments slower than this have no heading for ``turn
 
 METRIC_KEYS: tuple[str, ...] = (
     "invalid", "collision", "wall_collision", "goal_error", "smoothness", "min_clearance", "wall_clearance",
-    "path_length", "path_length_ratio", "turning", "loops", "plan_time_s",
+    "path_length", "path_length_ratio", "turning", "loops", "plan_time_s", "out_of_limits",
 )
 # Summarised as {"mean", "std"} over the valid episodes (path_length_ratio also "median").
 _SUMMARISED: tuple[str, ...] = (
     "goal_error", "smoothness", "min_clearance", "wall_clearance", "path_length", "path_length_ratio", "turning",
     "loops", "plan_time_s",
 )
+
+
+LIMIT_TOLERANCE = 1e-6  # m/s, rad/s or m/s² a control may exceed a bound by (float rounding)
+
+
+def out_of_limits(controls: np.ndarray, scenario: Scenario) -> np.ndarray:
+    """``[n]`` bool: some control of ``controls [n, 2, T]`` outside the bounds of the scenario's
+    robot (non-finite controls count as outside)."""
+    import torch
+
+    robot = scenario.robot
+    u = np.asarray(controls, dtype=np.float64)
+    finite = np.isfinite(u).all(axis=(1, 2))
+    u = np.where(np.isfinite(u), u, 0.0)
+    if robot.dynamics == "single-integrator":
+        inside = np.linalg.norm(u, axis=1).max(axis=1, initial=0.0) <= robot.max_speed + LIMIT_TOLERANCE
+    else:
+        x0 = np.broadcast_to(robot.initial_state(scenario.start, scenario.goal), (len(u), robot.model(scenario.dt).state_dim))
+        inside = robot.model(scenario.dt).within_limits(torch.as_tensor(u), torch.as_tensor(x0.copy()),
+                                                        tolerance=LIMIT_TOLERANCE).numpy()
+    return ~(finite & inside)
 
 
 def centre_distances(states: np.ndarray, obstacles: np.ndarray) -> np.ndarray:
@@ -116,7 +141,9 @@ def episode_metrics(plan: Plan, scenario: Scenario) -> dict[str, np.ndarray]:
     with np.errstate(invalid="ignore", over="ignore"):
         dist = centre_distances(states, scenario.obstacles).reshape(n, -1)  # [n, Q·(T+1)]
         min_clearance = dist.min(axis=1) if dist.shape[1] else np.full(n, np.inf)
-        du = np.linalg.norm(np.diff(controls, axis=-1), axis=1)  # [n, T-1] m/s
+        single = scenario.robot.dynamics == "single-integrator"
+        velocity = controls if single else np.diff(states, axis=-1) / scenario.dt
+        du = np.linalg.norm(np.diff(velocity, axis=-1), axis=1)  # [n, T-1] m/s
         path_length = np.linalg.norm(np.diff(states, axis=-1), axis=1).sum(axis=1)
         direct = float(np.linalg.norm(scenario.goal - scenario.start))
         turning = turning_angle(states, scenario.dt)
@@ -133,6 +160,7 @@ def episode_metrics(plan: Plan, scenario: Scenario) -> dict[str, np.ndarray]:
             "path_length_ratio": path_length / direct if direct > 0 else np.full(n, np.nan),
             "turning": turning,
             "loops": np.floor(turning / (2.0 * np.pi)),
+            "out_of_limits": out_of_limits(controls, scenario),
         }
     for key in _SUMMARISED[:-1]:
         out[key] = np.where(invalid, np.nan, out[key]).astype(np.float64)
@@ -186,6 +214,7 @@ def aggregate(per_episode: dict[str, np.ndarray]) -> dict:
         "invalid_rate": float(100.0 * np.mean(invalid)),
         "collision_rate": float(100.0 * np.mean(arrays["collision"].astype(bool))),
         "wall_collision_rate": float(100.0 * np.mean(arrays["wall_collision"].astype(bool))),
+        "out_of_limits_rate": float(100.0 * np.mean(arrays["out_of_limits"].astype(bool))),
     }
     for key in _SUMMARISED:
         values = arrays[key].astype(np.float64)[~invalid]
