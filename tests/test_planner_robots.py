@@ -104,3 +104,17 @@ def test_a_robot_is_checked_and_starts_where_it_is_told():
     # constant (v, ω) = (1, 0) from heading π/2: 1 m north in 1 s
     x = Robot(dynamics="unicycle", heading=np.pi / 2).positions([0, 0], [5, 5], np.array([[[1.0] * 10, [0.0] * 10]]), 0.1)
     np.testing.assert_allclose(x[0, :, -1], [0.0, 1.0], atol=1e-12)
+
+
+def test_the_robot_flag_sets_every_scenarios_robot_and_refuses_a_file_with_another(tmp_path):
+    from cobl.cli import main, with_robot
+    from cobl.scenarios.single_agent import single_agent_scenario
+
+    s = single_agent_scenario()
+    (uni,) = with_robot([s], "unicycle")
+    assert uni.robot.dynamics == "unicycle" and uni.robot.radius == s.robot.radius
+    assert with_robot([s], None)[0] is s
+    with pytest.raises(ConfigError, match="has a double-integrator robot of its own"):
+        with_robot([dataclasses.replace(s, robot=Robot(dynamics="double-integrator"))], "unicycle")
+    assert main(["plan", "--scenario", "single-agent", "--planner", "straight", "--robot", "unicycle",
+                 "--out", str(tmp_path / "p")]) != 0  # straight cannot drive a unicycle: a one-line error

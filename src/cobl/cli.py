@@ -161,6 +161,7 @@ def _add_plan_parser(sub) -> None:
     _add_seed_options(p)
     p.add_argument("--knowledge", choices=LEVELS, default="full", help="knowledge level of the obstacles (default full)")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT / "plan", help="output folder (default: out/plan)")
+    _add_robot_option(p)
     _add_data_dir(p)
     add_planner_options(p)
 
@@ -179,7 +180,7 @@ def _run_plan(args) -> int:
     name = args.planner
     options = planner_options([name], args)
     with staged_output(args.out, "plan") as tmp:
-        scenarios = resolve_scenarios(args.scenario, args.data_dir)
+        scenarios = with_robot(resolve_scenarios(args.scenario, args.data_dir), args.robot)
         if args.knowledge != "full":
             scenarios = [with_knowledge(s, args.knowledge) for s in scenarios]
         planner = make_planner(name, **options[name])
@@ -230,8 +231,32 @@ def _add_benchmark_parser(sub) -> None:
     p.add_argument("--out", type=Path, default=None, help="output folder (default: out/benchmark/SUITE)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    _add_robot_option(p)
     _add_data_dir(p)
     add_planner_options(p)
+
+
+def _add_robot_option(p) -> None:
+    from cobl.types import ROBOT_DYNAMICS
+
+    p.add_argument("--robot", choices=ROBOT_DYNAMICS, default=None,
+                   help="the robot's dynamics in every scenario (default: each scenario's own, a single integrator "
+                        "unless its file says otherwise); a CoBL model must be trained for it (--checkpoint)")
+
+
+def with_robot(scenarios, robot: str | None):
+    """``scenarios`` with their robots' dynamics set to ``robot`` (``None``: as they are);
+    :class:`ConfigError` for a scenario whose file names another robot."""
+    import dataclasses
+
+    if robot is None:
+        return list(scenarios)
+    out = []
+    for s in scenarios:
+        if s.robot.dynamics not in ("single-integrator", robot):
+            raise ConfigError(f"--robot {robot}: scenario {s.name!r} has a {s.robot.dynamics} robot of its own")
+        out.append(dataclasses.replace(s, robot=dataclasses.replace(s.robot, dynamics=robot)))
+    return out
 
 
 def _run_benchmark(args) -> int:
@@ -251,9 +276,9 @@ def _run_benchmark(args) -> int:
     seeds, progress, figures = _seeds(args), _progress(args), not args.no_figures
     with staged_output(out, "benchmark") as tmp:
         if SUITE_REGISTRY[args.suite].by_knowledge_level:
-            levels = knowledge_suite(args.data_dir, args.suite)
+            levels = {level: with_robot(s, args.robot) for level, s in knowledge_suite(args.data_dir, args.suite).items()}
         else:
-            scenarios = get_suite(args.suite, args.data_dir)
+            scenarios = with_robot(get_suite(args.suite, args.data_dir), args.robot)
         planners = [make_planner(n, **options[n]) for n in args.planners]
         if SUITE_REGISTRY[args.suite].by_knowledge_level:
             runs = {level: run_benchmark_seeds(args.suite, s, planners, args.episodes, seeds, progress) for level, s in levels.items()}
