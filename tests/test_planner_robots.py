@@ -84,10 +84,10 @@ def test_a_model_is_never_used_for_another_robot(trained):
     kind, folder = trained
     with pytest.raises(ConfigError, match=f"plans for a {kind} robot"):
         CoBLPlanner(checkpoint=folder, steps=5).plan(_scenario(Robot()), 1)
-    with pytest.raises(ConfigError, match="single-integrator robot"):
+    with pytest.raises(ConfigError, match="plans for a single-integrator robot"):
         make_planner("cobl").plan(Scenario("robot", start=[0.0, 0.0], goal=[2.0, 0.5], obstacles=np.zeros((0, 2, 81)),
                                            robot=_robot(kind)), 1)
-    with pytest.raises(ConfigError, match="plans velocities for a single-integrator robot"):
+    with pytest.raises(ConfigError, match="straight plans for a single-integrator robot"):
         make_planner("straight").plan(_scenario(_robot(kind)), 1)
 
 
@@ -118,3 +118,22 @@ def test_the_robot_flag_sets_every_scenarios_robot_and_refuses_a_file_with_anoth
         with_robot([dataclasses.replace(s, robot=Robot(dynamics="double-integrator"))], "unicycle")
     assert main(["plan", "--scenario", "single-agent", "--planner", "straight", "--robot", "unicycle",
                  "--out", str(tmp_path / "p")]) != 0  # straight cannot drive a unicycle: a one-line error
+
+
+@pytest.mark.parametrize("kind", ["unicycle", "double-integrator"])
+def test_the_cbf_qp_keeps_a_unicycle_and_a_double_integrator_out_of_a_person_and_a_wall(kind):
+    from cobl.eval.metrics import episode_metrics
+    from cobl.scenarios.single_agent import single_agent_scenario
+
+    head_on = dataclasses.replace(single_agent_scenario(), robot=Robot(dynamics=kind))  # a person walking at it
+    plan = make_planner("cbf-qp").plan(head_on, 1)
+    m = episode_metrics(plan, head_on)
+    assert m["min_clearance"][0] >= head_on.barrier_radius - 0.02 and not m["out_of_limits"][0]
+    np.testing.assert_allclose(plan.states, head_on.robot.positions(head_on.start, head_on.goal, plan.controls, head_on.dt))
+    wall = StaticGeometry.build(walls=[[[3.0, -10.0], [3.0, 10.0]]])
+    behind = Scenario("wall", start=[0.0, 0.0], goal=[6.0, 0.0], obstacles=np.zeros((0, 2, 81)), static=wall,
+                      robot=Robot(dynamics=kind))
+    plan = make_planner("cbf-qp").plan(behind, 1)
+    m = episode_metrics(plan, behind)
+    assert m["wall_clearance"][0] >= 0.1 - 0.02 and plan.states[0, 0].max() < 3.0 - behind.robot.radius
+    assert not m["out_of_limits"][0]

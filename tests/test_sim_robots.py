@@ -79,7 +79,7 @@ def test_velocity_planners_are_tracked_to_the_goal(robot, controller):
 def test_a_planner_for_another_robot_is_refused():
     class UnicyclePlanner:
         name = "unicycle-planner"
-        robot_dynamics = "unicycle"
+        robots = ("unicycle",)
 
         def plan(self, scenario, n_samples=1, seed=0):
             raise AssertionError("never asked")

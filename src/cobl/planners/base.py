@@ -70,12 +70,12 @@ class BasePlanner:
 
     name: str = "base"
     deterministic: bool = True
-    robot_dynamics: str = "single-integrator"  # the robot it plans for: its controls are velocities
+    robots: tuple[str, ...] = ("single-integrator",)  # the robots it plans for (Robot.dynamics)
 
     def plan(self, scenario: Scenario, n_samples: int = 1, seed: int = 0) -> Plan:
         n_samples, seed = check_request(n_samples, seed)
-        if scenario.robot.dynamics != "single-integrator":
-            raise ConfigError(f"{self.name} plans velocities for a single-integrator robot; scenario {scenario.name!r} "
+        if scenario.robot.dynamics not in self.robots:
+            raise ConfigError(f"{self.name} plans for a {' or '.join(self.robots)} robot; scenario {scenario.name!r} "
                               f"has a {scenario.robot.dynamics} robot")
         rng = np.random.default_rng(seed)
         t0 = time.perf_counter()
@@ -84,7 +84,7 @@ class BasePlanner:
         expected = (n_samples, 2, scenario.horizon)
         if controls.shape != expected:
             raise RuntimeError(f"{self.name} returned controls of shape {controls.shape}, expected {expected}")
-        states = rollout_np(scenario.start, controls, scenario.dt)
+        states = scenario.robot.positions(scenario.start, scenario.goal, controls, scenario.dt)
         return Plan(self.name, controls, states, np.full(n_samples, elapsed / n_samples))
 
     def plan_many(self, scenarios: Sequence[Scenario], n_samples: int = 1, seed: int = 0,

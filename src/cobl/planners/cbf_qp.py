@@ -20,6 +20,20 @@ half-plane of the distance gradient, ``n·u ≥ −α·(d(x) − r_robot − wal
 signed distance and ``n = ∇d`` (a static obstacle's CBF: ``h = d − r_robot − wall_margin``,
 ``ḣ = n·u``), so the robot's disc keeps ``wall_margin`` from it; with the people's rows in one QP.
 
+Other robots (``scenario.robot``): a **unicycle** is filtered at its look-ahead point
+``p_l = p + l·(cos θ, sin θ)`` (``lookahead`` l m ahead of its centre), which moves as a single
+integrator, ``ṗ_l = J(θ)·(v, ω)`` with ``J = [[cos θ, −l·sin θ], [sin θ, l·cos θ]]`` (invertible
+for l > 0): the rows above at ``p_l`` (the people's barrier radius and the wall margin grown by
+l, so that the centre keeps them) become rows in (v, ω) through ``J``, the nominal is
+``J⁻¹·u_nom``, and the box is v ∈ [0, max_speed], |ω| ≤ ω_max; a position barrier has relative
+degree 2 in ω at the centre, 1 at the look-ahead point. A **double integrator** is filtered on
+its acceleration by second-order (high-order) CBFs: with ``d = x − x_q``, ``w = v − v_q`` (the
+people's acceleration taken as 0), ``h = ‖d‖² − r²``, ``ḣ = 2d·w``, ``ḧ = 2‖w‖² + 2d·a``, the row
+``ḧ + (α₁ + α₂)·ḣ + α₁α₂·h ≥ 0`` (α₁ = α₂ = ``alpha``), and for the walls ``n·a + (α₁ + α₂)·n·v
++ α₁α₂·(d − r) ≥ 0`` (the wall's curvature neglected); nominal ``(u_nom − v)/dt``, box
+``|a_i| ≤ a_max``, then the robot's bounds (``DoubleIntegrator.limit``). Both are integrated
+exactly through the robot's dynamics.
+
 Considered obstacles: ``"nearest"`` (the paper's setting: the present obstacle with the smallest
 centre distance at step t) or ``"all"`` present ones. Only ``scenario.known_obstacles`` are used;
 NaN entries mean the obstacle is absent at that step and it is ignored. The obstacle velocity
@@ -132,6 +146,7 @@ class CBFQPPlanner(BasePlanner):
         slack_weight: ρ of the least-violation fallback.
         symmetry_breaking: radians (default 1e-3); 0 disables the head-on deadlock perturbation.
         wall_margin: m the robot's disc keeps from static geometry (default 0.1).
+        lookahead: m, how far ahead of a unicycle's centre it is filtered (default 0.2).
         solver_options: extra keyword options for the backend (defaults make OSQP accurate
             to ~1e-9: ``eps_abs=1e-10, eps_rel=1e-10``, polishing on: the setting is
             ``polishing`` from OSQP 1.0 on, ``polish`` before).
@@ -143,6 +158,7 @@ class CBFQPPlanner(BasePlanner):
 
     name = "cbf-qp"
     deterministic = True
+    robots = ("single-integrator", "unicycle", "double-integrator")
 
     def __init__(
         self,
@@ -154,6 +170,7 @@ class CBFQPPlanner(BasePlanner):
         symmetry_breaking: float = 1e-3,
         wall_margin: float = 0.1,
         solver_options: dict | None = None,
+        lookahead: float = 0.2,
     ) -> None:
         if not (np.isfinite(alpha) and alpha > 0):
             raise ConfigError(f"alpha must be positive, got {alpha!r}")
@@ -165,6 +182,9 @@ class CBFQPPlanner(BasePlanner):
             raise ConfigError(f"symmetry_breaking must be >= 0, got {symmetry_breaking!r}")
         if not (np.isfinite(wall_margin) and wall_margin >= 0):
             raise ConfigError(f"wall_margin must be >= 0 m, got {wall_margin!r}")
+        if not (np.isfinite(lookahead) and lookahead > 0):
+            raise ConfigError(f"lookahead must be positive, got {lookahead!r}")
+        self.lookahead = float(lookahead)
         self.wall_margin = float(wall_margin)
         self.alpha = float(alpha)
         self.obstacles = obstacles
@@ -188,14 +208,18 @@ class CBFQPPlanner(BasePlanner):
         b = np.sum(A * u_q, axis=1) - self.alpha * h
         return A, b
 
-    def wall_constraint(self, x: np.ndarray, scenario: Scenario) -> tuple[np.ndarray, float]:
+    def wall_constraint(self, x: np.ndarray, scenario: Scenario, extra: float = 0.0) -> tuple[np.ndarray, float]:
         """The static geometry's row ``n·u ≥ b`` at ``x [2]`` m: ``n = ∇d(x)``,
-        ``b = −α·(d(x) − robot radius − wall_margin)``. Returns ``(n [1, 2], b)``."""
+        ``b = −α·(d(x) − robot radius − wall_margin − extra)``. Returns ``(n [1, 2], b)``."""
+        n, h = self._wall(x, scenario, extra)
+        return n, -self.alpha * h
+
+    def _wall(self, x: np.ndarray, scenario: Scenario, extra: float = 0.0) -> tuple[np.ndarray, float]:
+        """``(n = ∇d(x) [1, 2], h = d(x) − robot radius − wall_margin − extra)`` at ``x [2]`` m."""
         import torch
 
         d, n = scenario.static.distance_and_gradient(torch.as_tensor(x[None], dtype=torch.float64))
-        h = float(d[0]) - scenario.robot.radius - self.wall_margin
-        return n.numpy(), -self.alpha * h
+        return n.numpy(), float(d[0]) - scenario.robot.radius - self.wall_margin - extra
 
     def select(self, x: np.ndarray, x_q: np.ndarray, u_q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if self.obstacles == "all" or x_q.shape[0] <= 1:
@@ -204,9 +228,12 @@ class CBFQPPlanner(BasePlanner):
         return x_q[k : k + 1], u_q[k : k + 1]
 
     # ------------------------------------------------------------------ QP
-    def filter(self, u_nom: np.ndarray, A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, bool]:
-        """``argmin ‖u − u_nom‖²`` s.t. ``A u ≥ b`` and the box; returns ``(u, feasible)``."""
-        lb, ub = np.full(2, -self.max_speed), np.full(2, self.max_speed)
+    def filter(self, u_nom: np.ndarray, A: np.ndarray, b: np.ndarray, lb: np.ndarray | None = None,
+               ub: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
+        """``argmin ‖u − u_nom‖²`` s.t. ``A u ≥ b`` and the box ``lb ≤ u ≤ ub`` (default
+        ``±max_speed``); returns ``(u, feasible)``."""
+        lb = np.full(2, -self.max_speed) if lb is None else np.asarray(lb, dtype=np.float64)
+        ub = np.full(2, self.max_speed) if ub is None else np.asarray(ub, dtype=np.float64)
         if A.shape[0] == 0:
             return np.clip(u_nom, lb, ub), True
         if np.all(A @ u_nom >= b) and np.all((u_nom >= lb) & (u_nom <= ub)):
@@ -283,12 +310,16 @@ class CBFQPPlanner(BasePlanner):
         if nominal is not None and not np.all(np.isfinite(nominal)):
             self.last_infeasible_steps, self.last_limited_steps = [], []
             return np.array(nominal, dtype=np.float64)
+        self.last_infeasible_steps = []
+        self.last_limited_steps = []
+        if scenario.robot.dynamics == "unicycle":
+            return self._unicycle_sequence(scenario, nominal)
+        if scenario.robot.dynamics == "double-integrator":
+            return self._double_integrator_sequence(scenario, nominal)
         known = scenario.known_obstacles
         velocities = scenario.known_obstacle_velocities
         x = scenario.start.copy()
         controls = np.zeros((2, T))
-        self.last_infeasible_steps = []
-        self.last_limited_steps = []
         for t in range(T):
             u_nom = (scenario.goal - x) / ((T - t) * dt) if nominal is None else np.asarray(nominal[:, t], dtype=np.float64)
             x_q, u_q = self.select(x, *obstacles_at(known, velocities, t))
@@ -305,4 +336,66 @@ class CBFQPPlanner(BasePlanner):
                 self.last_limited_steps.append(t)
             controls[:, t] = u
             x = x + dt * u
+        return controls
+
+    def _unicycle_sequence(self, scenario: Scenario, nominal: np.ndarray | None) -> np.ndarray:
+        """:meth:`filter_sequence` for a unicycle: the filter at its look-ahead point (module
+        docstring) -> ``[2, T]`` (v m/s, ω rad/s)."""
+        import torch
+
+        T, dt, l = scenario.horizon, scenario.dt, self.lookahead
+        robot = scenario.robot
+        model = robot.model(dt)
+        known, velocities = scenario.known_obstacles, scenario.known_obstacle_velocities
+        state = robot.initial_state(scenario.start, scenario.goal)
+        lb, ub = np.array([model.v_min, -model.omega_max]), np.array([model.v_max, model.omega_max])
+        controls = np.zeros((2, T))
+        for t in range(T):
+            cos, sin = np.cos(state[2]), np.sin(state[2])
+            point = state[:2] + l * np.array([cos, sin])
+            w_nom = (scenario.goal - point) / ((T - t) * dt) if nominal is None else np.asarray(nominal[:, t], dtype=np.float64)
+            x_q, u_q = self.select(point, *obstacles_at(known, velocities, t))
+            A, b = self.constraints(point, x_q, u_q, scenario.barrier_radius + l)
+            if scenario.static is not None:
+                row, bound = self.wall_constraint(point, scenario, extra=l)
+                A, b, u_q = np.vstack([A, row]), np.append(b, bound), np.vstack([u_q, np.zeros((1, 2))])
+            w_nom = self._break_symmetry(w_nom, A, b, u_q)
+            J = np.array([[cos, -l * sin], [sin, l * cos]])
+            u, feasible = self.filter(np.linalg.solve(J, w_nom), A @ J, b, lb, ub)
+            if not feasible:
+                self.last_infeasible_steps.append(t)
+            controls[:, t] = u
+            state = model.step(torch.as_tensor(state)[None], torch.as_tensor(u)[None])[0].numpy()
+        return controls
+
+    def _double_integrator_sequence(self, scenario: Scenario, nominal: np.ndarray | None) -> np.ndarray:
+        """:meth:`filter_sequence` for a double integrator: second-order CBFs on its
+        acceleration (module docstring) -> ``[2, T]`` m/s²."""
+        import torch
+
+        T, dt, k1, k2 = scenario.horizon, scenario.dt, self.alpha, self.alpha
+        robot = scenario.robot
+        model = robot.model(dt)
+        known, velocities = scenario.known_obstacles, scenario.known_obstacle_velocities
+        state = robot.initial_state(scenario.start, scenario.goal)
+        bound = np.full(2, model.a_max)
+        controls = np.zeros((2, T))
+        for t in range(T):
+            p, v = state[:2], state[2:]
+            v_nom = (scenario.goal - p) / ((T - t) * dt) if nominal is None else np.asarray(nominal[:, t], dtype=np.float64)
+            x_q, u_q = self.select(p, *obstacles_at(known, velocities, t))
+            d, w = p[None] - x_q, v[None] - u_q  # [P, 2]
+            h = np.sum(d * d, axis=1) - scenario.barrier_radius**2
+            A = 2.0 * d
+            b = -2.0 * np.sum(w * w, axis=1) - (k1 + k2) * 2.0 * np.sum(d * w, axis=1) - k1 * k2 * h
+            if scenario.static is not None:
+                n, hw = self._wall(p, scenario)
+                A, b = np.vstack([A, n]), np.append(b, -(k1 + k2) * float(n[0] @ v) - k1 * k2 * hw)
+            a, feasible = self.filter((v_nom - v) / dt, A, b, -bound, bound)
+            if not feasible:
+                self.last_infeasible_steps.append(t)
+            x0 = torch.as_tensor(state)[None]
+            a = model.limit(torch.as_tensor(a)[None, :, None], x0)
+            controls[:, t] = a[0, :, 0].numpy()
+            state = model.rollout(x0, a)[0, :, -1].numpy()
         return controls

@@ -55,9 +55,9 @@ class CheckpointPlanner(BasePlanner):
             checkpoint, shipped_checkpoint, self.model_kind, name, str(self.device))
 
     @property
-    def robot_dynamics(self) -> str:
+    def robots(self) -> tuple[str, ...]:
         """The robot the model plans for (its training config's ``robot.dynamics``)."""
-        return self.train_config.robot.dynamics
+        return (self.train_config.robot.dynamics,)
 
     def _autocast(self, network):
         """``network`` under CUDA autocast at :attr:`precision` (itself for fp32)."""

@@ -140,13 +140,14 @@ class PlannerController(_Stats):
         self.config = config
         self.scene_name = scene.name
         self.static = getattr(scene, "static", None)  # the map the robot has
-        planned = getattr(self.planner, "robot_dynamics", "single-integrator")
-        if planned not in (config.robot_dynamics, "single-integrator"):
+        planned = tuple(getattr(self.planner, "robots", ("single-integrator",)))
+        if config.robot_dynamics not in planned and "single-integrator" not in planned:
             from cobl.errors import ConfigError
 
-            raise ConfigError(f"{self.name} plans for a {planned} robot; the robot here is a {config.robot_dynamics}")
-        # a velocity planner on another robot: its plan is tracked (cobl.sim.tracking)
-        self.tracked = planned != config.robot_dynamics
+            raise ConfigError(f"{self.name} plans for a {' or '.join(planned)} robot; the robot here is a "
+                              f"{config.robot_dynamics}")
+        # a velocity planner on a robot it does not plan for: its plan is tracked (cobl.sim.tracking)
+        self.tracked = config.robot_dynamics not in planned
         self.robot_model = config.robot().model(config.dt)
         self.seed = int(seed)
         self.predictor = make_predictor(config.predictor)
