@@ -54,8 +54,8 @@ def add_parser(sub) -> None:
     p.add_argument("--position-noise", type=float, default=0.0, help="m, σ of the noise on observed positions (default 0)")
     p.add_argument("--samples", type=_positive_int, default=1, help="plans per replan; the safest is executed (default 1)")
     p.add_argument("--robot", choices=ROBOT_DYNAMICS, default="single-integrator",
-                   help="the robot's dynamics (default single-integrator); velocity planners (orca, vo, cbf-qp, straight "
-                        "and CoBL models of the single integrator) are tracked on the others")
+                   help="the robot's dynamics (default single-integrator); velocity planners (orca, vo, straight and "
+                        "CoBL models of the single integrator) are tracked on the others, cbf-qp plans for each")
     p.add_argument("--omega-max", type=float, default=2.0, help="rad/s, the unicycle's turn-rate bound (default 2)")
     p.add_argument("--a-max", type=float, default=3.0, help="m/s², the double integrator's acceleration bound (default 3)")
     p.add_argument("--data-dir", default=None, help="ETH/UCY folder (default: $COBL_DATA_DIR, else the user cache)")
