@@ -87,13 +87,9 @@ class Robot:
 
     def model(self, dt: float):
         """Its :mod:`cobl.dynamics` model at step ``dt`` s, with its limits."""
-        from cobl.dynamics import DoubleIntegrator, SingleIntegrator, Unicycle
+        from cobl.dynamics import make_dynamics
 
-        if self.dynamics == "unicycle":
-            return Unicycle(dt=dt, v_min=0.0, v_max=self.max_speed, omega_max=self.omega_max)
-        if self.dynamics == "double-integrator":
-            return DoubleIntegrator(dt=dt, a_max=self.a_max, v_max=self.max_speed)
-        return SingleIntegrator(dt=dt)
+        return make_dynamics(self.dynamics, dt, self.max_speed, self.omega_max, self.a_max)  # v ≥ 0: forward only
 
     def initial_state(self, start, goal) -> np.ndarray:
         """``[n]``: its state at ``start [2]`` m (position; then the unicycle's heading, facing

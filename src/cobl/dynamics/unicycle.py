@@ -42,25 +42,26 @@ STILL_SPEED = 0.2  # m/s, recorded steps slower than this keep the heading
 CATCH_UP = 0.05  # m, a slow point this far ahead of the unicycle turns it toward the point
 
 
-def _chord_factors(a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """S(a) = sin a / a and C(a) = (1 − cos a) / a (module docstring), elementwise."""
-    small = a.abs() < SERIES_BELOW
-    safe = torch.where(small, torch.ones_like(a), a)
-    a2 = a * a
-    s = torch.where(small, 1 - a2 / 6 * (1 - a2 / 20 * (1 - a2 / 42)), torch.sin(safe) / safe)
-    c = torch.where(small, a / 2 * (1 - a2 / 12 * (1 - a2 / 30 * (1 - a2 / 56))), (1 - torch.cos(safe)) / safe)
-    return s, c
-
-
-def _chord_factor_slopes(a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """S(a), C(a), S'(a) and C'(a), elementwise (Taylor series below ``SERIES_BELOW``), sharing
-    one sine, one cosine and one mask."""
+def _chord_parts(a: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    """(mask of |a| below ``SERIES_BELOW``, a with those set to 1, a², sin, cos of the latter,
+    S(a), C(a)): what the chord factors and their slopes share."""
     small = a.abs() < SERIES_BELOW
     safe = torch.where(small, torch.ones_like(a), a)
     sin, cos = torch.sin(safe), torch.cos(safe)
     a2 = a * a
     s = torch.where(small, 1 - a2 / 6 * (1 - a2 / 20 * (1 - a2 / 42)), sin / safe)
     c = torch.where(small, a / 2 * (1 - a2 / 12 * (1 - a2 / 30 * (1 - a2 / 56))), (1 - cos) / safe)
+    return small, safe, a2, sin, cos, s, c
+
+
+def _chord_factors(a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """S(a) = sin a / a and C(a) = (1 − cos a) / a (module docstring), elementwise."""
+    return _chord_parts(a)[-2:]
+
+
+def _chord_factor_slopes(a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """S(a), C(a), S'(a) and C'(a), elementwise (Taylor series below ``SERIES_BELOW``)."""
+    small, safe, a2, sin, cos, s, c = _chord_parts(a)
     ds = torch.where(small, -a / 3 * (1 - a2 / 10 * (1 - a2 / 28)), (cos - s) / safe)
     dc = torch.where(small, 0.5 - a2 / 8 * (1 - a2 / 18 * (1 - a2 / 40)), (sin - c) / safe)
     return s, c, ds, dc

@@ -78,9 +78,9 @@ def out_of_limits(controls: np.ndarray, scenario: Scenario) -> np.ndarray:
     if robot.dynamics == "single-integrator":
         inside = np.linalg.norm(u, axis=1).max(axis=1, initial=0.0) <= robot.max_speed + LIMIT_TOLERANCE
     else:
-        x0 = np.broadcast_to(robot.initial_state(scenario.start, scenario.goal), (len(u), robot.model(scenario.dt).state_dim))
-        inside = robot.model(scenario.dt).within_limits(torch.as_tensor(u), torch.as_tensor(x0.copy()),
-                                                        tolerance=LIMIT_TOLERANCE).numpy()
+        model = robot.model(scenario.dt)
+        x0 = np.broadcast_to(robot.initial_state(scenario.start, scenario.goal), (len(u), model.state_dim))
+        inside = model.within_limits(torch.as_tensor(u), torch.as_tensor(x0.copy()), tolerance=LIMIT_TOLERANCE).numpy()
     return ~(finite & inside)
 
 

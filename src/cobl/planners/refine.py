@@ -170,7 +170,6 @@ def refine(controls: np.ndarray, scenario: Scenario, route: Route | None, margin
     return best.double().numpy()
 
 
-
 def _search(controls: np.ndarray, keys: list[int], scenario: Scenario, route: Route | None, margin: float,
             config: Refinement, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
     """The cross-entropy method from each of ``controls [n, 2, T]`` m/s, start j drawing its
