@@ -118,6 +118,27 @@ def test_ddim_rejects_bad_step_counts_and_clips():
     assert result.pred_x0.abs().max() == 0.5
 
 
+def test_a_projected_step_moves_toward_the_projected_clean_estimate():
+    """``project`` replaces the clean estimate, and ε̂ is recomputed from it: prev =
+    √ᾱ_prev·P(x0) + √(1 − ᾱ_prev − σ²)·v⊙ε̂' + σ·v⊙z with ε̂' = (u − √ᾱ·P(x0)) / (√(1 − ᾱ)·v)."""
+    process = ForwardProcess(make_schedule("cosine", 10), torch.tensor([0.5, 1.0], dtype=torch.float64))
+    sampler = DDIMSampler(process, 3, eta=0.5)
+    u = torch.tensor([[[1.0, -2.0], [0.5, 3.0]]], dtype=torch.float64)
+    eps = torch.tensor([[[0.2, 0.1], [-0.3, 0.4]]], dtype=torch.float64)
+    z = torch.tensor([[[1.0, 0.0], [0.0, -1.0]]], dtype=torch.float64)
+    halve = lambda x: 0.5 * x  # noqa: E731
+    ab, ab_prev = float(process.schedule.alpha_bar[4]), float(process.schedule.alpha_bar[0])
+    v = torch.tensor([0.5, 1.0], dtype=torch.float64)
+    x0 = 0.5 * (u - (1 - ab) ** 0.5 * v * eps) / ab**0.5
+    eps2 = (u - ab**0.5 * x0) / ((1 - ab) ** 0.5 * v)
+    sigma = 0.5 * ((1 - ab_prev) / (1 - ab) * (1 - ab / ab_prev)) ** 0.5
+    result = sampler.step(eps, 1, u, noise=z, project=halve)
+    torch.testing.assert_close(result.pred_x0, x0)
+    torch.testing.assert_close(result.prev, ab_prev**0.5 * x0 + (1 - ab_prev - sigma**2) ** 0.5 * v * eps2 + sigma * v * z)
+    same = sampler.step(eps, 1, u, noise=z, project=lambda x: x)  # the identity changes nothing
+    torch.testing.assert_close(same.prev, sampler.step(eps, 1, u, noise=z).prev)
+
+
 def test_unet_shapes_and_condition_checks():
     net = TemporalUnet(channels=2, base_channels=8, channel_mults=(1, 2), embed_dim=16, groups=4)
     out = net(torch.randn(3, 2, 16), torch.tensor([0, 5, 9]), torch.randn(3, 2, 17))

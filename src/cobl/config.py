@@ -140,6 +140,7 @@ class GuidanceConfig:
     normalize: str = "none"  # "per-step": each reward's gradient rescaled at every time step to the norm of the controls it is evaluated on (authors' code) | "none"
     final_guidance: bool = False  # also guide the output of the last denoising step, so the returned plan is the guided one (authors' code)
     speed_limit: bool = False  # clip a single integrator's planned velocities to the robot's max_speed at the end of sampling (the other robots' controls always are); off until measured
+    limit_steps: bool = False  # also hold the clean estimate of every denoising step to the robot's limits (a projection; the single integrator's only with speed_limit), so the guidance acts on plans the robot can drive; off until measured
 
 
 def _describe(hint) -> str:

@@ -45,15 +45,21 @@ class _Sampler:
 
     def step(
         self, eps: torch.Tensor, k: int, sample: torch.Tensor, generator: torch.Generator | None = None,
-        noise: torch.Tensor | None = None,
+        noise: torch.Tensor | None = None, project=None,
     ) -> StepResult:
         """``k``: position in :attr:`timesteps`; ``eps``, ``sample``: ``[B, C, L]``; ``noise``:
-        the standard normal draw ``[B, C, L]`` of this step (default: drawn from ``generator``)."""
+        the standard normal draw ``[B, C, L]`` of this step (default: drawn from ``generator``);
+        ``project``: a map of the clean estimate ``[B, C, L]`` into a feasible set (a robot's
+        limits), applied after ``clip_x0``. Either one recomputes ε̂ from the changed estimate,
+        so the update moves toward it."""
         c = self._coefficients[k]
         v = self.process.weights(sample)
         x0 = (sample - c.sqrt_one_minus_ab * v * eps) / c.sqrt_ab
-        if self.clip_x0 is not None:
-            x0 = x0.clamp(-self.clip_x0, self.clip_x0)
+        if self.clip_x0 is not None or project is not None:
+            if self.clip_x0 is not None:
+                x0 = x0.clamp(-self.clip_x0, self.clip_x0)
+            if project is not None:
+                x0 = project(x0)
             eps = (sample - c.sqrt_ab * x0) / (c.sqrt_one_minus_ab * v)
         prev = c.x0_coef * x0
         if c.sample_coef:

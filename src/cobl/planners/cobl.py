@@ -136,6 +136,7 @@ def guided_sample(
     warm: torch.Tensor | None = None,
     warm_steps: int = 0,
     initial: torch.Tensor | None = None,
+    project=None,
 ) -> torch.Tensor:
     """Algorithm 1 for a batch. Returns controls ``[B, 2, T]`` (the robot's; m/s for the
     single integrator).
@@ -159,6 +160,9 @@ def guided_sample(
             clean estimate. ``warm_steps`` = 0 or ``warm=None``: the full reverse process.
         initial: ``[B, k]`` the initial-state features the model is told (a model trained for
             a unicycle or a double integrator); ``None`` for the single integrator.
+        project: ``None``, or a map of controls ``[B, 2, T]`` into the robot's limits applied
+            to the clean estimate of every step (``GuidanceConfig.limit_steps``): the state
+            condition, the guidance's probe and the update then see plans the robot can drive.
     """
     B, T = start.shape[0], process.v.shape[0]
     dtype = start.dtype
@@ -214,7 +218,7 @@ def guided_sample(
         else:
             steps = torch.full((B,), i, dtype=torch.long, device=start.device)
             eps = model(u, steps, x_hat) if initial is None else model(u, steps, x_hat, initial)
-        result = sampler.step(eps, k, u, noise=noise[:, k + 1])
+        result = sampler.step(eps, k, u, noise=noise[:, k + 1], project=project)
         u, pred_x0 = result.prev, result.pred_x0
     if guided and guidance.config.final_guidance:
         # the authors guide the output of the last step too, so the returned plan is the guided one
@@ -222,6 +226,23 @@ def guided_sample(
     if guided and obstacles is not None and obstacles.static is not None and guidance.config.safety != "none":
         u = guidance.hold_off(dynamics.rollout, start, u, obstacles.static)
     return u
+
+
+def _limiter(robot, x0: torch.Tensor, scenarios: Sequence[Scenario], config):
+    """``controls [B, 2, T] -> [B, 2, T]`` into the limits of ``robot`` (the batch's dynamics)
+    from the initial states ``x0 [B, n]``: a unicycle's and a double integrator's always; a
+    single integrator's speed (‖u_t‖ ≤ the scenario's ``max_speed``, direction kept) only with
+    ``config.speed_limit`` (the paper's planner has none); ``None`` when nothing is limited."""
+    if not isinstance(robot, SingleIntegrator):
+        return lambda u: robot.limit(u, x0.to(u.dtype))
+    if not config.speed_limit:
+        return None
+    top = torch.as_tensor([s.robot.max_speed for s in scenarios], dtype=x0.dtype, device=x0.device)[:, None, None]
+
+    def held(u: torch.Tensor) -> torch.Tensor:
+        return u * torch.clamp(top.to(u.dtype) / u.norm(dim=1, keepdim=True).clamp_min(1e-12), max=1.0)
+
+    return held
 
 
 def _from_current(controls: np.ndarray, scenario: Scenario) -> np.ndarray:
@@ -585,6 +606,7 @@ class CoBLPlanner(CheckpointPlanner):
         initial = robot.initial_features(x0) if robot.initial_size else None
         small = self.device.type == "cpu" and len(scenarios) < SINGLE_THREAD_BELOW
         tiny = self.device.type == "cpu" and len(scenarios) <= IM2COL_UP_TO
+        limit = _limiter(robot, x0, scenarios, guidance.config)
         with torch_threads(1 if small else None), onednn_convolutions(not tiny):
             u = guided_sample(
                 self._denoiser(),
@@ -599,12 +621,10 @@ class CoBLPlanner(CheckpointPlanner):
                 warm=None if warm is None else warm.to(self.device),
                 warm_steps=self.warm_start if warm is not None else 0,
                 initial=initial,
+                project=limit if guidance.config.limit_steps else None,
             )
-            if not isinstance(robot, SingleIntegrator):
-                u = robot.limit(u, x0)
-            elif guidance.config.speed_limit:  # ‖u_t‖ ≤ max_speed, direction kept
-                limit = torch.as_tensor([s.robot.max_speed for s in scenarios], dtype=u.dtype, device=u.device)[:, None, None]
-                u = u * torch.clamp(limit / u.norm(dim=1, keepdim=True).clamp_min(1e-12), max=1.0)
+            if limit is not None:
+                u = limit(u)
         out = u.double().cpu().numpy()
         for b, s in enumerate(scenarios):
             out[b : b + 1] = _from_current(out[b : b + 1], s)
