@@ -83,14 +83,14 @@ def test_format_table_layout_and_paper_values():
     aggregate = {"episodes": 1, "collision_rate": 12.5, "goal_error": {"mean": 0.4, "std": 0.2},
                  "smoothness": {"mean": 1.0, "std": 0.0}}
     table = format_table({"cbf-qp": aggregate})
-    assert table.splitlines()[0] == ("| Method | Collision (%) | Invalid (%) | Goal error (m) | Smoothness | "
-                                     "Path ratio (median) | Turning (rad) |")
-    assert "| CBF-QP | 12.5 | – | 0.40 ± 0.20 | 1.00 ± 0.00 | – | – |" in table
-    full = {**aggregate, "invalid_rate": 25.0, "path_length_ratio": {"mean": 1.3, "std": 0.1, "median": 1.25},
-            "turning": {"mean": 3.0, "std": 1.0}}
-    assert "| CBF-QP | 12.5 | 25.0 | 0.40 ± 0.20 | 1.00 ± 0.00 | 1.25 | 3.00 ± 1.00 |" in format_table({"cbf-qp": full})
+    assert table.splitlines()[0] == ("| Method | Collision (%) | Invalid (%) | Out of limits (%) | Goal error (m) | "
+                                     "Smoothness | Path ratio (median) | Turning (rad) |")
+    assert "| CBF-QP | 12.5 | – | – | 0.40 ± 0.20 | 1.00 ± 0.00 | – | – |" in table
+    full = {**aggregate, "invalid_rate": 25.0, "out_of_limits_rate": 50.0,
+            "path_length_ratio": {"mean": 1.3, "std": 0.1, "median": 1.25}, "turning": {"mean": 3.0, "std": 1.0}}
+    assert "| CBF-QP | 12.5 | 25.0 | 50.0 | 0.40 ± 0.20 | 1.00 ± 0.00 | 1.25 | 3.00 ± 1.00 |" in format_table({"cbf-qp": full})
     with_paper = format_table({"cbf-qp": aggregate, "vo": aggregate}, PAPER_TABLE1["single-agent"])
-    assert "| 12.5 (0) | – | 0.40 ± 0.20 (0.13) | 1.00 ± 0.00 (10.78) | – | – |" in with_paper
+    assert "| 12.5 (0) | – | – | 0.40 ± 0.20 (0.13) | 1.00 ± 0.00 (10.78) | – | – |" in with_paper
     assert "1.00 ± 0.00 (2.00)" in with_paper
     names = {"cobl", "dcobl", "cob", "dcol", "cobl-minus", "cbf-qp", "vo", "diffuser", "human"}
     assert set(PAPER_TABLE1["single-agent"]) == names and set(PAPER_TABLE1["ucy"]) == names
@@ -125,7 +125,7 @@ def test_cli_demo_writes_documented_outputs(tmp_path, capsys):
     out = tmp_path / "demo"
     assert main(["demo", "--planners", "straight,cbf-qp", "--out", str(out), "--no-progress"]) == 0
     printed = capsys.readouterr().out
-    assert "| Method | Collision (%) | Invalid (%) | Goal error (m) | Smoothness |" in printed
+    assert "| Method | Collision (%) | Invalid (%) | Out of limits (%) | Goal error (m) | Smoothness |" in printed
     results = json.loads((out / "results.json").read_text())
     assert results["suite"] == "single-agent" and results["seed"] == 0 and isinstance(results["hardware"], str)
     assert list(results["planners"]) == ["straight", "cbf-qp"]

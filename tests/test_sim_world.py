@@ -308,3 +308,19 @@ def test_coincident_social_force_people_no_longer_vanish_from_the_episode():
     from cobl.sim.metrics import min_distance
 
     assert min_distance(ep) < 3.5
+
+
+def test_a_larger_person_collides_farther_away_and_widens_the_planners_barrier():
+    # two people standing at 2.05 m ahead (radius 0.5) and 3 m to the side (0.3): the robot at
+    # 1 m/s touches the first when 2.05 − t < 0.3 + 0.5, during the tick ending at 1.3 s (1.25 s < t)
+    scene = Scene(name="radii", start=np.zeros(2), goal=np.array([5.0, 0.0]),
+                  people_start=np.array([[2.05, 0.0], [0.0, 3.0]]), people_goal=np.array([[2.05, 0.0], [0.0, 3.0]]),
+                  people_speed=np.zeros(2), people_radius=np.array([0.5, 0.3]))
+    ep = run_episode(scene, _constant([1.0, 0.0]), "orca", SimConfig(invisible=True))
+    assert ep.outcome == "collision" and ep.collision_time_s == pytest.approx(1.3)
+    planner = _Recording()
+    run_episode(scene, PlannerController(planner), "orca", SimConfig(invisible=True, timeout_s=0.4))
+    first = planner.scenarios[0]
+    assert first.barrier_radius == pytest.approx(1.2) and first.collision_radius == pytest.approx(0.8)
+    with pytest.raises(ConfigError, match="one radius"):
+        run_episode(scene, _constant([1.0, 0.0]), "sf", SimConfig(invisible=True))

@@ -73,22 +73,24 @@ def test_a_moving_robots_plan_leaves_its_velocity_within_a_max():
     np.testing.assert_allclose(plan.states, moving.robot.positions(s.start, s.goal, plan.controls, s.dt), atol=1e-9)
 
 
-def test_a_single_integrators_plans_keep_the_speed_limit_on_request():
+def test_a_single_integrators_plans_keep_the_speed_limit_unless_run_as_the_paper():
     s = single_agent_scenario()
     slow = dataclasses.replace(s, robot=Robot(max_speed=0.8))
-    free = make_planner("cobl", steps=5).plan(slow, 4, seed=0).controls
-    held = make_planner("cobl", steps=5, guidance={"speed_limit": True}).plan(slow, 4, seed=0)
-    assert np.linalg.norm(free, axis=1).max() > 0.8  # the sampler alone does not keep it
+    paper = {"speed_limit": False, "limit_steps": False}
+    free = make_planner("cobl", steps=5, guidance=paper).plan(slow, 4, seed=0).controls
+    held = make_planner("cobl", steps=5).plan(slow, 4, seed=0)
+    assert np.linalg.norm(free, axis=1).max() > 0.8  # the paper's sampler alone does not keep it
     assert np.linalg.norm(held.controls, axis=1).max() <= 0.8 + 1e-6  # float32 sampling
     np.testing.assert_allclose(held.states, slow.robot.positions(s.start, s.goal, held.controls, s.dt), atol=1e-9)
 
 
-def test_a_plan_held_to_the_limit_at_every_step_keeps_it_and_differs_from_the_clipped_output():
+def test_a_plan_held_to_the_limit_at_every_step_differs_from_the_clipped_output():
     s = single_agent_scenario()
     slow = dataclasses.replace(s, robot=Robot(max_speed=0.8))
-    clipped = make_planner("cobl", steps=5, guidance={"speed_limit": True}).plan(slow, 4, seed=0).controls
-    held = make_planner("cobl", steps=5, guidance={"speed_limit": True, "limit_steps": True}).plan(slow, 4, seed=0)
-    assert np.linalg.norm(held.controls, axis=1).max() <= 0.8 + 1e-6
-    assert np.abs(held.controls - clipped).max() > 0.05  # the sampler itself followed the limit
-    alone = make_planner("cobl", steps=5, guidance={"limit_steps": True}).plan(slow, 4, seed=0).controls
-    np.testing.assert_allclose(alone, make_planner("cobl", steps=5).plan(slow, 4, seed=0).controls)  # no speed limit: nothing to hold
+    clipped = make_planner("cobl", steps=5, guidance={"limit_steps": False}).plan(slow, 4, seed=0).controls
+    held = make_planner("cobl", steps=5).plan(slow, 4, seed=0).controls
+    assert np.linalg.norm(clipped, axis=1).max() <= 0.8 + 1e-6
+    assert np.abs(held - clipped).max() > 0.05  # the sampler itself followed the limit
+    paper = make_planner("cobl", steps=5, guidance={"speed_limit": False, "limit_steps": False}).plan(slow, 4, seed=0).controls
+    alone = make_planner("cobl", steps=5, guidance={"speed_limit": False}).plan(slow, 4, seed=0).controls
+    np.testing.assert_allclose(alone, paper)  # no speed limit: nothing to hold at the steps either

@@ -139,8 +139,8 @@ class GuidanceConfig:
     radius_growth: float = 0.0  # m/s: the barrier radius grows by this per second of PREDICTED obstacle motion (after the scenario's known_index; ours, not in the paper)
     normalize: str = "none"  # "per-step": each reward's gradient rescaled at every time step to the norm of the controls it is evaluated on (authors' code) | "none"
     final_guidance: bool = False  # also guide the output of the last denoising step, so the returned plan is the guided one (authors' code)
-    speed_limit: bool = False  # clip a single integrator's planned velocities to the robot's max_speed at the end of sampling (the other robots' controls always are); off until measured
-    limit_steps: bool = False  # also hold the clean estimate of every denoising step to the robot's limits (a projection; the single integrator's only with speed_limit), so the guidance acts on plans the robot can drive; off until measured
+    speed_limit: bool = True  # hold a single integrator's planned velocities to the robot's max_speed (the other robots' controls always are held to their limits); False: the paper's planner, whose plans may be faster (cobl reproduce)
+    limit_steps: bool = True  # hold the clean estimate of every denoising step to the robot's limits too (a projection; the single integrator's only with speed_limit), not only the output, so the guidance acts on plans the robot can drive (chosen on the dev scenes: docs/design/speed-limit.md)
 
 
 def _describe(hint) -> str:

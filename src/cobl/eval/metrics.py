@@ -238,14 +238,15 @@ def concat_metrics(per_episode: Sequence[dict[str, np.ndarray]]) -> dict[str, np
 
 
 # Keys of an aggregate that are one number per run (the others are {"mean", "std", ...}).
-_RATES: tuple[str, ...] = ("collision_rate", "invalid_rate", "wall_collision_rate")
+_RATES: tuple[str, ...] = ("collision_rate", "invalid_rate", "wall_collision_rate", "out_of_limits_rate")
 
 
 def across_seeds(aggregates: Sequence[dict]) -> dict:
     """Summarise one planner's aggregates of several seeds (one :func:`aggregate` per seed).
 
     Returns ``{"episodes": total, "invalid": total, KEY: {"mean", "std", "per_seed": [...]}}``
-    for ``collision_rate``, ``invalid_rate`` and every summarised metric, where ``per_seed`` holds
+    for every rate (``collision_rate``, ``invalid_rate``, ``wall_collision_rate``,
+    ``out_of_limits_rate``) and every summarised metric, where ``per_seed`` holds
     each seed's rate (percent) or mean, and ``mean`` / ``std`` are over seeds: ``std`` is the
     sample standard deviation (ddof = 1), ``None`` with a single seed; seeds with no value
     (``None`` means) are left out. The path ratio's ``per_seed`` values are its medians.

@@ -81,6 +81,7 @@ PAPER_TABLE2: dict[str, dict[str, dict | None]] = {
 COLUMNS: tuple[tuple[str, str], ...] = (
     ("Collision (%)", "collision_rate"),
     ("Invalid (%)", "invalid_rate"),
+    ("Out of limits (%)", "out_of_limits_rate"),
     ("Goal error (m)", "goal_error"),
     ("Smoothness", "smoothness"),
     ("Path ratio (median)", "path_length_ratio"),
@@ -91,7 +92,7 @@ WALL_COLUMNS: tuple[tuple[str, str], ...] = (("Wall collision (%)", "wall_collis
                                              ("Wall clearance (m)", "wall_clearance"))
 PAPER_KEYS: tuple[str, ...] = ("collision_rate", "goal_error", "smoothness")
 HEADER = ("Method",) + tuple(header for header, _ in COLUMNS)
-_RATES = ("collision_rate", "invalid_rate", "wall_collision_rate")
+_RATES = ("collision_rate", "invalid_rate", "wall_collision_rate", "out_of_limits_rate")
 
 
 def _has_walls(aggregate: Mapping) -> bool:
@@ -146,8 +147,9 @@ def _cells(aggregate: Mapping, paper_row: Mapping | None, with_paper: bool, keys
 
 
 def format_table(results_planners: Mapping[str, Mapping], paper: Mapping[str, Mapping | None] | None = None) -> str:
-    """Markdown table ``Method | Collision (%) | Invalid (%) | Goal error (m) | Smoothness |
-    Path ratio (median) | Turning (rad)``.
+    """Markdown table ``Method | Collision (%) | Invalid (%) | Out of limits (%) | Goal error (m) |
+    Smoothness | Path ratio (median) | Turning (rad)`` (out of limits: plans with a control
+    outside the robot's bounds).
 
     Args:
         results_planners: ``{planner name: aggregate}`` (:func:`cobl.eval.metrics.aggregate`,

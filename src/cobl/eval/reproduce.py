@@ -27,6 +27,10 @@ settings is not run again (it is listed under ``resumed``), so an interrupted ru
 where it stopped; a suite with other settings is recomputed and replaced. The summary files
 are removed at the start and rewritten at the end, so they never describe a mixture.
 
+The paper's guided planners (CoBL and its ablations, CoBL⁻, the 1.07 M model) run with their plans
+not held to the robot's speed limit (:data:`PAPER_LIMITS`), as the paper's Algorithm 1 runs;
+``cobl-select`` keeps the library's defaults, which hold every plan to the limit.
+
 ``quick`` runs 4 single-agent samples and 2 per goal, for tests. ``planners`` restricts the
 rows; ``checkpoint`` replaces the shipped CoBL model for the planners that sample from it
 (:data:`~cobl.planners.registry.MAIN_MODEL_PLANNERS`: cobl, cob, dcobl, dcol); CoBL⁻ and
@@ -51,12 +55,16 @@ from cobl.eval.metrics import episode_metrics
 from cobl.output import MARKER, output_folder, staged_output, write_json, write_text
 from cobl.eval.report import PAPER_TABLE1, PAPER_TABLE2, PAPER_KEYS, display_name, format_knowledge_table, ours_cell, paper_cell
 from cobl.devices import autocast_dtype, resolve_device
-from cobl.planners.registry import DIFFUSION_PLANNERS, MAIN_MODEL_PLANNERS, make_planner
+from cobl.planners.registry import DIFFUSION_PLANNERS, GUIDED_PLANNERS, MAIN_MODEL_PLANNERS, PLANNERS, make_planner
 from cobl.scenarios import LEVELS, get_suite
 from cobl.types import Scenario
 
 SINGLE_AGENT_PLANNERS = ("cobl", "cob", "dcobl", "dcol", "cbf-qp", "vo", "diffuser", "cobl-select")
 MULTI_AGENT_PLANNERS = ("cobl", "cob", "dcobl", "dcol", "cobl-1m", "cobl-minus", "cbf-qp", "vo", "diffuser", "cobl-select")
+# The paper's planners run as the paper runs them, their plans not held to the robot's speed limit
+# (its Algorithm 1 has none); ours (cobl-select) keeps the library's default, the limit held.
+PAPER_LIMITS = {"speed_limit": False, "limit_steps": False}
+PAPER_GUIDED_PLANNERS = tuple(n for n in GUIDED_PLANNERS if n != "cobl-select")
 TABLE2_PLANNERS = ("cobl", "cobl-select")  # the paper's row, then ours choosing among 4 samples
 FIGURE4_PLANNER = "cobl"
 REPRODUCE_PLANNERS = tuple(dict.fromkeys(MULTI_AGENT_PLANNERS + SINGLE_AGENT_PLANNERS + ("human",)))
@@ -164,6 +172,8 @@ def _reproduce_into(out: Path, runs: list, selected: list[str], data_dir, quick:
         (out / name).unlink(missing_ok=True)
     episodes = QUICK_EPISODES if quick else FULL_EPISODES
     options = {n: {"checkpoint": checkpoint} for n in MAIN_MODEL_PLANNERS} if checkpoint is not None else {}
+    for n in PAPER_GUIDED_PLANNERS:  # the paper's algorithm: plans not held to a speed limit
+        options.setdefault(n, {})["guidance"] = {**PLANNERS[n][2].get("guidance", {}), **PAPER_LIMITS}
     if (device, precision) != ("cpu", "fp32"):
         for n in DIFFUSION_PLANNERS:
             options.setdefault(n, {}).update(device=device, precision=precision)

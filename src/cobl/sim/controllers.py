@@ -198,10 +198,12 @@ class PlannerController(_Stats):
         prediction = self.predictor.predict(obs, c.horizon, c.dt)  # [P, 2, T+1]
         seen = obs.seen
         known = prediction[seen]
+        # people larger than the config's human_radius widen everyone's barrier by the largest excess seen
+        wider = 0.0 if obs.people_radii is None or not seen.any() else max(0.0, float(obs.people_radii[seen].max()) - c.human_radius)
         scenario = Scenario(
             name=f"{self.scene_name}@{obs.tick}", start=obs.robot_position, goal=planning_goal(obs.robot_position, obs.goal, c, self.static, known),
             obstacles=known, known_obstacles=known, dt=c.dt, horizon=c.horizon,
-            barrier_radius=c.barrier_radius, collision_radius=c.collision_distance,
+            barrier_radius=c.barrier_radius + wider, collision_radius=c.collision_distance + wider,
             robot=self._robot(obs), static=self.static,
             metadata={"suite": "closed-loop", "tick": obs.tick, **({"known_index": 0} if c.tell_extrapolated else {})},
         )

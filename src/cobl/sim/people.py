@@ -55,7 +55,7 @@ class People(Protocol):
 
     kind: str  # the --humans name
     reactive: bool
-    radius: float
+    radii: np.ndarray  # [P] m, each person's radius
 
     @property
     def positions(self) -> np.ndarray:
@@ -101,7 +101,7 @@ class ReplayPeople:
             raise ValueError(f"tracks must have shape [P, 2, N], got {tracks.shape}")
         self.tracks = tracks
         self.dt = float(dt)
-        self.radius = float(radius)
+        self.radii = np.full(tracks.shape[0], float(radius))
         self.tick = 0
         P, _, N = tracks.shape
         padded = np.concatenate([tracks, np.full((P, 2, 1), np.nan)], axis=-1)
@@ -148,13 +148,14 @@ def separate(starts: np.ndarray) -> np.ndarray:
     return out
 
 
-def _set_walkers(people, starts, goals, speeds, radius: float, visible: bool) -> None:
+def _set_walkers(people, starts, goals, speeds, radius, visible: bool) -> None:
     """The inputs every reactive crowd keeps: ``starts`` (:func:`separate`), ``goals``
-    ``[P, 2]`` m, ``speeds`` ``[P]`` m/s (float64), ``radius`` m and ``visible``."""
+    ``[P, 2]`` m, ``speeds`` ``[P]`` m/s (float64), ``radius`` (m, one for all or ``[P]``, kept
+    as ``radii [P]``) and ``visible``."""
     people.starts = separate(starts)
     people.goals = np.asarray(goals, dtype=np.float64).reshape(-1, 2)
     people.speeds = np.asarray(speeds, dtype=np.float64).reshape(-1)
-    people.radius = float(radius)
+    people.radii = np.broadcast_to(np.asarray(radius, dtype=np.float64), people.speeds.shape).copy()
     people.visible = bool(visible)
 
 
@@ -175,7 +176,7 @@ class ORCAPeople:
         starts, goals: ``[P, 2]`` m (every row finite).
         speeds: ``[P]`` m/s preferred (and maximum) speeds.
         dt: s tick.
-        radius: m person radius.
+        radius: m person radius, one for all or ``[P]``.
         visible: insert the robot as an ORCA agent.
     """
 
@@ -190,11 +191,11 @@ class ORCAPeople:
         _set_walkers(self, starts, goals, speeds, radius, visible)
         P = self.starts.shape[0]
         self.sim = pyrvo.RVOSimulator(float(dt), ORCA_NEIGHBOR_DIST, ORCA_MAX_NEIGHBORS, ORCA_TIME_HORIZON,
-                                      ORCA_TIME_HORIZON_OBST, self.radius + ORCA_RADIUS_MARGIN, 1.0)
+                                      ORCA_TIME_HORIZON_OBST, float(self.radii.max(initial=0.3)) + ORCA_RADIUS_MARGIN, 1.0)
         add_orca_walls(self.sim, walls)
         for p in range(P):
             self.sim.add_agent(tuple(self.starts[p]), ORCA_NEIGHBOR_DIST, ORCA_MAX_NEIGHBORS, ORCA_TIME_HORIZON,
-                               ORCA_TIME_HORIZON_OBST, self.radius + ORCA_RADIUS_MARGIN, float(self.speeds[p]), (0.0, 0.0))
+                               ORCA_TIME_HORIZON_OBST, float(self.radii[p]) + ORCA_RADIUS_MARGIN, float(self.speeds[p]), (0.0, 0.0))
         self.robot_agent: int | None = None
         self._positions = self.starts.copy()
         self._velocities = np.zeros_like(self.starts)
@@ -290,6 +291,9 @@ class SocialForcePeople:
                  robot_start=None, robot_goal=None, walls: np.ndarray | None = None) -> None:
         psf = import_pysocialforce()
         _set_walkers(self, starts, goals, speeds, radius, visible)
+        if len(self.radii) and np.ptp(self.radii) > 0:
+            raise ConfigError("--humans sf: pysocialforce gives every person one radius; this scene's people differ "
+                              f"({self.radii.min():g}–{self.radii.max():g} m); use --humans orca")
         P = self.starts.shape[0]
         delta = self.goals - self.starts
         distance = np.linalg.norm(delta, axis=1, keepdims=True)
@@ -309,7 +313,7 @@ class SocialForcePeople:
             self.sim.scene_config = self.sim.config.sub_config("scene")
             self.sim.forces = self.sim.make_forces(self.sim.config)
         self.sim.peds.step_width = float(dt)
-        self.sim.peds.agent_radius = self.radius
+        self.sim.peds.agent_radius = float(self.radii[0]) if len(self.radii) else 0.3
 
     @property
     def positions(self) -> np.ndarray:
@@ -336,7 +340,8 @@ class SocialForcePeople:
 
 
 def make_people(kind: str, scene, dt: float, radius: float = 0.3, invisible: bool = False) -> People:
-    """The people of ``scene`` driven by ``kind`` (``replay`` | ``orca`` | ``sf``).
+    """The people of ``scene`` driven by ``kind`` (``replay`` | ``orca`` | ``sf``), each of the
+    scene's ``people_radius`` where it has them, else of ``radius`` m.
 
     Raises:
         ConfigError: ``replay`` on a scene without recorded tracks, or a reactive kind on a
@@ -358,6 +363,8 @@ def make_people(kind: str, scene, dt: float, radius: float = 0.3, invisible: boo
     if lacking.size:
         raise ConfigError(f"--humans {kind}: people {lacking.tolist()} of scene {scene.name!r} have no goal")
     starts, goals, speeds = scene.people_start[present], goals[present], scene.people_speed[present]
+    if getattr(scene, "people_radius", None) is not None:
+        radius = np.asarray(scene.people_radius, dtype=np.float64)[present]
     static = getattr(scene, "static", None)
     walls = None if static is None else static.boundary_segments()
     if kind == "orca":

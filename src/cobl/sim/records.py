@@ -50,6 +50,8 @@ class Observation:
         identified: whether row p is the same person at every tick (the simulator's rows are);
             ``False`` for rows that are only the nearest people now (the Gymnasium env's
             observation), whose motion a predictor then takes from ``people_velocities``.
+        people_radii: ``[P]`` m each person's radius, or None: all of the config's
+            ``human_radius``.
     """
 
     tick: int
@@ -62,6 +64,7 @@ class Observation:
     people_velocities: np.ndarray
     future: np.ndarray | None = None
     identified: bool = True
+    people_radii: np.ndarray | None = None
 
     @property
     def seen(self) -> np.ndarray:

@@ -74,6 +74,7 @@ class Scene:
         static: the walls, polygons and maps (:class:`~cobl.geometry.StaticGeometry`; the
             robot knows them, the people avoid them), or None in open space.
         metadata: provenance.
+        people_radius: ``[P]`` m each person's radius, or None: the simulator's ``human_radius``.
     """
 
     name: str
@@ -87,6 +88,7 @@ class Scene:
     timeout_s: float | None = None
     static: object = None
     metadata: dict = field(default_factory=dict)
+    people_radius: np.ndarray | None = None
 
     @property
     def num_people(self) -> int:

@@ -22,7 +22,8 @@ A tick k (time k·dt → (k+1)·dt):
    or velocity is not finite raises :class:`~cobl.sim.people.PeopleModelError` (reactive people
    never vanish);
 4. collisions: the smallest centre distance during the tick (both moving linearly, closed
-   form) below ``robot_radius + human_radius``; the first one's time is the tick's end time.
+   form) below ``robot_radius`` + the person's radius (the people model's ``radii``); the first
+   one's time is the tick's end time.
    A recorded person who *appears* (absent at the tick's start) already inside that distance
    cannot have been seen or avoided: it is counted in ``appearance_overlaps`` instead, and
    collisions with that person count again once the two have been apart (at a tick's end).
@@ -138,6 +139,9 @@ class World:
         self.max_ticks = int(round(self.timeout_s / config.dt))
         self.tick = 0
         self.velocity = np.zeros(2)
+        radii = getattr(people, "radii", None)  # [P] m; a People without them: the config's human_radius
+        self.collision_distances = config.robot_radius + (
+            np.full(len(people.positions), config.human_radius) if radii is None else np.asarray(radii, dtype=np.float64))
         position = self._position(self.state)
         self.robot_positions = [position]
         self.robot_states = [self.state.copy()]
@@ -158,13 +162,14 @@ class World:
         people = self.people_positions[0]
         present = np.flatnonzero(np.all(np.isfinite(people), axis=1))
         distance = np.linalg.norm(people[present] - self.position[None], axis=1)
-        if distance.size and distance.min() < self.config.collision_distance:
-            k = int(np.argmin(distance))
+        inside = distance - self.collision_distances[present]
+        if distance.size and inside.min() < 0:
+            k = int(np.argmin(inside))
             where = self.scene.metadata.get("file") or f"scene {self.scene.name!r}"
             raise ConfigError(
                 f"{where}: invalid start: the robot starts {distance[k]:.2f} m from person {int(present[k])}, "
-                f"closer than the collision distance {self.config.collision_distance:g} m "
-                "(robot_radius + human_radius); move the start or the person")
+                f"closer than the collision distance {self.collision_distances[present[k]]:g} m "
+                "(robot_radius + the person's radius); move the start or the person")
 
     # ------------------------------------------------------------------ state
     def _position(self, state: np.ndarray) -> np.ndarray:
@@ -209,6 +214,7 @@ class World:
             tick=self.tick, time=self.tick * c.dt, robot_position=self.position.copy(),
             robot_velocity=self.velocity.copy(), robot_state=self.state.copy(), goal=self.goal.copy(),
             people_positions=positions, people_velocities=velocities, future=future,
+            people_radii=getattr(self.people, "radii", None),
         )
         return self._observation
 
@@ -244,7 +250,8 @@ class World:
         self._check_people(after, velocities)
         distance = segment_min_distance(p0, p1, before, after)
         min_distance = float(distance.min()) if distance.size else float("inf")
-        collided = bool(np.any(distance[~self._appearance_overlaps(before, after, p1)] < c.collision_distance))
+        counted = ~self._appearance_overlaps(before, after, p1)
+        collided = bool(np.any(distance[counted] < self.collision_distances[counted]))
         wall = self.scene.static is not None and wall_contact(self.scene.static, p0, p1, c.robot_radius)
         self.state = next_state
         self.velocity = (p1 - p0) / c.dt
@@ -290,7 +297,7 @@ class World:
         present_after = np.all(np.isfinite(after), axis=1)
         end = np.full(len(after), np.inf)
         end[present_after] = np.linalg.norm(after[present_after] - robot_end[None], axis=1)
-        inside = end < self.config.collision_distance
+        inside = end < self.collision_distances
         appeared = ~present_before & present_after & inside
         self.appearance_overlaps += int(appeared.sum())
         exempt = self._overlapping | appeared
