@@ -66,3 +66,86 @@ def test_the_flows_walk_their_ways():
         d = np.linalg.norm(points[:, None] - points[None], axis=-1) + np.eye(len(points)) * 9
         assert d.min() >= 0.8 and np.linalg.norm(points - scene.start, axis=1).min() >= 0.8
     assert rng is not None
+
+
+def test_a_crowdnav_plus_test_case_is_drawn_from_its_seed():
+    from cobl.sim.protocols import crowdnav_plus_seed, crowdnav_plus_test_case
+
+    assert [crowdnav_plus_seed(i) for i in (0, 1, 249, 250, 499, 500)] == [1425, 1427, 1923, 1425, 1923, 2425]
+    case = crowdnav_plus_test_case(3)
+    # the robot by hand: np.random.seed(1431), four uniforms in [−6, 6] until 8 m apart
+    rng = np.random.RandomState(1431)
+    while True:
+        r = rng.uniform(-6, 6, 4)
+        if np.hypot(r[0] - r[2], r[1] - r[3]) >= 8:
+            break
+    np.testing.assert_array_equal(case.start, r[:2])
+    np.testing.assert_array_equal(case.goal, r[2:])
+    assert case.num_people == 20
+    assert np.all((case.people_radius >= 0.3) & (case.people_radius <= 0.5))
+    assert np.all((case.people_speed >= 0.5) & (case.people_speed <= 1.5))
+    np.testing.assert_array_equal(case.people_goal, -case.people_start)
+    offset = case.people_start - 6 * np.sqrt(2) * case.people_start / np.linalg.norm(case.people_start, axis=1, keepdims=True)
+    assert np.linalg.norm(case.people_start, axis=1).min() > 6 * np.sqrt(2) - 2 * np.sqrt(2)  # noise U(0, 2) per axis
+    assert offset.shape == (20, 2)
+    for i, p in enumerate(case.people_start):  # clear of the robot's and every earlier human's start and goal
+        for q, g, r_q in [(case.start, case.goal, 0.3)] + [(case.people_start[j], case.people_goal[j], case.people_radius[j]) for j in range(i)]:
+            assert min(np.linalg.norm(p - q), np.linalg.norm(p - g)) >= case.people_radius[i] + r_q + 0.25 - 1e-12
+    np.testing.assert_array_equal(crowdnav_plus_test_case(253).people_start, case.people_start)  # each case twice
+    assert case.crowd.orca.safety_space == 0.15 and case.crowd.orca.max_neighbors == 19
+
+
+def test_crowdnav_plus_rules_change_goals_every_5_s_and_replace_people_at_their_goals():
+    from cobl.sim.people import ORCAPeople
+    from cobl.sim.protocols import CrowdNavPlusRules
+    from cobl.sim.records import RobotState
+
+    robot = RobotState(np.array([0.0, -5.0]), np.zeros(2), 0.3, np.array([0.0, 5.0]))
+    # person 0 stands 0.1 m from its goal (radius 0.4): replaced after the first tick
+    people = ORCAPeople(np.array([[3.0, 0.0], [-3.0, 0.0]]), np.array([[3.1, 0.0], [3.0, 8.0]]), np.array([1.0, 1.0]), 0.1,
+                        radius=np.array([0.4, 0.3]), visible=False, rules=CrowdNavPlusRules(np.random.RandomState(0), 0.1))
+    people.step(0.1, robot)
+    assert people.ids.tolist() == [2, 1]
+    assert 0.3 <= people.radii[0] <= 0.5 and 0.5 <= people.speeds[0] <= 1.5
+    np.testing.assert_allclose(people.goals[0], -people.positions[0])
+    assert np.linalg.norm(people.positions[0]) > 6 * np.sqrt(2) - 2 * np.sqrt(2)
+    goals = people.goals.copy()
+    for _ in range(48):  # ticks 2..49: no goal change yet
+        people.step(0.1, robot)
+    np.testing.assert_array_equal(people.goals[1], goals[1])
+    changed = []
+    for seed in range(20):  # at 5 s each person takes a new goal with chance 0.5
+        p = ORCAPeople(np.array([[-3.0, 0.0]]), np.array([[3.0, 8.0]]), np.array([1.0]), 0.1, visible=False,
+                       rules=CrowdNavPlusRules(np.random.RandomState(seed), 0.1))
+        for _ in range(50):
+            p.step(0.1, robot)
+        changed.append(not np.array_equal(p.goals[0], [3.0, 8.0]))
+        if changed[-1]:
+            assert abs(np.linalg.norm(p.goals[0]) - 6 * np.sqrt(2)) <= 0.5 * np.sqrt(2) + 1e-9
+    assert 3 <= sum(changed) <= 17
+
+
+def test_a_respawned_person_is_new_to_the_world_and_the_predictor():
+    from cobl.sim.predictors import ConstantVelocityPredictor
+    from cobl.sim.records import Observation
+
+    def obs(tick, position, ids):
+        return Observation(tick=tick, time=tick * 0.1, robot_position=np.zeros(2), robot_velocity=np.zeros(2),
+                           robot_state=np.zeros(2), goal=np.ones(2), people_positions=np.array([position], float),
+                           people_velocities=np.array([[0.5, 0.0]]), people_ids=np.array(ids))
+
+    cv = ConstantVelocityPredictor()
+    cv.observe(obs(0, [0.0, 0.0], [0]))
+    np.testing.assert_allclose(cv.velocities(obs(1, [0.1, 0.0], [0]), 0.1), [[1.0, 0.0]])
+    # the row now holds someone new 9 m away: its own reported velocity, not a 90 m/s jump
+    np.testing.assert_allclose(cv.velocities(obs(2, [9.1, 0.0], [7]), 0.1), [[0.5, 0.0]])
+
+
+def test_crowdnav_20_runs_with_its_fixed_settings(tmp_path, capsys):
+    out = tmp_path / "cn20"
+    assert main(["simulate", "--scene", "crowdnav-20", "--planners", "orca", "--episodes", "2", "--seed", "500",
+                 "--out", str(out), "--no-progress"]) == 0
+    results = json.loads((out / "results.json").read_text())
+    assert results["config"]["sensing_surfaces"] is True and results["config"]["timeout_s"] == 49.0
+    assert main(["simulate", "--scene", "crowdnav-20", "--sensing-radius", "3", "--planners", "orca", "--out", str(out)]) == 2
+    assert "it sets --sensing-radius itself" in capsys.readouterr().err

@@ -32,7 +32,9 @@ def add_parser(sub) -> None:
     p = sub.add_parser("simulate", help="closed loop: planners replanning among people who may react (CrowdNav-style)")
     p.add_argument("--scene", required=True,
                    help="circle | square | flow | crossing-flow | corridor | doorway | room | office | ucy | replay | crowdnav (CrowdNav's "
-                        "test protocol: 5 ORCA humans, invisible robot at 1 m/s, 24 s, 500 episodes) | FILE.json")
+                        "test protocol: 5 ORCA humans, invisible robot at 1 m/s, 24 s, 500 episodes) | crowdnav-20 "
+                        "(CrowdNav++'s: 20 ORCA humans who change goals and respawn, 5 m sensor, 49 s, 500 episodes) | "
+                        "FILE.json")
     p.add_argument("--humans", choices=("replay", "orca", "sf"), default=None,
                    help="people: recorded replay (ucy, replay, FILE), ORCA or social force (default: orca for "
                         "circle/square, replay otherwise)")
@@ -84,7 +86,8 @@ def _validate(args) -> tuple[str, str]:
         protocol = PROTOCOLS[scene]
         fixed = [flag for flag, given in (("--people", args.people is not None), ("--timeout", args.timeout is not None),
                                           ("--humans", args.humans not in (None, protocol.humans)),
-                                          ("--goal-tolerance", args.goal_tolerance != protocol.config["goal_tolerance"]))
+                                          ("--goal-tolerance", args.goal_tolerance != protocol.config["goal_tolerance"]),
+                                          ("--sensing-radius", args.sensing_radius is not None and "sensing_radius" in protocol.config))
                  if given]
         if fixed:
             raise ConfigError(f"--scene {scene} is a fixed protocol ({protocol.source}); it sets {', '.join(fixed)} itself")

@@ -48,6 +48,8 @@ class SimConfig:
     goal_mode: str = "carrot"  # "carrot": plan to a point preferred_speed·horizon·dt ahead toward the goal
     #                            (an 8 s plan then cruises instead of decelerating); "goal": the goal itself
     sensing_radius: float | None = None  # m, people farther than this from the robot are unseen (None: all seen)
+    sensing_surfaces: bool = False  # sensing_radius measured between the robot's and each person's surfaces
+    #                                (CrowdNav++'s sensor range), not between centres
     position_noise: float = 0.0  # m, σ of the Gaussian noise on each observed position coordinate
     stop_on_collision: bool = True  # end the episode at the first collision (CrowdNav); else keep going
     invisible: bool = False  # reactive people ignore the robot (it is not inserted into ORCA / social force)
@@ -80,7 +82,8 @@ class SimConfig:
                 raise ConfigError(f"sim config {name}: expected a positive number or None, got {quoted(value)}")
         if not (_number(self.position_noise) and self.position_noise >= 0):
             raise ConfigError(f"sim config position_noise: expected a number >= 0, got {quoted(self.position_noise)}")
-        for name in ("stop_on_collision", "invisible", "record_predictions", "start_from_velocity", "tell_extrapolated"):
+        for name in ("stop_on_collision", "invisible", "record_predictions", "start_from_velocity", "tell_extrapolated",
+                     "sensing_surfaces"):
             value = getattr(self, name)
             if not isinstance(value, (bool, np.bool_)):
                 raise ConfigError(f"sim config {name}: expected true or false, got {quoted(value)}")

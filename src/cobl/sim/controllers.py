@@ -292,9 +292,10 @@ class ORCAPolicy(_Stats):
         pref = delta / distance * speed if distance > 0 else np.zeros(2)
         sim.set_agent_pref_velocity(robot, (float(pref[0]), float(pref[1])))
         seen = obs.seen
-        for p, v in zip(obs.people_positions[seen], obs.people_velocities[seen]):
+        radii = np.full(len(seen), c.human_radius) if obs.people_radii is None else obs.people_radii
+        for p, v, r in zip(obs.people_positions[seen], obs.people_velocities[seen], radii[seen]):
             v = np.where(np.isfinite(v), v, 0.0)
-            agent = sim.add_agent(tuple(map(float, p)), *args, c.human_radius + ORCA_RADIUS_MARGIN,
+            agent = sim.add_agent(tuple(map(float, p)), *args, float(r) + ORCA_RADIUS_MARGIN,
                                   max(float(np.linalg.norm(v)), 1e-3), tuple(map(float, v)))
             sim.set_agent_pref_velocity(agent, (float(v[0]), float(v[1])))
         sim.do_step()

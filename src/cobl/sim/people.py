@@ -3,14 +3,18 @@
 * :class:`ReplayPeople` — recorded tracks, non-reactive (they walk through the robot).
 * :class:`ORCAPeople` — RVO2's ORCA (``pyrvo``) with CrowdNav's parameters (neighbour distance
   10 m, 10 neighbours, time horizons 5 s, radius 0.3 m + 0.01 m, preferred velocity toward the
-  goal, slowing within 1 s of it). A visible robot is an ORCA agent whose position and velocity
+  goal, slowing within 1 s of it; other values through :class:`ORCAParameters`). A protocol's
+  ``rules`` may change their goals and replace people as they walk (CrowdNav++'s, in
+  :mod:`cobl.sim.protocols`). A visible robot is an ORCA agent whose position and velocity
   are overwritten every tick with the robot's (its preferred velocity is its current one, as in
   CrowdNav, so people expect it to keep going); an ``invisible`` robot is not inserted.
 * :class:`SocialForcePeople` — ``pysocialforce``'s extended social force model (desired force,
   pedestrian repulsion, no groups, no walls) at the simulator's tick; a visible robot is one
   more pedestrian whose state is overwritten every tick.
 
-Positions and velocities are ``[P, 2]`` m and m/s, NaN for a person absent at that tick.
+Positions and velocities are ``[P, 2]`` m and m/s, NaN for a person absent at that tick. Row p
+holds person ``ids[p]``; a row whose person is replaced (a respawn) gets a new id, so the world
+and the predictors do not take the jump for motion.
 Reactive people never vanish; people standing at their goal stay there. Reactive people whose
 starts lie within half of :data:`SEPARATION` of an earlier person's are moved apart first
 (:func:`separate`): pysocialforce divides by the distance between two people (coincident
@@ -24,6 +28,7 @@ from __future__ import annotations
 import logging
 import os
 import tempfile
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
@@ -45,6 +50,22 @@ ORCA_TIME_HORIZON_OBST = 5.0  # s
 ORCA_RADIUS_MARGIN = 0.01  # m added to every agent's radius (CrowdNav's "radius + 0.01 + safety_space")
 
 
+@dataclass(frozen=True)
+class ORCAParameters:
+    """The people's ORCA settings (defaults: CrowdNav's, above)."""
+
+    neighbor_dist: float = ORCA_NEIGHBOR_DIST  # m
+    max_neighbors: int = ORCA_MAX_NEIGHBORS
+    time_horizon: float = ORCA_TIME_HORIZON  # s
+    time_horizon_obst: float = ORCA_TIME_HORIZON_OBST  # s
+    safety_space: float = 0.0  # m added to every person's radius beyond ORCA_RADIUS_MARGIN
+
+    def agent(self, radius: float, max_speed: float) -> tuple:
+        """``add_agent``'s arguments after the position, for a person of ``radius`` m."""
+        return (self.neighbor_dist, self.max_neighbors, self.time_horizon, self.time_horizon_obst,
+                float(radius) + ORCA_RADIUS_MARGIN + self.safety_space, float(max_speed))
+
+
 class PeopleModelError(CoblError, RuntimeError):
     """A reactive people model returned a non-finite position or velocity (module docstring);
     the message names the model, the scene, the people and the tick."""
@@ -55,7 +76,8 @@ class People(Protocol):
 
     kind: str  # the --humans name
     reactive: bool
-    radii: np.ndarray  # [P] m, each person's radius
+    radii: np.ndarray  # [P] m, each row's person's radius
+    ids: np.ndarray  # [P] int, the person each row holds now (a new id when a person is replaced)
 
     @property
     def positions(self) -> np.ndarray:
@@ -102,6 +124,7 @@ class ReplayPeople:
         self.tracks = tracks
         self.dt = float(dt)
         self.radii = np.full(tracks.shape[0], float(radius))
+        self.ids = np.arange(tracks.shape[0])
         self.tick = 0
         P, _, N = tracks.shape
         padded = np.concatenate([tracks, np.full((P, 2, 1), np.nan)], axis=-1)
@@ -156,6 +179,7 @@ def _set_walkers(people, starts, goals, speeds, radius, visible: bool) -> None:
     people.goals = np.asarray(goals, dtype=np.float64).reshape(-1, 2)
     people.speeds = np.asarray(speeds, dtype=np.float64).reshape(-1)
     people.radii = np.broadcast_to(np.asarray(radius, dtype=np.float64), people.speeds.shape).copy()
+    people.ids = np.arange(len(people.speeds))
     people.visible = bool(visible)
 
 
@@ -178,27 +202,51 @@ class ORCAPeople:
         dt: s tick.
         radius: m person radius, one for all or ``[P]``.
         visible: insert the robot as an ORCA agent.
+        orca: :class:`ORCAParameters` (default CrowdNav's).
+        rules: an object whose ``after_step(people, time_s, robot)`` may change goals
+            (:meth:`set_goal`) and replace people (:meth:`replace`) after each tick, or None.
     """
 
     kind = "orca"
     reactive = True
 
     def __init__(self, starts, goals, speeds, dt: float, radius: float = 0.3, visible: bool = True,
-                 walls: np.ndarray | None = None) -> None:
+                 walls: np.ndarray | None = None, orca: ORCAParameters | None = None, rules=None) -> None:
         check_installed("pyrvo")
         import pyrvo
 
         _set_walkers(self, starts, goals, speeds, radius, visible)
+        self.orca = orca or ORCAParameters()
+        self.rules = rules
+        self.time_s = 0.0
         P = self.starts.shape[0]
-        self.sim = pyrvo.RVOSimulator(float(dt), ORCA_NEIGHBOR_DIST, ORCA_MAX_NEIGHBORS, ORCA_TIME_HORIZON,
-                                      ORCA_TIME_HORIZON_OBST, float(self.radii.max(initial=0.3)) + ORCA_RADIUS_MARGIN, 1.0)
+        self.sim = pyrvo.RVOSimulator(float(dt), *self.orca.agent(float(self.radii.max(initial=0.3)), 1.0))
         add_orca_walls(self.sim, walls)
         for p in range(P):
-            self.sim.add_agent(tuple(self.starts[p]), ORCA_NEIGHBOR_DIST, ORCA_MAX_NEIGHBORS, ORCA_TIME_HORIZON,
-                               ORCA_TIME_HORIZON_OBST, float(self.radii[p]) + ORCA_RADIUS_MARGIN, float(self.speeds[p]), (0.0, 0.0))
+            self.sim.add_agent(tuple(self.starts[p]), *self.orca.agent(self.radii[p], self.speeds[p]), (0.0, 0.0))
         self.robot_agent: int | None = None
         self._positions = self.starts.copy()
         self._velocities = np.zeros_like(self.starts)
+        self._next_id = P
+
+    def set_goal(self, p: int, goal) -> None:
+        """Person ``p`` walks to ``goal [2]`` m from now on."""
+        self.goals[p] = np.asarray(goal, dtype=np.float64)
+
+    def replace(self, p: int, start, goal, speed: float, radius: float) -> None:
+        """Row ``p`` holds a new person from now on: at ``start [2]`` m, at rest, walking to
+        ``goal [2]`` m at ``speed`` m/s, of ``radius`` m, under a new id."""
+        self._positions[p] = np.asarray(start, dtype=np.float64)
+        self._velocities[p] = 0.0
+        self.goals[p] = np.asarray(goal, dtype=np.float64)
+        self.speeds[p], self.radii[p] = float(speed), float(radius)
+        self.ids[p] = self._next_id
+        self._next_id += 1
+        args = self.orca.agent(radius, speed)
+        self.sim.set_agent_position(p, tuple(map(float, self._positions[p])))
+        self.sim.set_agent_velocity(p, (0.0, 0.0))
+        self.sim.set_agent_radius(p, args[4])
+        self.sim.set_agent_max_speed(p, args[5])
 
     @property
     def positions(self) -> np.ndarray:
@@ -214,8 +262,7 @@ class ORCAPeople:
             speed = max(float(np.linalg.norm(robot.velocity)), 1e-3)
             position, velocity = tuple(map(float, robot.position)), tuple(map(float, robot.velocity))
             if self.robot_agent is None:
-                self.robot_agent = self.sim.add_agent(position, ORCA_NEIGHBOR_DIST, ORCA_MAX_NEIGHBORS, ORCA_TIME_HORIZON,
-                                                      ORCA_TIME_HORIZON_OBST, robot.radius + ORCA_RADIUS_MARGIN, speed, velocity)
+                self.robot_agent = self.sim.add_agent(position, *self.orca.agent(robot.radius, speed), velocity)
             self.sim.set_agent_position(self.robot_agent, position)
             self.sim.set_agent_velocity(self.robot_agent, velocity)
             self.sim.set_agent_max_speed(self.robot_agent, speed)
@@ -228,6 +275,9 @@ class ORCAPeople:
             pos, vel = self.sim.get_agent_position(p), self.sim.get_agent_velocity(p)
             self._positions[p] = (pos.x, pos.y)
             self._velocities[p] = (vel.x, vel.y)
+        self.time_s += dt
+        if self.rules is not None:
+            self.rules.after_step(self, self.time_s, robot)
         return self.positions, self.velocities
 
     def future(self, horizon: int) -> None:
@@ -367,7 +417,11 @@ def make_people(kind: str, scene, dt: float, radius: float = 0.3, invisible: boo
         radius = np.asarray(scene.people_radius, dtype=np.float64)[present]
     static = getattr(scene, "static", None)
     walls = None if static is None else static.boundary_segments()
+    crowd = getattr(scene, "crowd", None)
     if kind == "orca":
-        return ORCAPeople(starts, goals, speeds, dt, radius, visible=not invisible, walls=walls)
+        return ORCAPeople(starts, goals, speeds, dt, radius, visible=not invisible, walls=walls,
+                          orca=None if crowd is None else crowd.orca, rules=None if crowd is None else crowd.rules(dt))
+    if crowd is not None:
+        raise ConfigError(f"scene {scene.name!r}: its people's rules (goal changes, replacements) are ORCA's; use --humans orca")
     return SocialForcePeople(starts, goals, speeds, dt, radius, visible=not invisible,
                              robot_start=scene.start, robot_goal=scene.goal, walls=walls)

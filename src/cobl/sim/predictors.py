@@ -4,7 +4,8 @@
   of its last two observed positions, ``v = (p_k − p_j) / ((k − j)·dt)`` where ``j`` is the last
   earlier tick it was seen; a person seen for the first time uses its observed velocity (0 if
   that is unknown). The future is ``p_k + v·s·dt`` for ``s = 0..T``. Rows that are not the
-  same person from tick to tick (``Observation.identified`` false) use the observed velocities.
+  same person from tick to tick (``Observation.identified`` false) use the observed velocities;
+  a row that holds someone new (its ``Observation.people_ids`` entry changed) starts afresh.
 * :class:`LinearPredictor` (``linear``): the shipped :class:`~cobl.data.prediction.LinearMotionModel`
   (fitted on the ETH/UCY training files by ``cobl data fit-predictor``) on each person's last
   0.8 s of observed positions; a person seen for less than that, or not in consecutive ticks,
@@ -54,6 +55,7 @@ class ConstantVelocityPredictor:
         self._previous_tick: np.ndarray | None = None  # [P] tick of it (-1: never)
         self._last: np.ndarray | None = None
         self._last_tick: np.ndarray | None = None
+        self._ids: np.ndarray | None = None  # [P] the person each row held at the last observation
         self._tick = -1
 
     def observe(self, obs: Observation) -> None:
@@ -65,6 +67,10 @@ class ConstantVelocityPredictor:
             self._last_tick = np.full(P, -1)
             self._previous = np.full((P, 2), np.nan)
             self._previous_tick = np.full(P, -1)
+        new = _new_people(self._ids, obs)
+        self._last[new], self._previous[new] = np.nan, np.nan
+        self._last_tick[new], self._previous_tick[new] = -1, -1
+        self._ids = None if obs.people_ids is None else np.asarray(obs.people_ids).copy()
         seen = obs.seen
         self._previous[seen] = self._last[seen]
         self._previous_tick[seen] = self._last_tick[seen]
@@ -112,6 +118,7 @@ class LinearPredictor:
     def reset(self) -> None:
         self.fallback.reset()
         self._history: np.ndarray | None = None  # [P, 2, H+1] m the last H+1 ticks' positions
+        self._ids: np.ndarray | None = None
         self._tick = -1
 
     def observe(self, obs: Observation) -> None:
@@ -121,6 +128,8 @@ class LinearPredictor:
         P, H = obs.people_positions.shape[0], self.model.history
         if self._history is None or self._history.shape[0] != P:
             self._history = np.full((P, 2, H + 1), np.nan)
+        self._history[_new_people(self._ids, obs)] = np.nan
+        self._ids = None if obs.people_ids is None else np.asarray(obs.people_ids).copy()
         gap = max(1, obs.tick - self._tick) if self._tick >= 0 else H + 1
         shift = min(gap, H + 1)  # ticks missed leave NaN columns: only consecutive ticks count
         self._history = np.concatenate([self._history[:, :, shift:], np.full((P, 2, shift), np.nan)], axis=2)
@@ -142,6 +151,14 @@ class LinearPredictor:
                 step = future[:, :, -1:] - future[:, :, -2:-1]
                 out[full, :, k + 1:] = future[:, :, -1:] + step * np.arange(1, horizon - k + 1)
         return out
+
+
+def _new_people(ids: np.ndarray | None, obs: Observation) -> np.ndarray:
+    """``[P]`` bool: rows whose person changed since the observation that gave ``ids``."""
+    P = obs.people_positions.shape[0]
+    if ids is None or obs.people_ids is None or len(ids) != P:
+        return np.zeros(P, dtype=bool)
+    return np.asarray(obs.people_ids) != ids
 
 
 class OraclePredictor:

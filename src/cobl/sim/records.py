@@ -52,6 +52,8 @@ class Observation:
             observation), whose motion a predictor then takes from ``people_velocities``.
         people_radii: ``[P]`` m each person's radius, or None: all of the config's
             ``human_radius``.
+        people_ids: ``[P]`` int the person in each row (a row whose id changes holds someone
+            new: a predictor must not join the two), or None: the same person in a row throughout.
     """
 
     tick: int
@@ -65,6 +67,7 @@ class Observation:
     future: np.ndarray | None = None
     identified: bool = True
     people_radii: np.ndarray | None = None
+    people_ids: np.ndarray | None = None
 
     @property
     def seen(self) -> np.ndarray:

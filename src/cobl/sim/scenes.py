@@ -75,6 +75,8 @@ class Scene:
             robot knows them, the people avoid them), or None in open space.
         metadata: provenance.
         people_radius: ``[P]`` m each person's radius, or None: the simulator's ``human_radius``.
+        crowd: the people's ORCA settings and rules beyond starts and goals (a protocol's
+            :class:`~cobl.sim.protocols.PeopleRules`: goal changes, replacements), or None.
     """
 
     name: str
@@ -89,6 +91,7 @@ class Scene:
     static: object = None
     metadata: dict = field(default_factory=dict)
     people_radius: np.ndarray | None = None
+    crowd: object = None
 
     @property
     def num_people(self) -> int:

@@ -9,7 +9,7 @@ A tick k (time k·dt → (k+1)·dt):
 
 1. :meth:`World.observe` — the robot's own state, and each person's position (plus Gaussian
    noise of σ = ``position_noise``) and velocity, NaN for people absent or farther than
-   ``sensing_radius``; with the ``full`` predictor also the people's true future.
+   ``sensing_radius`` (between centres, or between surfaces with ``sensing_surfaces``); with the ``full`` predictor also the people's true future.
 2. the controller turns the observation into a control ``u_k`` (a planner replans every
    ``replan_every`` ticks and executes its plan's next control in between);
 3. :meth:`World.step` — ``u_k``'s speed is clipped to ``max_speed`` (:func:`clip_speed`: a
@@ -24,8 +24,8 @@ A tick k (time k·dt → (k+1)·dt):
 4. collisions: the smallest centre distance during the tick (both moving linearly, closed
    form) below ``robot_radius`` + the person's radius (the people model's ``radii``); the first
    one's time is the tick's end time.
-   A recorded person who *appears* (absent at the tick's start) already inside that distance
-   cannot have been seen or avoided: it is counted in ``appearance_overlaps`` instead, and
+   A person who *appears* (absent at the tick's start, or new in its row: a respawn, the
+   people model's ``ids``) already inside that distance cannot have been seen or avoided: it is counted in ``appearance_overlaps`` instead, and
    collisions with that person count again once the two have been apart (at a tick's end).
    Static geometry (``scene.static``): the robot's disc (``robot_radius``) touching a wall, a
    polygon or an occupied map cell anywhere on its way through the tick (:func:`wall_contact`)
@@ -107,6 +107,12 @@ def goal_fraction(p0: np.ndarray, p1: np.ndarray, goal: np.ndarray, tolerance: f
     return 1.0
 
 
+def _ids(people) -> np.ndarray:
+    """``[P]`` the person in each row of ``people`` (its ``ids``; rows in order without them)."""
+    ids = getattr(people, "ids", None)
+    return np.arange(len(people.positions)) if ids is None else np.asarray(ids).copy()
+
+
 class World:
     """The robot and the people of one episode (module docstring).
 
@@ -139,9 +145,6 @@ class World:
         self.max_ticks = int(round(self.timeout_s / config.dt))
         self.tick = 0
         self.velocity = np.zeros(2)
-        radii = getattr(people, "radii", None)  # [P] m; a People without them: the config's human_radius
-        self.collision_distances = config.robot_radius + (
-            np.full(len(people.positions), config.human_radius) if radii is None else np.asarray(radii, dtype=np.float64))
         position = self._position(self.state)
         self.robot_positions = [position]
         self.robot_states = [self.state.copy()]
@@ -186,6 +189,15 @@ class World:
         return self.robot_positions[-1]
 
     @property
+    def collision_distances(self) -> np.ndarray:
+        """``[P]`` m: ``robot_radius`` + each row's person's radius now (the people model's
+        ``radii``; a model without them: the config's ``human_radius``)."""
+        radii = getattr(self.people, "radii", None)
+        if radii is None:
+            radii = np.full(len(self.people.positions), self.config.human_radius)
+        return self.config.robot_radius + np.asarray(radii, dtype=np.float64)
+
+    @property
     def done(self) -> bool:
         return self.outcome is not None
 
@@ -205,7 +217,10 @@ class World:
         if c.position_noise > 0:
             positions = positions + self.rng.normal(0.0, c.position_noise, size=positions.shape)
         if c.sensing_radius is not None:
-            far = np.linalg.norm(self.people.positions - self.position[None], axis=1) > c.sensing_radius
+            distance = np.linalg.norm(self.people.positions - self.position[None], axis=1)
+            if c.sensing_surfaces:
+                distance = distance - self.collision_distances  # robot_radius + each person's radius
+            far = distance > c.sensing_radius
             present &= ~far
         positions = np.where(present[:, None], positions, np.nan)
         velocities = np.where(present[:, None], velocities, np.nan)
@@ -214,7 +229,7 @@ class World:
             tick=self.tick, time=self.tick * c.dt, robot_position=self.position.copy(),
             robot_velocity=self.velocity.copy(), robot_state=self.state.copy(), goal=self.goal.copy(),
             people_positions=positions, people_velocities=velocities, future=future,
-            people_radii=getattr(self.people, "radii", None),
+            people_radii=getattr(self.people, "radii", None), people_ids=_ids(self.people),
         )
         return self._observation
 
@@ -246,7 +261,9 @@ class World:
             p1 = self._position(next_state)
         robot = self.robot_state()
         before = self.people.positions
+        ids = _ids(self.people)
         after, velocities = self.people.step(c.dt, robot)
+        before[_ids(self.people) != ids] = np.nan  # a new person in its row did not walk here from the old one's place
         self._check_people(after, velocities)
         distance = segment_min_distance(p0, p1, before, after)
         min_distance = float(distance.min()) if distance.size else float("inf")
