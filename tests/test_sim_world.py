@@ -324,3 +324,17 @@ def test_a_larger_person_collides_farther_away_and_widens_the_planners_barrier()
     assert first.barrier_radius == pytest.approx(1.2) and first.collision_radius == pytest.approx(0.8)
     with pytest.raises(ConfigError, match="one radius"):
         run_episode(scene, _constant([1.0, 0.0]), "sf", SimConfig(invisible=True))
+
+
+def test_the_barrier_shrinks_only_so_far_that_the_goal_is_not_shut_in():
+    from cobl.sim.controllers import goal_clear_barrier
+
+    def standing(*points):
+        return np.repeat(np.asarray(points, float)[:, :, None], 81, axis=2)
+
+    goal = np.array([0.0, 4.0])
+    assert goal_clear_barrier(1.0, 0.6, goal, standing([0.85, 3.6])) == pytest.approx(np.hypot(0.85, 0.4))  # 0.94 m
+    assert goal_clear_barrier(1.0, 0.6, goal, standing([0.0, 4.3], [3.0, 0.0])) == pytest.approx(0.7)  # not below 0.6 + 0.1
+    assert goal_clear_barrier(1.0, 0.6, goal, standing([3.0, 4.0])) == 1.0
+    assert goal_clear_barrier(1.0, 0.6, goal, np.full((1, 2, 81), np.nan)) == 1.0
+    assert goal_clear_barrier(1.0, 0.6, goal, np.zeros((0, 2, 81))) == 1.0

@@ -12,7 +12,11 @@
   stops at the goal); the way is the straight line or, where walls hide the goal, the route
   round them, and past the goal the carrot stays where the robot may go (not behind a wall, not
   where people are predicted to stand, so nothing beyond the goal holds the robot back);
-  ``goal`` — the goal itself. A planner whose ``plan`` takes a ``previous_plan`` keyword gets the previous
+  ``goal`` — the goal itself. The barrier radius never shuts the goal in: where a person is
+  predicted to stand (at the horizon's end) closer to the goal than ``barrier_radius``, every
+  barrier of that replan shrinks to that distance, though never below the collision distance +
+  :data:`GOAL_MARGIN` (a person standing next to the goal would otherwise hold the robot off it
+  till the timeout). A planner whose ``plan`` takes a ``previous_plan`` keyword gets the previous
   plan shifted by the ticks executed since (its first controls dropped, the last repeated; its
   states re-rolled from the robot's position) — for warm starts; others are called without it.
   A replan that raises or returns non-finite controls is a *planner failure*: the robot stands
@@ -43,6 +47,19 @@ from cobl.sim.tracking import track_velocity
 from cobl.types import Robot, Scenario
 
 ORCA_NAME = "orca"
+GOAL_MARGIN = 0.1  # m beyond the collision distance that a barrier shrunk to let the robot reach its goal keeps
+
+
+def goal_clear_barrier(barrier: float, collision: float, goal: np.ndarray, people: np.ndarray) -> float:
+    """m, ``barrier`` shrunk so the ``goal [2]`` m lies on or outside it around every person's
+    last predicted position (``people [Q, 2, T+1]`` m, NaN rows nobody), never below ``collision
+    + GOAL_MARGIN`` (module docstring)."""
+    last = people[:, :, -1] if len(people) else np.zeros((0, 2))
+    last = last[np.all(np.isfinite(last), axis=1)]
+    if not len(last):
+        return barrier
+    nearest = float(np.linalg.norm(last - np.asarray(goal)[None], axis=1).min())
+    return min(barrier, max(collision + GOAL_MARGIN, nearest))
 
 
 def planning_goal(position: np.ndarray, goal: np.ndarray, config: SimConfig, static=None,
@@ -200,10 +217,11 @@ class PlannerController(_Stats):
         known = prediction[seen]
         # people larger than the config's human_radius widen everyone's barrier by the largest excess seen
         wider = 0.0 if obs.people_radii is None or not seen.any() else max(0.0, float(obs.people_radii[seen].max()) - c.human_radius)
+        barrier = goal_clear_barrier(c.barrier_radius + wider, c.collision_distance + wider, obs.goal, known)
         scenario = Scenario(
             name=f"{self.scene_name}@{obs.tick}", start=obs.robot_position, goal=planning_goal(obs.robot_position, obs.goal, c, self.static, known),
             obstacles=known, known_obstacles=known, dt=c.dt, horizon=c.horizon,
-            barrier_radius=c.barrier_radius + wider, collision_radius=c.collision_distance + wider,
+            barrier_radius=barrier, collision_radius=c.collision_distance + wider,
             robot=self._robot(obs), static=self.static,
             metadata={"suite": "closed-loop", "tick": obs.tick, **({"known_index": 0} if c.tell_extrapolated else {})},
         )
