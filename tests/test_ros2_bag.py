@@ -67,3 +67,18 @@ def test_replaying_the_bag_gives_the_plans_of_the_json_scene(tmp_path, planner):
     assert plans
     for key in plans + [k for k in a.files if k.endswith("robot")]:
         np.testing.assert_allclose(b[key], a[key], atol=1e-9, err_msg=key)
+
+
+def test_the_human_row_of_a_bag_drives_its_recorded_robot_again(tmp_path):
+    scene = _scene_file(tmp_path)
+    direct, again = tmp_path / "direct", tmp_path / "again"
+    assert main(["simulate", "--scene", str(scene), "--planners", "vo", "--episodes", "1", "--record-bag",
+                 "--out", str(direct), "--no-progress"]) == 0
+    bag = direct / "bags" / "vo" / "episode_0"
+    assert main(["simulate", "--scene", str(bag), "--planners", "human", "--episodes", "1", "--out", str(again),
+                 "--no-progress"]) == 0
+    a, b = np.load(direct / "episodes.npz"), np.load(again / "episodes.npz")
+    recorded = [k for k in a.files if k.endswith("robot")][0]
+    replayed = [k for k in b.files if k.endswith("robot")][0]
+    n = min(a[recorded].shape[-1], b[replayed].shape[-1])
+    np.testing.assert_allclose(b[replayed][..., :n], a[recorded][..., :n], atol=1e-6)  # the same path, tick by tick

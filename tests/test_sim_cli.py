@@ -55,7 +55,7 @@ def test_animate_writes_a_gif(tmp_path):
     (["--scene", "circle", "--humans", "replay"], "--humans replay"),
     (["--scene", "circle", "--predictor", "full"], "--predictor full"),
     (["--scene", "nowhere.json"], "--scene"),
-    (["--scene", "circle", "--planners", "human"], "human"),
+    (["--scene", "circle", "--planners", "human"], "replays a recorded robot"),
     (["--scene", "circle", "--planners", "astar"], "unknown planner"),
     (["--scene", "circle", "--planners", "vo,vo"], "twice"),
     (["--scene", "circle", "--goal-tolerance", "0"], "--goal-tolerance"),

@@ -16,11 +16,14 @@ simulator's 0.1 s ticks (a person is present from the tick after its first messa
 one), replayed as recorded people (:func:`~cobl.sim.scenes.tracks_scene`, as a scenario
 file's); the robot's start and goal from the bag's custom data where
 cobl wrote it, else the first ``/odom`` position and the last ``/goal_pose`` (or the last
-``/odom`` position, where the bag has no goal).
+``/odom`` position, where the bag has no goal). The recorded robot (``/odom`` on the same
+ticks, linear between its messages, held before the first and after the last) becomes the
+scene's ``robot_track``, which ``--planners human`` drives again: the Human row.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import re
@@ -119,7 +122,8 @@ def bag_scene(path: str | Path, dt: float = 0.1):
     path = Path(path)
     names: dict[str, int] = {}
     samples: list[tuple[int, int, float, float]] = []  # (ns, row, x, y)
-    odom_first = odom_last = goal = None
+    odom: list[tuple[int, float, float]] = []  # (ns, x, y)
+    goal = None
     t0 = None
     with Reader(path) as reader:
         custom = _custom_data(reader)
@@ -134,26 +138,31 @@ def bag_scene(path: str | Path, dt: float = 0.1):
                     row = names.setdefault(person.name, len(names))
                     samples.append((ns, row, person.position.x, person.position.y))
             elif connection.topic == "/odom":
-                point = (message.pose.pose.position.x, message.pose.pose.position.y)
-                odom_first = point if odom_first is None else odom_first
-                odom_last = point
+                odom.append((ns, message.pose.pose.position.x, message.pose.pose.position.y))
             elif connection.topic == "/goal_pose":
                 goal = (message.pose.position.x, message.pose.position.y)
     if not names:
         raise ConfigError(f"{path}: the bag has no /people messages (people_msgs/msg/People) to replay")
-    last = max(s[0] for s in samples)
+    last = max(s[0] for s in samples + [(o[0],) for o in odom])
     N = int(round((last - t0) / (dt * 1e9))) + 1
     order = sorted(names, key=_natural)  # rows in name order (person2 before person10)
     rows = {names[name]: r for r, name in enumerate(order)}
     tracks = np.full((len(names), 2, N), np.nan)
     for ns, row, x, y in samples:
         tracks[rows[row], :, int(round((ns - t0) / (dt * 1e9)))] = (x, y)
-    start = custom.get("cobl.start") or odom_first
-    end = custom.get("cobl.goal") or goal or odom_last
+    odom.sort()
+    start = custom.get("cobl.start") or (odom[0][1:] if odom else None)
+    end = custom.get("cobl.goal") or goal or (odom[-1][1:] if odom else None)
     if start is None or end is None:
         raise ConfigError(f"{path}: the bag has neither cobl's start and goal nor /odom to take them from")
-    return tracks_scene(custom.get("cobl.scene") or path.name, start, end, tracks, dt,
-                        metadata={"kind": "bag", "file": str(path)}, what=f"{path}: people")
+    scene = tracks_scene(custom.get("cobl.scene") or path.name, start, end, tracks, dt,
+                         metadata={"kind": "bag", "file": str(path)}, what=f"{path}: people")
+    if not odom:
+        return scene
+    ticks = (np.array([o[0] for o in odom], dtype=np.float64) - t0) / (dt * 1e9)
+    xy = np.array([o[1:] for o in odom], dtype=np.float64)
+    robot = np.stack([np.interp(np.arange(N), ticks, xy[:, 0]), np.interp(np.arange(N), ticks, xy[:, 1])])
+    return dataclasses.replace(scene, robot_track=robot)
 
 
 def _natural(name: str) -> list:

@@ -28,6 +28,10 @@
   velocity. Among walls it is told them as RVO2 obstacles, and where they hide the goal its
   preferred velocity points at the next vertex of the route round them (what a global planner
   would hand it; ``route=False``: straight at the goal, as CrowdNav's).
+* :class:`RecordedRobot` (``human``) — the robot a scene recorded (a ROS 2 bag's ``/odom``,
+  ``Scene.robot_track``) driving again: each tick the velocity that takes it from its position
+  to the recorded one of the next tick (tracked on a unicycle or double integrator), so it
+  follows the recording and never reacts; the Human row of a recorded scene.
 * :class:`ScriptedController` — fixed controls, for tests.
 """
 
@@ -354,12 +358,42 @@ class ScriptedController(_Stats):
         return np.zeros(self.script.shape[0])
 
 
+class RecordedRobot(_Stats):
+    """The scene's recorded robot (``Scene.robot_track``) driven again (module docstring).
+
+    Raises (at :meth:`reset`):
+        ConfigError: a scene without a recorded robot.
+    """
+
+    name = "human"
+
+    def __init__(self) -> None:
+        self._reset_stats()
+
+    def reset(self, scene, config: SimConfig, seed: int = 0) -> None:
+        from cobl.errors import ConfigError
+
+        track = getattr(scene, "robot_track", None)
+        if track is None:
+            raise ConfigError(f"planner 'human' replays a recorded robot, and scene {scene.name!r} has none "
+                              "(a ROS 2 bag with /odom has one)")
+        self.track = np.asarray(track, dtype=np.float64)
+        self.config = config
+        self.robot_model = config.robot().model(config.dt)
+        self._reset_stats()
+
+    def act(self, obs: Observation) -> np.ndarray:
+        k = min(obs.tick + 1, self.track.shape[1] - 1)
+        velocity = (self.track[:, k] - obs.robot_position) / self.config.dt
+        return track_velocity(velocity, obs.robot_state, self.robot_model)
+
+
 def make_controller(name: str, planner_options: dict | None = None):
-    """``orca`` -> :class:`ORCAPolicy`; any registry planner name -> :class:`PlannerController`.
+    """``orca`` -> :class:`ORCAPolicy`; ``human`` -> :class:`RecordedRobot`; any other
+    registry planner name -> :class:`PlannerController`.
 
     Raises:
-        ConfigError: an unknown name, or ``human`` (a replay of a recorded pedestrian, which
-            cannot react in a loop).
+        ConfigError: an unknown name.
     """
     from cobl.errors import ConfigError
     from cobl.planners.registry import PLANNERS, make_planner
@@ -367,7 +401,7 @@ def make_controller(name: str, planner_options: dict | None = None):
     if name == ORCA_NAME:
         return ORCAPolicy()
     if name == "human":
-        raise ConfigError("planner 'human' replays a recorded pedestrian and cannot run in the closed loop")
+        return RecordedRobot()
     if name not in PLANNERS:
         known = ", ".join(sorted([*(n for n in PLANNERS if n != "human"), ORCA_NAME]))
         raise ConfigError(f"unknown planner {name!r}; known in the closed loop: {known}")

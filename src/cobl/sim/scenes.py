@@ -77,6 +77,8 @@ class Scene:
         people_radius: ``[P]`` m each person's radius, or None: the simulator's ``human_radius``.
         crowd: the people's ORCA settings and rules beyond starts and goals (a protocol's
             :class:`~cobl.sim.protocols.PeopleRules`: goal changes, replacements), or None.
+        robot_track: ``[2, N]`` m the recorded robot's positions at ``dt`` (a bag's ``/odom``:
+            what the ``human`` controller replays), or None.
     """
 
     name: str
@@ -92,6 +94,7 @@ class Scene:
     metadata: dict = field(default_factory=dict)
     people_radius: np.ndarray | None = None
     crowd: object = None
+    robot_track: np.ndarray | None = None
 
     @property
     def num_people(self) -> int:
