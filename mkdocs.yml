@@ -109,6 +109,7 @@ nav:
       - A deviation model for partial knowledge: design/deviation-model.md
       - Held-out deviation fits and hedging candidates: design/held-out-fits.md
       - Walls, furniture and maps: design/walls.md
+      - Holding plans to the speed limit: design/speed-limit.md
   - Architecture: architecture.md
   - Reference:
       - Command-line options: reference/cli.md
