@@ -188,3 +188,21 @@ def test_the_chord_factors_are_smooth_across_the_series_in_float32():
     # in float32 the series keeps S'(1e-3) = −3.33e-4 to 6 digits
     _, _, ds32, _ = _chord_factor_slopes(torch.tensor([1e-3], dtype=torch.float32))
     assert ds32.item() == pytest.approx(-1e-3 / 3, rel=1e-6)
+
+
+@pytest.mark.parametrize("scale", [0.3, 3.0])  # no velocity reaching v_max, and many
+def test_double_integrator_limit_equals_the_step_by_step_projection(scale):
+    di = DoubleIntegrator(dt=0.1, a_max=3.0, v_max=2.0)
+    g = torch.Generator().manual_seed(0)
+    u = torch.randn(6, 2, 80, generator=g, dtype=torch.float64) * scale
+    x0 = torch.cat([torch.zeros(6, 2, dtype=torch.float64), 0.5 * torch.randn(6, 2, generator=g, dtype=torch.float64)], 1)
+    expected = np.empty((6, 2, 80))
+    for b in range(6):
+        v = x0[b, 2:].numpy().copy()
+        for t in range(80):
+            a = u[b, :, t].numpy() * min(1.0, 3.0 / np.linalg.norm(u[b, :, t].numpy()))
+            nxt = v + 0.1 * a
+            nxt = nxt * min(1.0, 2.0 / np.linalg.norm(nxt))
+            expected[b, :, t] = (nxt - v) / 0.1
+            v = nxt
+    np.testing.assert_allclose(di.limit(u, x0).numpy(), expected, atol=1e-9)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 
@@ -79,18 +80,29 @@ class DoubleIntegrator:
 
     def limit(self, controls: torch.Tensor, x0: torch.Tensor) -> torch.Tensor:
         """``controls [B, 2, T]`` m/s² from state ``x0 [B, 4]`` (its speed within ``v_max``) ->
-        accelerations within ``a_max`` whose velocities stay within ``v_max`` (module docstring)."""
-        v0 = x0[:, 2:]
+        accelerations within ``a_max`` whose velocities stay within ``v_max`` (module docstring).
+        Not differentiated (nothing needs its gradient): the samples whose velocities never
+        reach ``v_max`` are the scaled accelerations at once; the others run the step-by-step
+        projection in NumPy (float64), a few microseconds a step where torch takes tens."""
         norm = controls.norm(dim=1, keepdim=True)
         a = controls * (self.a_max / norm.clamp_min(self.a_max))
-        out, v = [], v0
-        for t in range(a.shape[-1]):
-            nxt = v + a[:, :, t] * self.dt
-            speed = nxt.norm(dim=1, keepdim=True)
-            nxt = nxt * (self.v_max / speed.clamp_min(self.v_max))
-            out.append((nxt - v) / self.dt)
-            v = nxt
-        return torch.stack(out, dim=-1)
+        v = x0[:, 2:, None].to(a.dtype) + torch.cumsum(a * self.dt, dim=-1)  # [B, 2, T] without the speed bound
+        over = (v.norm(dim=1) > self.v_max).any(dim=-1)
+        if not bool(over.any()):
+            return a
+        rows = over.nonzero().flatten()
+        acc = a[rows].detach().cpu().double().numpy()
+        vel = x0[rows, 2:].detach().cpu().double().numpy()
+        out = np.empty_like(acc)
+        for t in range(acc.shape[-1]):
+            nxt = vel + acc[:, :, t] * self.dt
+            speed = np.sqrt(nxt[:, 0] ** 2 + nxt[:, 1] ** 2)[:, None]
+            nxt = nxt * (self.v_max / np.maximum(speed, self.v_max))
+            out[:, :, t] = (nxt - vel) / self.dt
+            vel = nxt
+        a = a.clone()
+        a[rows] = torch.from_numpy(out).to(dtype=a.dtype, device=a.device)
+        return a
 
     def within_limits(self, controls: torch.Tensor, x0: torch.Tensor, tolerance: float = 1e-6) -> torch.Tensor:
         """``controls [B, 2, T]`` from ``x0 [B, 4]`` -> ``[B]`` bool: every acceleration within
