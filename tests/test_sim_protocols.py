@@ -149,3 +149,28 @@ def test_crowdnav_20_runs_with_its_fixed_settings(tmp_path, capsys):
     assert results["config"]["sensing_surfaces"] is True and results["config"]["timeout_s"] == 49.0
     assert main(["simulate", "--scene", "crowdnav-20", "--sensing-radius", "3", "--planners", "orca", "--out", str(out)]) == 2
     assert "it sets --sensing-radius itself" in capsys.readouterr().err
+
+
+def test_a_replaced_person_gets_its_own_row_in_the_episode():
+    from cobl.sim import SimConfig
+    from cobl.sim.controllers import ScriptedController
+    from cobl.sim.people import ORCAPeople
+    from cobl.sim.protocols import CrowdNavPlusRules
+    from cobl.sim.scenes import Scene
+    from cobl.sim.world import World
+
+    # person 0 stands 0.1 m from its goal, 1.5 m from a robot that stays put: replaced after tick 1
+    scene = Scene(name="respawn", start=np.zeros(2), goal=np.array([0.0, 5.0]), people_start=np.array([[1.5, 0.0]]),
+                  people_goal=np.array([[1.6, 0.0]]), people_speed=np.ones(1))
+    people = ORCAPeople(scene.people_start, scene.people_goal, scene.people_speed, 0.1, radius=0.4, visible=False,
+                        rules=CrowdNavPlusRules(np.random.RandomState(0), 0.1))
+    world = World(scene, people, SimConfig(timeout_s=0.3))
+    controller = ScriptedController(np.zeros((2, 10)))
+    while not world.done:
+        world.step(controller.act(world.observe()))
+    _, _, tracks = world.trajectories()
+    assert tracks.shape == (2, 2, 4)  # the first person, then the one who replaced it
+    assert np.all(np.isfinite(tracks[0, :, :1])) and np.all(np.isnan(tracks[0, :, 1:]))  # there at t = 0 only
+    assert np.all(np.isnan(tracks[1, :, :1])) and np.all(np.isfinite(tracks[1, :, 1:]))  # from t = 0.1 s on
+    assert np.linalg.norm(tracks[1, :, 1]) > 6 * np.sqrt(2) - 2 * np.sqrt(2)  # on the circle, not walked there
+    assert world.outcome == "timeout"

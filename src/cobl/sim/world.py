@@ -151,6 +151,7 @@ class World:
         self.controls: list[np.ndarray] = []
         self.people_positions = [people.positions]
         self.people_velocities = [people.velocities]
+        self.people_ids = [_ids(people)]  # the person in each row at each recorded time
         self.collision_time_s: float | None = None
         self.wall_contact_time_s: float | None = None  # end time of the first tick touching static geometry
         self.collision_ticks = 0
@@ -278,6 +279,7 @@ class World:
         self.controls.append(u)
         self.people_positions.append(np.asarray(after, dtype=np.float64).copy())
         self.people_velocities.append(np.asarray(velocities, dtype=np.float64).copy())
+        self.people_ids.append(_ids(self.people))
         if collided:
             self.collision_ticks += 1
             if self.collision_time_s is None:
@@ -329,9 +331,19 @@ class World:
         return np.array([state[2] for state in self.robot_states])
 
     def trajectories(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """robot ``[2, N+1]`` m, controls ``[m, N]``, people ``[P, 2, N+1]`` m so far."""
+        """robot ``[2, N+1]`` m, controls ``[m, N]``, people ``[P, 2, N+1]`` m so far: one row
+        per person, so where people were replaced in their rows (:mod:`cobl.sim.people`) each
+        has its own row (by id), absent (NaN) before it came and after it left."""
         robot = np.stack(self.robot_positions, axis=-1)
         m = self.dynamics.control_dim
         controls = np.stack(self.controls, axis=-1) if self.controls else np.zeros((m, 0))
         people = np.stack(self.people_positions, axis=-1) if self.people_positions[0].size else np.zeros((0, 2, len(self.people_positions)))
-        return robot, controls, people
+        ids = np.stack(self.people_ids, axis=-1) if self.people_ids[0].size else np.zeros((0, people.shape[-1]), dtype=int)
+        if np.all(ids == ids[:, :1]):
+            return robot, controls, people
+        persons, row_of = np.unique(ids, return_inverse=True)  # the original people first (ids 0..P−1)
+        row_of = row_of.reshape(ids.shape)
+        by_person = np.full((len(persons), 2, people.shape[-1]), np.nan)
+        rows, ticks = np.indices(ids.shape)
+        by_person[row_of, :, ticks] = people[rows, :, ticks]
+        return robot, controls, by_person
