@@ -147,6 +147,9 @@ def test_crowdnav_20_runs_with_its_fixed_settings(tmp_path, capsys):
                  "--out", str(out), "--no-progress"]) == 0
     results = json.loads((out / "results.json").read_text())
     assert results["config"]["sensing_surfaces"] is True and results["config"]["timeout_s"] == 49.0
+    arrays = np.load(out / "episodes.npz")
+    radii, people = arrays["orca/0/people_radii"], arrays["orca/0/people"]
+    assert len(radii) == len(people) >= 20 and np.all((radii >= 0.3) & (radii <= 0.5))
     assert main(["simulate", "--scene", "crowdnav-20", "--sensing-radius", "3", "--planners", "orca", "--out", str(out)]) == 2
     assert "it sets --sensing-radius itself" in capsys.readouterr().err
 

@@ -79,8 +79,8 @@ def animate_episode(ep: Episode, path: str | Path, fps: int | None = None, dpi: 
     robot = Circle(tuple(ep.robot[:, 0]), ep.robot_radius, color="tab:blue", zorder=4)
     ax.add_patch(robot)
     nose, = ax.plot([], [], color="white", lw=2, zorder=5)  # a unicycle's heading
-    circles = [Circle((0, 0), ep.human_radius, facecolor="tab:red", edgecolor="darkred", alpha=0.6, zorder=3)
-               for _ in range(people.shape[0])]
+    radii = np.full(people.shape[0], ep.human_radius) if ep.people_radii is None else ep.people_radii
+    circles = [Circle((0, 0), float(r), facecolor="tab:red", edgecolor="darkred", alpha=0.6, zorder=3) for r in radii]
     for c in circles:
         ax.add_patch(c)
     title = ax.set_title("")

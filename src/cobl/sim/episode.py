@@ -73,6 +73,7 @@ def record_episode(world: World, controller, index: int, seed: int, wall_time_s:
         metadata={**world.scene.metadata, "humans": humans, "invisible": c.invisible, "predictor": str(getattr(getattr(controller, "predictor", None), "name", c.predictor))},
         static=getattr(world.scene, "static", None),
         headings=world.headings(),
+        people_radii=world.person_radii(),
     )
 
 

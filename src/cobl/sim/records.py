@@ -105,6 +105,8 @@ class Episode:
         metadata: scene details (seed of the scene, pedestrian id, …).
         static: the scene's walls, polygons and maps (for pictures), or None.
         headings: ``[N+1]`` rad, a unicycle's heading at every tick; None for robots without one.
+        people_radii: ``[P]`` m each person's radius (rows of ``people``), or None: all
+            ``human_radius``.
     """
 
     scene: str
@@ -135,6 +137,7 @@ class Episode:
     metadata: dict = field(default_factory=dict)
     static: object = None
     headings: np.ndarray | None = None
+    people_radii: np.ndarray | None = None
 
     @property
     def ticks(self) -> int:

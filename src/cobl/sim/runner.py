@@ -138,6 +138,8 @@ def episode_arrays(result: SimulationResult) -> dict[str, np.ndarray]:
             arrays[f"{key}/replan_ticks"] = ep.replan_ticks
             if ep.headings is not None:
                 arrays[f"{key}/heading"] = ep.headings
+            if ep.people_radii is not None:
+                arrays[f"{key}/people_radii"] = ep.people_radii
     return arrays
 
 
@@ -174,7 +176,8 @@ def save_simulation(result: SimulationResult, folder: str | Path, animate: bool 
     for planner, episodes in result.episodes.items():
         ep = episodes[0]
         title = f"{planner}, {ep.scene}: {ep.outcome.replace('_', ' ')} after {ep.duration_s:.1f} s"
-        figure = plot_episode(ep.robot, ep.people, ep.start, ep.goal, ep.dt, person_radius=ep.human_radius, title=title,
+        radii = ep.human_radius if ep.people_radii is None else ep.people_radii
+        figure = plot_episode(ep.robot, ep.people, ep.start, ep.goal, ep.dt, person_radius=radii, title=title,
                               static=ep.static)
         names.append(save_figure(figure, folder / f"episode_{planner}.png").name)
     if animate:

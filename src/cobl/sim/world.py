@@ -152,6 +152,8 @@ class World:
         self.people_positions = [people.positions]
         self.people_velocities = [people.velocities]
         self.people_ids = [_ids(people)]  # the person in each row at each recorded time
+        self._radius_of: dict[int, float] = {}  # m, each person's radius by id
+        self._note_radii()
         self.collision_time_s: float | None = None
         self.wall_contact_time_s: float | None = None  # end time of the first tick touching static geometry
         self.collision_ticks = 0
@@ -190,13 +192,18 @@ class World:
         return self.robot_positions[-1]
 
     @property
-    def collision_distances(self) -> np.ndarray:
-        """``[P]`` m: ``robot_radius`` + each row's person's radius now (the people model's
-        ``radii``; a model without them: the config's ``human_radius``)."""
+    def people_radii(self) -> np.ndarray:
+        """``[P]`` m each row's person's radius now (the people model's ``radii``; a model
+        without them: the config's ``human_radius``)."""
         radii = getattr(self.people, "radii", None)
         if radii is None:
-            radii = np.full(len(self.people.positions), self.config.human_radius)
-        return self.config.robot_radius + np.asarray(radii, dtype=np.float64)
+            return np.full(len(self.people.positions), self.config.human_radius)
+        return np.asarray(radii, dtype=np.float64)
+
+    @property
+    def collision_distances(self) -> np.ndarray:
+        """``[P]`` m: ``robot_radius`` + each row's person's radius now."""
+        return self.config.robot_radius + self.people_radii
 
     @property
     def done(self) -> bool:
@@ -230,7 +237,7 @@ class World:
             tick=self.tick, time=self.tick * c.dt, robot_position=self.position.copy(),
             robot_velocity=self.velocity.copy(), robot_state=self.state.copy(), goal=self.goal.copy(),
             people_positions=positions, people_velocities=velocities, future=future,
-            people_radii=getattr(self.people, "radii", None), people_ids=_ids(self.people),
+            people_radii=self.people_radii, people_ids=_ids(self.people),
         )
         return self._observation
 
@@ -280,6 +287,7 @@ class World:
         self.people_positions.append(np.asarray(after, dtype=np.float64).copy())
         self.people_velocities.append(np.asarray(velocities, dtype=np.float64).copy())
         self.people_ids.append(_ids(self.people))
+        self._note_radii()
         if collided:
             self.collision_ticks += 1
             if self.collision_time_s is None:
@@ -329,6 +337,15 @@ class World:
         if not isinstance(self.dynamics, Unicycle):
             return None
         return np.array([state[2] for state in self.robot_states])
+
+    def _note_radii(self) -> None:
+        for person, radius in zip(self.people_ids[-1], self.people_radii):
+            self._radius_of.setdefault(int(person), float(radius))
+
+    def person_radii(self) -> np.ndarray:
+        """``[P]`` m each person's radius, in the rows of :meth:`trajectories`."""
+        return np.array([self._radius_of[int(p)] for p in np.unique(np.stack(self.people_ids))]) if self.people_ids[0].size \
+            else np.zeros(0)
 
     def trajectories(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """robot ``[2, N+1]`` m, controls ``[m, N]``, people ``[P, 2, N+1]`` m so far: one row

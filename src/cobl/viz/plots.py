@@ -112,8 +112,10 @@ def _draw_time_marks(ax, trajectory: np.ndarray, dt: float, norm: Normalize) -> 
                edgecolors="black", linewidths=0.3, zorder=4)
 
 
-def _draw_obstacles(ax, obstacles: np.ndarray, radius: float | None, label: str = "pedestrian",
+def _draw_obstacles(ax, obstacles: np.ndarray, radius, label: str = "pedestrian",
                     barrier_radius: float | None = None, dt: float | None = None, norm: Normalize | None = None) -> None:
+    """``radius``: m, one for all, ``[Q]`` one per obstacle, or None (no circles)."""
+    radii = None if radius is None else np.broadcast_to(np.asarray(radius, dtype=np.float64), (len(obstacles),))
     for q, trajectory in enumerate(obstacles):
         present = np.flatnonzero(np.all(np.isfinite(trajectory), axis=0))
         if present.size == 0:
@@ -121,8 +123,8 @@ def _draw_obstacles(ax, obstacles: np.ndarray, radius: float | None, label: str 
         ax.plot(trajectory[0], trajectory[1], color=PEDESTRIAN, lw=2.0, alpha=0.5, zorder=2,
                 label=label if q == 0 else None)
         first = trajectory[:, present[0]]
-        if radius is not None:
-            ax.add_patch(Circle(first, radius, fill=False, color=PEDESTRIAN, lw=1.0, alpha=0.8, zorder=2))
+        if radii is not None:
+            ax.add_patch(Circle(first, float(radii[q]), fill=False, color=PEDESTRIAN, lw=1.0, alpha=0.8, zorder=2))
         if barrier_radius is not None:
             ax.add_patch(Circle(first, barrier_radius, fill=False, color=PEDESTRIAN, lw=0.8, ls="--", alpha=0.6, zorder=2))
         ax.plot(*first, "o", color=PEDESTRIAN, ms=3, zorder=2)
@@ -145,9 +147,10 @@ def _draw_samples(ax, states: np.ndarray, collided: np.ndarray, max_samples: int
         _draw_time_marks(ax, states[shown[0]], dt, norm)
 
 
-def _legend(fig, radius: float | None, barrier_radius: float | None, collided: bool, time_marks: bool,
+def _legend(fig, radius, barrier_radius: float | None, collided: bool, time_marks: bool,
             radius_name: str = "collision radius", static: bool = False) -> None:
-    """One legend for the figure: what each colour, marker and circle means."""
+    """One legend for the figure: what each colour, marker and circle means (``radius``: m, one,
+    ``[Q]``, or None)."""
     handles = [Line2D([], [], color=ROBOT, lw=1.5, label="robot")]
     if static:
         handles.append(Line2D([], [], color=WALL, lw=3.0, label="walls, furniture, map"))
@@ -155,8 +158,10 @@ def _legend(fig, radius: float | None, barrier_radius: float | None, collided: b
         handles.append(Line2D([], [], color=COLLIDED, lw=1.5, label="robot, collides"))
     handles.append(Line2D([], [], color=PEDESTRIAN, lw=2.0, alpha=0.5, label="person / obstacle"))
     if radius is not None:
+        low, high = float(np.min(radius, initial=np.inf)), float(np.max(radius, initial=-np.inf))
+        size = f"{low:g} m" if not low < high else f"{low:.2f}–{high:.2f} m"
         handles.append(Line2D([], [], color=PEDESTRIAN, lw=1.0, marker="o", ms=9, mfc="none", ls="none",
-                              label=f"{radius_name} {radius:g} m"))
+                              label=f"{radius_name} {size}"))
     if barrier_radius is not None:
         handles.append(Line2D([], [], color=PEDESTRIAN, lw=0.8, ls="--", label=f"barrier radius {barrier_radius:g} m"))
     handles += [Line2D([], [], color=START, marker="o", ls="none", label="start"),
