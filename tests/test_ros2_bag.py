@@ -82,3 +82,25 @@ def test_the_human_row_of_a_bag_drives_its_recorded_robot_again(tmp_path):
     replayed = [k for k in b.files if k.endswith("robot")][0]
     n = min(a[recorded].shape[-1], b[replayed].shape[-1])
     np.testing.assert_allclose(b[replayed][..., :n], a[recorded][..., :n], atol=1e-6)  # the same path, tick by tick
+
+
+def test_a_scenes_walls_travel_in_the_bag_as_its_map(tmp_path):
+    from cobl.ros2.bag import bag_scene
+    from cobl.sim.scenes import make_scenes
+
+    out = tmp_path / "walls"
+    assert main(["simulate", "--scene", "corridor", "--humans", "orca", "--people", "2", "--planners", "straight",
+                 "--episodes", "1", "--timeout", "1", "--record-bag", "--out", str(out), "--no-progress"]) == 0
+    scene = bag_scene(out / "bags" / "straight" / "episode_0")
+    original = make_scenes("corridor", 1, seed=0, people=2)[0].static
+    assert scene.static is not None
+    low, high = scene.static.bounds  # the drawn map, 2 m beyond the walls and the paths
+    assert np.all(low <= original.bounds[0] - 2.0) and np.all(high >= original.bounds[1] + 2.0)
+    g = np.random.default_rng(0)
+    points = low + (high - low) * g.random((2000, 2))
+    near = original.distance_np(points) < np.min(np.concatenate([points - low, high - points], axis=1), axis=1) - 0.1
+    points = points[near]  # nearer a wall than the map's edge (beyond which a map is occupied)
+    assert len(points) > 500
+    # the map's distance field follows the walls' to within two 5 cm cells
+    np.testing.assert_allclose(scene.static.distance_np(points), original.distance_np(points), atol=0.1)
+    assert np.abs(scene.static.distance_np(points) - original.distance_np(points)).max() > 0.0  # a map, not the walls

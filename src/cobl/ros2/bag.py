@@ -18,7 +18,12 @@ file's); the robot's start and goal from the bag's custom data where
 cobl wrote it, else the first ``/odom`` position and the last ``/goal_pose`` (or the last
 ``/odom`` position, where the bag has no goal). The recorded robot (``/odom`` on the same
 ticks, linear between its messages, held before the first and after the last) becomes the
-scene's ``robot_track``, which ``--planners human`` drives again: the Human row.
+scene's ``robot_track``, which ``--planners human`` drives again: the Human row. A scene's
+walls, furniture and maps are written once, at tick 0, as ``/map`` (``nav_msgs/OccupancyGrid``:
+:func:`~cobl.ros2.convert.grid_from_static`, 5 cm cells where it is not a map already, 2 m
+beyond the geometry and wherever the robot and the people went), and a
+bag's last ``/map`` is the replayed scene's static geometry (occupied at 65 %, unknown cells
+occupied, as the node reads it).
 """
 
 from __future__ import annotations
@@ -33,7 +38,7 @@ import numpy as np
 
 from cobl.errors import ConfigError
 from cobl.ros2 import messages as m
-from cobl.ros2.convert import path_from_states, quaternion_of, twist_from_control
+from cobl.ros2.convert import grid_from_static, path_from_states, quaternion_of, static_from_grid, twist_from_control
 
 BAG_T0_NS = 1_000_000_000  # ns, the stamp of tick 0 in a written bag
 FRAME = "odom"
@@ -46,6 +51,7 @@ TOPICS = {  # topic -> (ROS 2 type, struct)
     "/cmd_vel": ("geometry_msgs/msg/Twist", m.Twist),
     "/cobl/plan": ("nav_msgs/msg/Path", m.Path),
     "/goal_pose": ("geometry_msgs/msg/PoseStamped", m.PoseStamped),
+    "/map": ("nav_msgs/msg/OccupancyGrid", m.OccupancyGrid),
 }
 
 
@@ -82,7 +88,11 @@ def write_episode_bag(episode, folder: str | Path, dynamics: str = "single-integ
         writer.set_custom_data("cobl.goal", json.dumps([float(v) for v in episode.goal]))
         writer.set_custom_data("cobl.planner", episode.planner)
         connections = {topic: writer.add_connection(topic, name, typestore=store) for topic, (name, _) in TOPICS.items()
-                       if topic != "/goal_pose"}
+                       if topic != "/goal_pose" and (topic != "/map" or episode.static is not None)}
+        if episode.static is not None:
+            ns, stamp = _stamp(0, dt)
+            cover = np.concatenate([robot.T, people.transpose(0, 2, 1).reshape(-1, 2)])
+            writer.write(connections["/map"], ns, grid_from_static(episode.static, FRAME, stamp, cover=cover).serialize())
         for k in range(N + 1):
             ns, stamp = _stamp(k, dt)
             v = velocity[:, min(k, N - 1)] if N else np.zeros(2)
@@ -123,7 +133,7 @@ def bag_scene(path: str | Path, dt: float = 0.1):
     names: dict[str, int] = {}
     samples: list[tuple[int, int, float, float]] = []  # (ns, row, x, y)
     odom: list[tuple[int, float, float]] = []  # (ns, x, y)
-    goal = None
+    goal = grid = None
     t0 = None
     with Reader(path) as reader:
         custom = _custom_data(reader)
@@ -141,6 +151,8 @@ def bag_scene(path: str | Path, dt: float = 0.1):
                 odom.append((ns, message.pose.pose.position.x, message.pose.pose.position.y))
             elif connection.topic == "/goal_pose":
                 goal = (message.pose.position.x, message.pose.position.y)
+            elif connection.topic == "/map":
+                grid = message
     if not names:
         raise ConfigError(f"{path}: the bag has no /people messages (people_msgs/msg/People) to replay")
     last = max(s[0] for s in samples + [(o[0],) for o in odom])
@@ -155,7 +167,8 @@ def bag_scene(path: str | Path, dt: float = 0.1):
     end = custom.get("cobl.goal") or goal or (odom[-1][1:] if odom else None)
     if start is None or end is None:
         raise ConfigError(f"{path}: the bag has neither cobl's start and goal nor /odom to take them from")
-    scene = tracks_scene(custom.get("cobl.scene") or path.name, start, end, tracks, dt,
+    static = None if grid is None else static_from_grid(grid)
+    scene = tracks_scene(custom.get("cobl.scene") or path.name, start, end, tracks, dt, static=static,
                          metadata={"kind": "bag", "file": str(path)}, what=f"{path}: people")
     if not odom:
         return scene

@@ -111,6 +111,44 @@ def static_from_grid(grid: m.OccupancyGrid, occupied_threshold: int = 65, unknow
     return StaticGeometry.build(maps=[OccupancyGrid(occupied, float(info.resolution), origin, source="ros2:/map")])
 
 
+MAP_RESOLUTION = 0.05  # m per cell of a map drawn from walls and polygons (map_server's usual 5 cm)
+
+
+MAP_MARGIN = 2.0  # m of free cells a drawn map keeps around everything it covers (outside a map is occupied)
+
+
+def grid_from_static(static, frame: str, stamp: m.Time, resolution: float = MAP_RESOLUTION,
+                     cover: np.ndarray | None = None) -> m.OccupancyGrid:
+    """A ``nav_msgs/OccupancyGrid`` (0 free, 100 occupied) of :class:`~cobl.geometry.StaticGeometry`:
+    a single occupancy map as it is; walls and polygons drawn onto ``resolution`` m cells over
+    their bounds and the points ``cover [K, 2]`` m (where the robot and the people went),
+    :data:`MAP_MARGIN` beyond, a cell occupied where the geometry comes within half its diagonal
+    of its centre (so a wall crossing it marks it, and a thin wall leaves no gap). Beyond a
+    map's edge is occupied, so an open end of a corridor ends where the drawn map does."""
+    from cobl.geometry.occupancy import OccupancyGrid
+
+    maps = [p for p in static.parts if isinstance(p, OccupancyGrid)]
+    if len(maps) == 1 and len(static.parts) == 1:
+        occupied, resolution, origin = maps[0].occupied, float(maps[0].resolution), np.asarray(maps[0].origin, float)
+    else:
+        low, high = np.asarray(static.bounds, dtype=np.float64)
+        if cover is not None:
+            cover = np.asarray(cover, dtype=np.float64).reshape(-1, 2)
+            cover = cover[np.all(np.isfinite(cover), axis=1)]
+            if len(cover):
+                low, high = np.minimum(low, cover.min(axis=0)), np.maximum(high, cover.max(axis=0))
+        low, high = low - MAP_MARGIN, high + MAP_MARGIN
+        origin = low
+        width, height = (np.ceil((np.asarray(high) - origin) / resolution).astype(int) + 1)
+        x = origin[0] + (np.arange(width) + 0.5) * resolution
+        y = origin[1] + (np.arange(height) + 0.5) * resolution
+        centres = np.stack(np.meshgrid(x, y), axis=-1)  # [H, W, 2], row 0 the lowest y
+        occupied = static.distance_np(centres) < resolution * np.sqrt(0.5)
+    info = m.MapMetaData(stamp, float(resolution), int(occupied.shape[1]), int(occupied.shape[0]),
+                         m.Pose(m.Point(float(origin[0]), float(origin[1]), 0.0)))
+    return m.OccupancyGrid(m.Header(stamp, frame), info, (np.asarray(occupied, dtype=np.int8) * 100).reshape(-1).tolist())
+
+
 def twist_from_control(control: np.ndarray, dynamics: str, yaw: float, velocity: np.ndarray, dt: float) -> m.Twist:
     """The ``cmd_vel`` of one control: a single integrator's world velocity turned into the base
     frame (a holonomic base: x and y); a unicycle's (v, ω) as linear.x and angular.z; a double
