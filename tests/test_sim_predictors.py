@@ -184,3 +184,23 @@ def test_planners_are_told_the_futures_are_predictions_on_request():
         run_episode(scene, PlannerController(planner), "orca", SimConfig(timeout_s=1.0, tell_extrapolated=told), seed=0, index=0)
         assert all(("known_index" in m) == told for m in planner.metadata) and planner.metadata
         assert not told or all(m["known_index"] == 0 for m in planner.metadata)
+
+
+def test_the_interacting_predictor_swerves_where_constant_velocity_walks_through():
+    pytest.importorskip("pyrvo")
+    orca = make_predictor("orca")
+    cv = make_predictor("cv")
+    # two people 6 m apart walking at each other at 1 m/s along y = 0 (nearly: 1 cm off, so ORCA picks a side)
+    first, second = [[[-3.0, 0.0], [3.0, 0.01]], [[-2.9, 0.0], [2.9, 0.01]]]
+    for p in (orca, cv):
+        p.observe(_obs(0, first))
+    a = orca.predict(_obs(1, second), horizon=80, dt=0.1)
+    b = cv.predict(_obs(1, second), horizon=80, dt=0.1)
+    gap_cv = np.linalg.norm(b[0] - b[1], axis=0).min()
+    gap = np.linalg.norm(a[0] - a[1], axis=0).min()
+    assert gap_cv < 0.05 and gap >= 0.6 - 0.02  # the two radii (0.3 m each), up to ORCA's float32 steps
+    np.testing.assert_allclose(a[:, :, 0], b[:, :, 0])
+    alone = make_predictor("orca")  # nobody to avoid: the constant-velocity line
+    alone.observe(_obs(0, [[0.0, 0.0]]))
+    np.testing.assert_allclose(alone.predict(_obs(1, [[0.1, 0.0]]), horizon=20, dt=0.1)[0],
+                               np.stack([0.1 + 0.1 * np.arange(21), np.zeros(21)]), atol=1e-4)

@@ -47,9 +47,10 @@ def add_parser(sub) -> None:
     p.add_argument("--people", type=_non_negative_int, default=None,
                    help=f"people in the generated scenes: circle, square, corridor, doorway, room, office (default {DEFAULT_PEOPLE})")
     p.add_argument("--replan-every", type=_positive_int, default=4, help="ticks of 0.1 s between replans (default 4)")
-    p.add_argument("--predictor", choices=("cv", "linear", "full"), default="cv",
+    p.add_argument("--predictor", choices=("cv", "linear", "orca", "full"), default="cv",
                    help="people's future: constant velocity (default), the linear model fitted on the ETH/UCY training "
-                        "files (cobl data fit-predictor), or the true one (replay only)")
+                        "files (cobl data fit-predictor), constant-velocity wishes resolved by ORCA among the people "
+                        "(orca), or the true one (replay only)")
     p.add_argument("--invisible", action="store_true", help="reactive people ignore the robot")
     p.add_argument("--animate", action="store_true", help="an MP4 (imageio-ffmpeg) or GIF of each planner's first episode")
     p.add_argument("--record-bag", action="store_true",

@@ -15,7 +15,7 @@ import numpy as np
 from cobl.errors import ConfigError, quoted
 from cobl.types import ROBOT_DYNAMICS, Robot
 
-PREDICTORS: tuple[str, ...] = ("cv", "linear", "full")
+PREDICTORS: tuple[str, ...] = ("cv", "linear", "orca", "full")
 GOAL_MODES: tuple[str, ...] = ("carrot", "goal")
 MIN_TIMEOUT_S = 20.0  # s, the shortest default timeout
 TIMEOUT_REFERENCE_SPEED = 1.0  # m/s, default timeout = max(20 s, 2 × straight-line time at this speed)
@@ -28,7 +28,8 @@ class SimConfig:
     dt: float = 0.1  # s, one tick (= the planners' control period)
     horizon: int = 80  # steps of each open-loop plan (8 s)
     replan_every: int = 4  # ticks between two replans (0.4 s, the data's native period)
-    predictor: str = "cv"  # people's futures: "cv" constant velocity, "linear" the fitted linear model, "full" the
+    predictor: str = "cv"  # people's futures: "cv" constant velocity, "linear" the fitted linear model, "orca" the
+    #                        constant-velocity wishes resolved by ORCA among the people, "full" the
     #                        true future (replay only)
     goal_tolerance: float = 0.3  # m, success when the robot centre is this close to the goal
     timeout_s: float | None = None  # s; None: max(20 s, 2 × ‖goal − start‖ / 1 m/s)

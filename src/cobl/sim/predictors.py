@@ -10,6 +10,11 @@
   (fitted on the ETH/UCY training files by ``cobl data fit-predictor``) on each person's last
   0.8 s of observed positions; a person seen for less than that, or not in consecutive ticks,
   is extrapolated at constant velocity as ``cv`` does.
+* :class:`InteractingPredictor` (``orca``): the people keep the velocities ``cv`` gives them as
+  their wish, and avoid *each other* as ORCA agents (RVO2, CrowdNav's parameters, each at its
+  own radius, at most its current speed and ``ORCA_MIN_SPEED``): where constant velocity walks
+  two people through each other, they swerve. It knows nothing of the robot (people who see it
+  react to plans it does not know) and nothing of goals.
 * :class:`OraclePredictor` (``full``): the true future the simulator passes in
   ``Observation.future`` (only non-reactive replay people have one).
 
@@ -153,6 +158,53 @@ class LinearPredictor:
         return out
 
 
+ORCA_MIN_SPEED = 0.5  # m/s, the top speed a predicted person may swerve at even when seen standing
+
+
+class InteractingPredictor:
+    """``orca`` (module docstring)."""
+
+    name = "orca"
+
+    def __init__(self) -> None:
+        self.intent = ConstantVelocityPredictor()
+
+    def reset(self) -> None:
+        self.intent.reset()
+
+    def observe(self, obs: Observation) -> None:
+        self.intent.observe(obs)
+
+    def predict(self, obs: Observation, horizon: int, dt: float) -> np.ndarray:
+        from cobl.extras import check_installed
+        from cobl.sim.people import ORCAParameters
+
+        check_installed("pyrvo")
+        import pyrvo
+
+        v = self.intent.velocities(obs, dt)
+        P = obs.people_positions.shape[0]
+        out = np.full((P, 2, horizon + 1), np.nan)
+        seen = np.flatnonzero(obs.seen)
+        if not len(seen):
+            return out
+        radii = np.full(P, 0.3) if obs.people_radii is None else np.asarray(obs.people_radii, dtype=np.float64)
+        orca = ORCAParameters()
+        sim = pyrvo.RVOSimulator(float(dt), *orca.agent(0.3, 1.0))
+        for p in seen:
+            speed = max(float(np.linalg.norm(v[p])), ORCA_MIN_SPEED)
+            sim.add_agent(tuple(map(float, obs.people_positions[p])), *orca.agent(radii[p], speed), tuple(map(float, v[p])))
+        out[seen, :, 0] = obs.people_positions[seen]
+        for k in range(1, horizon + 1):
+            for a, p in enumerate(seen):
+                sim.set_agent_pref_velocity(a, (float(v[p, 0]), float(v[p, 1])))
+            sim.do_step()
+            for a, p in enumerate(seen):
+                position = sim.get_agent_position(a)
+                out[p, :, k] = (position.x, position.y)
+        return out
+
+
 def _new_people(ids: np.ndarray | None, obs: Observation) -> np.ndarray:
     """``[P]`` bool: rows whose person changed since the observation that gave ``ids``."""
     P = obs.people_positions.shape[0]
@@ -185,4 +237,6 @@ def make_predictor(name: str) -> Predictor:
         return LinearPredictor()
     if name == "full":
         return OraclePredictor()
-    raise ConfigError(f"--predictor: expected cv, linear or full, got {name!r}")
+    if name == "orca":
+        return InteractingPredictor()
+    raise ConfigError(f"--predictor: expected cv, linear, orca or full, got {name!r}")
