@@ -338,3 +338,6 @@ def test_the_barrier_shrinks_only_so_far_that_the_goal_is_not_shut_in():
     assert goal_clear_barrier(1.0, 0.6, goal, standing([3.0, 4.0])) == 1.0
     assert goal_clear_barrier(1.0, 0.6, goal, np.full((1, 2, 81), np.nan)) == 1.0
     assert goal_clear_barrier(1.0, 0.6, goal, np.zeros((0, 2, 81))) == 1.0
+    # the disc of success (0.3 m round the goal) outside the barrier: 0.94 − 0.3, not below 0.7
+    assert goal_clear_barrier(1.0, 0.6, goal, standing([0.85, 3.6]), tolerance=0.3) == pytest.approx(0.7)
+    assert goal_clear_barrier(1.0, 0.6, goal, standing([0.0, 5.2]), tolerance=0.3) == pytest.approx(0.9)

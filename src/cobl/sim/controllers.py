@@ -13,10 +13,11 @@
   round them, and past the goal the carrot stays where the robot may go (not behind a wall, not
   where people are predicted to stand, so nothing beyond the goal holds the robot back);
   ``goal`` — the goal itself. The barrier radius never shuts the goal in: where a person is
-  predicted to stand (at the horizon's end) closer to the goal than ``barrier_radius``, every
-  barrier of that replan shrinks to that distance, though never below the collision distance +
+  predicted to stand (at the horizon's end) closer to the goal than ``barrier_radius`` +
+  ``goal_tolerance``, every barrier of that replan shrinks to that distance less the tolerance
+  (the disc of success then lies outside it), though never below the collision distance +
   :data:`GOAL_MARGIN` (a person standing next to the goal would otherwise hold the robot off it
-  till the timeout). A planner whose ``plan`` takes a ``previous_plan`` keyword gets the previous
+  till the timeout: a barrier's edge is approached ever more slowly, never reached). A planner whose ``plan`` takes a ``previous_plan`` keyword gets the previous
   plan shifted by the ticks executed since (its first controls dropped, the last repeated; its
   states re-rolled from the robot's position) — for warm starts; others are called without it.
   A replan that raises or returns non-finite controls is a *planner failure*: the robot stands
@@ -54,16 +55,17 @@ ORCA_NAME = "orca"
 GOAL_MARGIN = 0.1  # m beyond the collision distance that a barrier shrunk to let the robot reach its goal keeps
 
 
-def goal_clear_barrier(barrier: float, collision: float, goal: np.ndarray, people: np.ndarray) -> float:
-    """m, ``barrier`` shrunk so the ``goal [2]`` m lies on or outside it around every person's
-    last predicted position (``people [Q, 2, T+1]`` m, NaN rows nobody), never below ``collision
-    + GOAL_MARGIN`` (module docstring)."""
+def goal_clear_barrier(barrier: float, collision: float, goal: np.ndarray, people: np.ndarray,
+                       tolerance: float = 0.0) -> float:
+    """m, ``barrier`` shrunk so the disc of radius ``tolerance`` m round the ``goal [2]`` m lies
+    outside it around every person's last predicted position (``people [Q, 2, T+1]`` m, NaN
+    rows nobody), never below ``collision + GOAL_MARGIN`` (module docstring)."""
     last = people[:, :, -1] if len(people) else np.zeros((0, 2))
     last = last[np.all(np.isfinite(last), axis=1)]
     if not len(last):
         return barrier
     nearest = float(np.linalg.norm(last - np.asarray(goal)[None], axis=1).min())
-    return min(barrier, max(collision + GOAL_MARGIN, nearest))
+    return min(barrier, max(collision + GOAL_MARGIN, nearest - tolerance))
 
 
 def planning_goal(position: np.ndarray, goal: np.ndarray, config: SimConfig, static=None,
@@ -221,7 +223,8 @@ class PlannerController(_Stats):
         known = prediction[seen]
         # people larger than the config's human_radius widen everyone's barrier by the largest excess seen
         wider = 0.0 if obs.people_radii is None or not seen.any() else max(0.0, float(obs.people_radii[seen].max()) - c.human_radius)
-        barrier = goal_clear_barrier(c.barrier_radius + wider, c.collision_distance + wider, obs.goal, known)
+        barrier = goal_clear_barrier(c.barrier_radius + wider, c.collision_distance + wider, obs.goal, known,
+                                     c.goal_tolerance)
         scenario = Scenario(
             name=f"{self.scene_name}@{obs.tick}", start=obs.robot_position, goal=planning_goal(obs.robot_position, obs.goal, c, self.static, known),
             obstacles=known, known_obstacles=known, dt=c.dt, horizon=c.horizon,
