@@ -178,7 +178,7 @@ def test_invalid_plans_are_counted_as_collisions_and_warned_about(monkeypatch, t
     broken = _strict(out / "results.json")["planners"]["broken"]
     assert broken["invalid"] == 40 and broken["invalid_rate"] == 100.0 and broken["collision_rate"] == 100.0
     assert broken["goal_error"] == {"mean": None, "std": None}
-    assert "| broken | 100.0 | 100.0 | – | – | – | – |" in printed
+    assert "| broken | 100.0 | 100.0 | 100.0 | – | – | – | – |" in printed  # non-finite controls are out of limits too
     with np.load(out / "plans.npz") as plans:
         assert np.isnan(plans["broken/controls"]).any()
     # the plan command: strict metrics.json, the same warning
