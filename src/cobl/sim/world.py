@@ -269,9 +269,9 @@ class World:
             p1 = self._position(next_state)
         robot = self.robot_state()
         before = self.people.positions
-        ids = _ids(self.people)
         after, velocities = self.people.step(c.dt, robot)
-        before[_ids(self.people) != ids] = np.nan  # a new person in its row did not walk here from the old one's place
+        ids = _ids(self.people)
+        before[ids != self.people_ids[-1]] = np.nan  # a new person in its row did not walk here from the old one's place
         self._check_people(after, velocities)
         distance = segment_min_distance(p0, p1, before, after)
         min_distance = float(distance.min()) if distance.size else float("inf")
@@ -286,7 +286,7 @@ class World:
         self.controls.append(u)
         self.people_positions.append(np.asarray(after, dtype=np.float64).copy())
         self.people_velocities.append(np.asarray(velocities, dtype=np.float64).copy())
-        self.people_ids.append(_ids(self.people))
+        self.people_ids.append(ids)
         self._note_radii()
         if collided:
             self.collision_ticks += 1
