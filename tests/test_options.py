@@ -90,9 +90,10 @@ def test_simulate_hands_its_planner_flags_to_the_controllers(monkeypatch, tmp_pa
 
 def test_planner_options_give_each_planner_only_what_it_takes():
     args = build_parser().parse_args(["simulate", "--scene", "circle", "--planners", "cobl,diffuser,vo,orca",
-                                      "--steps", "5", "--guidance", "goal_coef=0.01", "--warm-start", "2"])
+                                      "--steps", "5", "--guidance", "goal_coef=0.01", "--warm-start", "2",
+                                      "--refine", "close"])
     assert planner_options(args.planners, args, replanning=True) == {
-        "cobl": {"steps": 5, "guidance": {"goal_coef": 0.01}, "warm_start": 2},
+        "cobl": {"steps": 5, "guidance": {"goal_coef": 0.01}, "warm_start": 2, "refine": "close"},
         "diffuser": {"steps": 5},
         "vo": {},
         "orca": {},
@@ -136,6 +137,8 @@ def test_option_values_are_checked_without_a_model():
         DiffusionOptions(eta=True)
     with pytest.raises(OptionError, match="warm_start"):
         GuidedOptions(warm_start=1.5)
+    with pytest.raises(OptionError, match="refine must be one of never, static, close, always, got 'sometimes'"):
+        GuidedOptions(refine="sometimes")
     with pytest.raises(OptionError, match="guidance.iterations must be >= 0, got -1"):
         GuidedOptions(guidance={"iterations": -1})
 

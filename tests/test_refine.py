@@ -82,6 +82,9 @@ def test_refining_never_raises_the_cost_stays_in_the_speed_limit_and_is_reproduc
     np.testing.assert_array_equal(out, R.refine(plans, s, route, 0.1, config, seed=0))
     assert not np.array_equal(out, R.refine(plans, s, route, 0.1, config, seed=1))
     np.testing.assert_array_equal(out[:2], R.refine(plans[:2], s, route, 0.1, config, seed=0))  # j's own draws
+    np.testing.assert_array_equal(out[1:], R.refine(plans[1:], s, route, 0.1, config, seed=0, keys=[1, 2]))
+    with pytest.raises(ValueError, match="1 keys for 2 plans"):
+        R.refine(plans[1:], s, route, 0.1, config, seed=0, keys=[1])
 
 
 def test_a_plan_stopped_in_front_of_a_door_is_refined_through_it():
@@ -153,3 +156,41 @@ def test_the_planner_refuses_an_unknown_refine_mode():
 
     with pytest.raises(ConfigError, match="refine"):
         make_planner("cobl", refine="sometimes")
+
+
+def test_the_clearance_from_people_by_hand():
+    from cobl.planners.cobl import _person_clearance
+
+    states = np.zeros((2, 2, T + 1))
+    states[1, 0] = 3.0  # standing at (3, 0)
+    person = np.zeros((1, 2, T + 1))
+    person[0, 1] = 2.0  # standing at (0, 2), gone for the first half
+    person[0, :, : T // 2] = np.nan
+    s = _scenario(people=person)
+    np.testing.assert_allclose(_person_clearance(states, s), [2.0, np.hypot(3.0, 2.0)])
+    assert np.all(np.isinf(_person_clearance(states, _scenario())))
+
+
+@pytest.mark.parametrize("mode, changed", [("never", [False, False]), ("static", [False, False]),
+                                           ("close", [True, False])])
+def test_close_refines_only_the_plans_that_come_closer_to_someone_than_the_barrier_radius(mode, changed):
+    """A person stands at (2, 0.5): the plan walking along y = 0 passes 0.5 m from them (inside
+    the 1 m barrier radius), the one standing at the start keeps 2.06 m; "close" refines the
+    first (it then keeps farther, at no higher cost) and leaves the second as it was."""
+    from cobl.planners.cobl import _person_clearance
+    from cobl.planners.registry import make_planner
+    from cobl.types import Plan
+
+    person = np.broadcast_to(np.array([2.0, 0.5])[:, None], (1, 2, T + 1)).copy()
+    s = _scenario(people=person)
+    controls = np.concatenate([_walk([0.5, 0.0]), np.zeros((1, 2, T))])
+    plan = Plan("cobl", controls, rollout_np(s.start, controls, s.dt), np.zeros(2))
+    planner = make_planner("cobl", refine=mode)
+    planner.refinement = R.Refinement(samples=32, iterations=4)
+    out = planner._refined(plan, s, seed=0)
+    assert [not np.array_equal(a, b) for a, b in zip(out.controls, controls)] == changed
+    if mode == "close":
+        assert _person_clearance(np.asarray(out.states)[:1], s)[0] > 0.5
+        costs = R.plan_costs(torch.tensor(np.concatenate([out.controls[:1], controls[:1]]), dtype=R.DTYPE), s, None, 0.1)
+        assert costs[0] <= costs[1]
+        assert out.plan_time_s[0] > 0 and out.plan_time_s[1] == 0

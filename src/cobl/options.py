@@ -30,6 +30,9 @@ from cobl.planners.registry import DIFFUSION_PLANNERS, GUIDED_PLANNERS, PLANNERS
 
 SEED_LIMIT = 2**32  # seeds are NumPy / torch generator seeds: 0 <= seed < 2**32
 SAMPLERS: tuple[str, ...] = ("ddim", "ddpm")  # cobl.diffusion.samplers.make_sampler
+# CoBLPlanner(refine=...): which plans cobl.planners.refine refines (never; among static geometry;
+# those and the plans that come closer to a person than the barrier radius; every plan)
+REFINE_MODES: tuple[str, ...] = ("never", "static", "close", "always")
 
 
 def check_seed(value, name: str = "seed") -> int:
@@ -133,20 +136,24 @@ class GuidedOptions(_Options):
             ``GuidanceConfig`` (:func:`guidance_config`).
         warm_start: DDIM steps run from the previous plan when replanning, >= 0 (and below the
             sampler's steps, checked by the planner).
+        refine: which plans are refined by sampling around them, one of :data:`REFINE_MODES`.
 
     Raises:
         ConfigError, OptionError: see :func:`guidance_config`; a ``warm_start`` that is not an
-            integer >= 0.
+            integer >= 0; an unknown ``refine``.
     """
 
     guidance: Mapping | GuidanceConfig | None = None
     warm_start: int | None = None
+    refine: str | None = None
 
     def __post_init__(self) -> None:
         if self.guidance is not None:
             guidance_config(self.guidance)
         if self.warm_start is not None and not (_is_int(self.warm_start) and self.warm_start >= 0):
             raise OptionError("warm_start", f"must be an integer number of steps >= 0, got {self.warm_start!r}")
+        if self.refine is not None and self.refine not in REFINE_MODES:
+            raise OptionError("refine", f"must be one of {', '.join(REFINE_MODES)}, got {self.refine!r}")
 
 
 # The planners that take each option (a field of DiffusionOptions or GuidedOptions).
@@ -179,6 +186,10 @@ def add_planner_options(parser: argparse.ArgumentParser) -> None:
                    help="guided planners, when replanning in the closed loop (simulate only; refused elsewhere, where "
                         "nothing is replanned): DDIM steps run from the previous plan, shifted and re-noised, at each "
                         "replan after the first, below --steps (default 0: every replan starts from noise)")
+    g.add_argument("--refine", choices=REFINE_MODES, default=None,
+                   help="guided planners: which plans are refined by sampling around them (cobl.planners.refine): "
+                        "never, static (among walls, furniture and maps), close (those, and plans that come closer to "
+                        "a person than the barrier radius), always (default: the planner's own; cobl-select: close)")
 
 
 def parse_guidance(items: Sequence[str]) -> dict:
@@ -227,7 +238,9 @@ def planner_options(names: Sequence[str], args: argparse.Namespace, replanning: 
     if warm_start is not None and not replanning:
         raise ConfigError("--warm-start applies when replanning in the closed loop (cobl simulate); this command "
                           "plans once")
-    given = [*diffusion.keywords(), *(["guidance"] if overrides else []), *(["warm_start"] if warm_start is not None else [])]
+    refine = getattr(args, "refine", None)
+    given = [*diffusion.keywords(), *(["guidance"] if overrides else []), *(["warm_start"] if warm_start is not None else []),
+             *(["refine"] if refine is not None else [])]
     for option in given:
         takers, kind = _TAKERS[option]
         if not set(names) & set(takers):
@@ -237,5 +250,5 @@ def planner_options(names: Sequence[str], args: argparse.Namespace, replanning: 
         options[name] = diffusion.keywords() if name in DIFFUSION_PLANNERS else {}
         if name in GUIDED_PLANNERS:
             guidance = {**PLANNERS[name][2].get("guidance", {}), **overrides} if overrides else None
-            options[name].update(GuidedOptions(guidance, warm_start).keywords())
+            options[name].update(GuidedOptions(guidance, warm_start, refine).keywords())
     return options

@@ -26,7 +26,7 @@ from cobl.errors import ConfigError, OptionError
 from cobl.geometry.route import Route, plan_route
 from cobl.guidance import Guidance, ObstacleSet, StaticField
 from cobl.models.unet1d import InferenceUnet
-from cobl.options import DiffusionOptions, GuidedOptions, guidance_config
+from cobl.options import REFINE_MODES, DiffusionOptions, GuidedOptions, guidance_config
 from cobl.planners.base import Progress, check_request
 from cobl.planners.diffusion_common import CheckpointPlanner, check_scenario, plans_in_chunks
 from cobl.planners.refine import Refinement, refine
@@ -48,7 +48,6 @@ IM2COL_UP_TO = 8
 # The shipped checkpoint a CoBLPlanner samples unless told otherwise (cobl.checkpoints).
 DEFAULT_CHECKPOINT = "cobl"
 ROUTE_CACHE = 256  # routes kept per planner (a closed loop asks for a new one at every replan)
-REFINE = ("never", "static", "always")  # CoBLPlanner(refine=...)
 
 NETWORKS = ("traced", "fused", "module")  # CoBLPlanner(network=...)
 # From this many samples per call the fast network computes Mish as unet1d.exp_mish (measured:
@@ -254,6 +253,16 @@ def _from_current(controls: np.ndarray, scenario: Scenario) -> np.ndarray:
     return ramp_from(controls, *ramp, scenario.robot.a_max * scenario.dt)
 
 
+def _person_clearance(states: np.ndarray, scenario: Scenario) -> np.ndarray:
+    """``states [n, 2, T+1]`` m -> ``[n]`` m: the smallest centre distance to a present known
+    person over the horizon (``inf`` where nobody is present)."""
+    people = scenario.known_obstacles  # [Q, 2, T+1], NaN where absent
+    if not people.shape[0]:
+        return np.full(len(states), np.inf)
+    gap = np.linalg.norm(states[:, None] - people[None], axis=2)  # [n, Q, T+1]
+    return np.where(np.isfinite(gap), gap, np.inf).reshape(len(states), -1).min(axis=1)
+
+
 def _per_candidate(progress: Progress | None, candidates: int) -> Progress | None:
     """``progress`` counting returned samples while the sampler reports candidates."""
     if progress is None or candidates == 1:
@@ -310,6 +319,12 @@ class CoBLPlanner(CheckpointPlanner):
             the extrapolated people, and the selection weighs them by their intrusion
             probability. Only extrapolated motion grows, so under full knowledge every candidate
             is the same kind. Empty (default): every candidate uses ``radius_growth``.
+        refine: which returned plans are refined by sampling around them
+            (:mod:`cobl.planners.refine`, the cross-entropy method on the controls): ``"never"``
+            (default), ``"static"`` (scenarios with walls, furniture or a map), ``"close"``
+            (those, and every plan that comes closer to a known person than the barrier radius:
+            guidance alone does not turn a plan aside from a person who closes in at the robot's
+            own speed, see the design note on refining among people), ``"always"``.
         device: ``"cpu"`` (default), ``"cuda[:N]"`` or ``"auto"`` (:func:`cobl.devices.resolve_device`).
         precision: ``"fp32"`` (default), or ``"bf16"`` / ``"fp16"``: the network's forward pass
             under CUDA autocast (CUDA only; :mod:`cobl.devices`).
@@ -380,8 +395,8 @@ class CoBLPlanner(CheckpointPlanner):
         if not all(np.isfinite(g) and g >= 0.0 for g in growths):
             raise ConfigError(f"candidate_radius_growths must be finite growths >= 0 m/s, got {candidate_radius_growths!r}")
         self.candidate_radius_growths = growths
-        if refine not in REFINE:
-            raise ConfigError(f"refine must be one of {REFINE}, got {refine!r}")
+        if refine not in REFINE_MODES:
+            raise ConfigError(f"refine must be one of {REFINE_MODES}, got {refine!r}")
         self.refine = refine
         self.guidance_config = guidance_config(guidance)
 
@@ -533,16 +548,25 @@ class CoBLPlanner(CheckpointPlanner):
 
     def _refined(self, plan: Plan, scenario: Scenario, seed: int) -> Plan:
         """``plan`` refined by :func:`~cobl.planners.refine.refine` where :attr:`refine` asks for
-        it (``"static"``: scenarios with static geometry), else as it is."""
+        it (``"static"``: scenarios with static geometry; ``"close"``: those, and the samples that
+        come closer to a known person than the barrier radius), else as it is."""
         if self.refine == "never" or (self.refine == "static" and scenario.static is None):
             return plan
+        rows = np.arange(plan.n_samples)
+        if self.refine == "close" and scenario.static is None:
+            rows = rows[_person_clearance(np.asarray(plan.states), scenario) < scenario.barrier_radius]
+            if not rows.size:
+                return plan
         began = time.perf_counter()
         margin = self.guidance_config.static_margin
         route = None if scenario.static is None else self._route(scenario, scenario.robot.radius + margin)
-        controls = _from_current(refine(np.asarray(plan.controls), scenario, route, margin, self.refinement, seed), scenario)
+        controls = np.array(plan.controls, dtype=np.float64)
+        controls[rows] = _from_current(refine(controls[rows], scenario, route, margin, self.refinement, seed, keys=rows),
+                                       scenario)
         states = scenario.robot.positions(scenario.start, scenario.goal, controls, scenario.dt)
-        spent = (time.perf_counter() - began) / plan.n_samples
-        return Plan(plan.planner, controls, states, np.asarray(plan.plan_time_s) + spent, dict(plan.info))
+        times = np.array(plan.plan_time_s, dtype=np.float64)
+        times[rows] += (time.perf_counter() - began) / rows.size
+        return Plan(plan.planner, controls, states, times, dict(plan.info))
 
     def _draw(self, scenarios: list[Scenario], n_samples: int, sample, candidates: int, seed: int,
               progress: Progress | None = None) -> list[Plan]:

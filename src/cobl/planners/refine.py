@@ -92,7 +92,8 @@ def plan_costs(controls: torch.Tensor, scenario: Scenario, route: Route | None, 
     x = _robot(scenario, len(controls), controls.dtype).rollout(start, controls)  # [M, 2, T+1] m
     states = x[:, :, 1:].transpose(1, 2)  # [M, T, 2]
     if route is None:
-        left = (states - torch.as_tensor(scenario.goal, dtype=x.dtype)).norm(dim=-1)  # [M, T]
+        gx, gy = (float(g) for g in scenario.goal)
+        left = ((x[:, 0, 1:] - gx).square() + (x[:, 1, 1:] - gy).square()).sqrt()  # [M, T] (torch's norm over 2 is slow)
     else:
         left = route.distance_to_goal(states)
     cost = left[:, -1] + PROGRESS * left.mean(-1)
@@ -128,7 +129,7 @@ def _limit(controls: torch.Tensor, scenario: Scenario) -> torch.Tensor:
     robot = scenario.robot.model(scenario.dt)
     if isinstance(robot, SingleIntegrator):
         max_speed = scenario.robot.max_speed
-        speed = controls.norm(dim=1, keepdim=True)
+        speed = controls.square().sum(dim=1, keepdim=True).sqrt()  # torch's norm over 2 is slow
         return controls * (max_speed / speed.clamp_min(max_speed))
     x0 = torch.as_tensor(scenario.robot.initial_state(scenario.start, scenario.goal), dtype=controls.dtype)
     return robot.limit(controls, x0.expand(len(controls), -1))
@@ -152,14 +153,17 @@ def route_walk(scenario: Scenario, route: Route | None) -> np.ndarray:
 
 
 def refine(controls: np.ndarray, scenario: Scenario, route: Route | None, margin: float,
-           config: Refinement, seed: int) -> np.ndarray:
+           config: Refinement, seed: int, keys=None) -> np.ndarray:
     """``controls [n, 2, T]`` m/s, each refined on its own (module docstring; all ``n``, and the
     route walk where ``config.walk_start``, in one batch) -> ``[n, 2, T]``. Reproducible: plan
-    j's perturbations depend only on ``seed``, j and the scenario's name, the walk's on ``seed``
-    and the name, so sample j of a plan is the same however many are drawn."""
+    j's perturbations depend only on ``seed``, j (its sample number: ``keys[j]``, default j) and
+    the scenario's name, the walk's on ``seed`` and the name, so sample j of a plan is the same
+    however many are drawn."""
     n = len(controls)
     starts = np.asarray(controls, dtype=np.float64)
-    keys = list(range(n))
+    keys = list(range(n)) if keys is None else [int(k) for k in keys]
+    if len(keys) != n:
+        raise ValueError(f"{len(keys)} keys for {n} plans")
     if config.walk_start:
         starts = np.concatenate([starts, route_walk(scenario, route)[None]])
         keys.append(WALK_KEY)
