@@ -27,10 +27,11 @@ PLANNERS: dict[str, tuple[str, str, dict]] = {
     # paper; 4x the samples, cobl.planners.selection). Where the people's futures are
     # extrapolated, among 16, every second one guided with a barrier widening at 0.05 m/s around
     # the extrapolated people (see the design note on held-out deviation fits and hedging candidates);
-    # among walls, furniture and maps each candidate refined by sampling around it first
-    # (cobl.planners.refine; see the design note on walls)
+    # the chosen plan then refined by sampling around it (cobl.planners.refine) where it comes closer
+    # to someone than the barrier radius, and always among walls, furniture and maps (the design
+    # notes on refining among people and on walls)
     "cobl-select": (*_COBL, {"candidates": 4, "extrapolated_candidates": 16, "candidate_radius_growths": (0.0, 0.05),
-                             "refine": "static"}),
+                             "refine": "close"}),
     # CoBL on the 1.07 M-parameter model (the default model before the 0.30 M one; CoBL⁻'s size)
     "cobl-1m": (*_COBL, {"shipped_checkpoint": "cobl-1m"}),
     # CoBL⁻: CoBL sampled from a model trained without the temporal covariance weighting V
