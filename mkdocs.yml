@@ -110,6 +110,7 @@ nav:
       - Held-out deviation fits and hedging candidates: design/held-out-fits.md
       - Walls, furniture and maps: design/walls.md
       - Holding plans to the speed limit: design/speed-limit.md
+      - Refining among people: design/refine-people.md
   - Architecture: architecture.md
   - Reference:
       - Command-line options: reference/cli.md

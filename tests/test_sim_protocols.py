@@ -177,3 +177,60 @@ def test_a_replaced_person_gets_its_own_row_in_the_episode():
     assert np.all(np.isnan(tracks[1, :, :1])) and np.all(np.isfinite(tracks[1, :, 1:]))  # from t = 0.1 s on
     assert np.linalg.norm(tracks[1, :, 1]) > 6 * np.sqrt(2) - 2 * np.sqrt(2)  # on the circle, not walked there
     assert world.outcome == "timeout"
+
+
+def _seen(tick, positions, velocities, ids=None):
+    from cobl.sim.records import Observation
+
+    return Observation(tick=tick, time=tick * 0.1, robot_position=np.zeros(2), robot_velocity=np.zeros(2),
+                       robot_state=np.zeros(2), goal=np.array([5.0, 0.0]), people_positions=np.array(positions, float),
+                       people_velocities=np.array(velocities, float), people_ids=None if ids is None else np.array(ids))
+
+
+def test_the_orca_robot_remembers_people_it_no_longer_sees_as_crowdnav_plus_does():
+    from cobl.sim import SimConfig
+    from cobl.sim.controllers import ORCAPolicy
+
+    nan = [np.nan, np.nan]
+    for remember in (True, False):
+        policy = ORCAPolicy(remember_unseen=remember)
+        policy.reset(crowdnav_test_case(0), SimConfig())
+        policy._people(_seen(0, [[2.0, 0.0]], [[0.0, 1.0]], ids=[4]))
+        positions, velocities, radii = policy._people(_seen(5, [nan], [nan], ids=[4]))  # unseen 0.5 s later
+        if remember:  # where its last seen velocity took it: 0.5 m on
+            np.testing.assert_allclose(positions, [[2.0, 0.5]])
+            np.testing.assert_allclose(velocities, [[0.0, 1.0]])
+            np.testing.assert_allclose(radii, [0.3])
+        else:
+            assert positions.shape == (0, 2)
+    # someone new in the row (a respawn) is not the remembered person
+    policy = ORCAPolicy(remember_unseen=True)
+    policy.reset(crowdnav_test_case(0), SimConfig())
+    policy._people(_seen(0, [[2.0, 0.0]], [[0.0, 1.0]], ids=[4]))
+    assert policy._people(_seen(1, [nan], [nan], ids=[9]))[0].shape == (0, 2)
+
+
+def test_the_orca_robot_of_crowdnav_plus_takes_its_settings_and_the_peoples_neighbour_distance():
+    from cobl.sim import SimConfig
+    from cobl.sim.controllers import ORCAPolicy, make_controller
+    from cobl.sim.protocols import CROWDNAV_PLUS_SAFETY_SPACE, crowdnav_plus_test_case
+
+    protocol = PROTOCOLS["crowdnav-20"]
+    policy = make_controller("orca", None, protocol.orca_robot)
+    assert (policy.safety_space, policy.people_safety_space) == (CROWDNAV_PLUS_SAFETY_SPACE, CROWDNAV_PLUS_SAFETY_SPACE)
+    assert policy.max_neighbors is None and policy.remember_unseen
+    scene = crowdnav_plus_test_case(500)
+    policy.reset(scene, SimConfig().replace(**protocol.config))
+    assert policy.reach == scene.crowd.orca.neighbor_dist and 5.0 <= policy.reach <= 10.0
+    plain = make_controller("orca", None, PROTOCOLS["crowdnav"].orca_robot)
+    plain.reset(scene, SimConfig())
+    assert plain.reach == 10.0 and plain.max_neighbors == 10
+    # the padding turns the robot further aside from a person standing beside its way
+    config = SimConfig(preferred_speed=1.0)
+    obs = _seen(0, [[1.0, 0.55]], [[0.0, 0.0]])
+    turns = []
+    for pad in (0.0, CROWDNAV_PLUS_SAFETY_SPACE):
+        policy = ORCAPolicy(safety_space=pad, people_safety_space=pad)
+        policy.reset(crowdnav_test_case(0), config)
+        turns.append(policy.act(obs)[1])
+    assert turns[1] < turns[0] <= 0.0

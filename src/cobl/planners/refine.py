@@ -2,7 +2,9 @@
 
 Guidance nudges a sample a little at every denoising step; around walls that is not enough to
 carry a plan through a door: the barrier stops it in front of the wall, and the goal reward,
-satisfied by slow progress, does not move it on (the design note on walls). Sampling-based
+satisfied by slow progress, does not move it on (the design note on walls). Among people it is
+not enough to turn a plan aside from someone who closes in at the robot's own speed (the design
+note on refining among people). Sampling-based
 optimisation around a generative model's plans is the authors' own follow-up (CFM-MPPI). Here
 a plan is the mean of a Gaussian over control sequences; for ``iterations`` rounds ``samples``
 smooth perturbations of it (knots ``knot_s`` s apart, linearly interpolated, ``noise`` m/s,

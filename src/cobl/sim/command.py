@@ -148,7 +148,8 @@ def run(args) -> int:
                     + (["rosbags"] if args.record_bag or (Path(scene) / "metadata.yaml").is_file() else []))
     with staged_output(out, "simulate") as staging:
         scenes = make_scenes(scene, episodes, seed=args.seed, people=people, data_dir=args.data_dir, config=config)
-        controllers = [make_controller(name, options[name]) for name in args.planners]
+        controllers = [make_controller(name, options[name], protocol.orca_robot if protocol else None)
+                       for name in args.planners]
         result = run_simulation(label, scenes, controllers, humans, config, seed=args.seed,
                                 progress=False if args.no_progress or getattr(args, "quiet", False) else None,
                                 record_first=args.animate)

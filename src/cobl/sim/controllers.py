@@ -26,7 +26,10 @@
   baseline, as CrowdNav's ``orca`` policy): every tick a fresh ORCA simulation holds the robot
   (preferred velocity toward the goal at ``preferred_speed``) and every seen person (their
   observed position and velocity, which they are assumed to keep); the robot takes ORCA's new
-  velocity. Among walls it is told them as RVO2 obstacles, and where they hide the goal its
+  velocity. A protocol may give it its anchor's robot settings (``ClosedLoopProtocol.orca_robot``:
+  CrowdNav++'s robot pads everyone's radius by 0.15 m, counts every person a neighbour within the
+  people's neighbour distance, and keeps walking people it no longer sees on at their last seen
+  velocity). Among walls it is told them as RVO2 obstacles, and where they hide the goal its
   preferred velocity points at the next vertex of the route round them (what a global planner
   would hand it; ``route=False``: straight at the goal, as CrowdNav's).
 * :class:`RecordedRobot` (``human``) — the robot a scene recorded (a ROS 2 bag's ``/odom``,
@@ -271,23 +274,32 @@ class PlannerController(_Stats):
 
 
 class ORCAPolicy(_Stats):
-    """RVO2's ORCA as the robot's policy (module docstring); parameters as CrowdNav's.
+    """RVO2's ORCA as the robot's policy (module docstring); defaults as CrowdNav's.
 
     Args:
         safety_space: m added to the robot's radius in ORCA (CrowdNav's ``safety_space``).
+        people_safety_space: m added to every person's radius in ORCA.
         time_horizon: s ORCA's look-ahead for other agents.
+        neighbor_dist: m, how far ORCA looks for neighbours; ``None``: the scene's people's own
+            setting (``Scene.crowd.orca``), else 10 m.
+        max_neighbors: how many neighbours ORCA considers; ``None``: every person.
+        remember_unseen: a person once seen and now unseen stays where their last observed
+            velocity takes them (CrowdNav++'s robot does this); ``False``: only the seen people.
         route: among static geometry that hides the goal, head for the route's next vertex.
     """
 
     name = ORCA_NAME
 
-    def __init__(self, safety_space: float = 0.0, time_horizon: float = 5.0, neighbor_dist: float = 10.0,
-                 max_neighbors: int = 10, route: bool = True) -> None:
+    def __init__(self, safety_space: float = 0.0, time_horizon: float = 5.0, neighbor_dist: float | None = 10.0,
+                 max_neighbors: int | None = 10, route: bool = True, people_safety_space: float = 0.0,
+                 remember_unseen: bool = False) -> None:
         self.route = bool(route)
         self.safety_space = float(safety_space)
+        self.people_safety_space = float(people_safety_space)
         self.time_horizon = float(time_horizon)
-        self.neighbor_dist = float(neighbor_dist)
-        self.max_neighbors = int(max_neighbors)
+        self.neighbor_dist = None if neighbor_dist is None else float(neighbor_dist)
+        self.max_neighbors = None if max_neighbors is None else int(max_neighbors)
+        self.remember_unseen = bool(remember_unseen)
         self._reset_stats()
 
     def reset(self, scene, config: SimConfig, seed: int = 0) -> None:
@@ -295,7 +307,32 @@ class ORCAPolicy(_Stats):
         self.static = getattr(scene, "static", None)
         self.walls = None if self.static is None else self.static.boundary_segments()  # the map the robot has
         self.robot_model = config.robot().model(config.dt)  # its velocity is tracked on other robots
+        crowd = getattr(getattr(scene, "crowd", None), "orca", None)
+        self.reach = self.neighbor_dist if self.neighbor_dist is not None else (
+            float(crowd.neighbor_dist) if crowd is not None else 10.0)
+        self.memory: dict[int, tuple] = {}  # row -> (id, position [2], velocity [2], tick) last seen
         self._reset_stats()
+
+    def _people(self, obs: Observation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The people ORCA is told: ``(positions [K, 2] m, velocities [K, 2] m/s, radii [K] m)``,
+        the seen ones and, with ``remember_unseen``, the remembered ones moved on."""
+        c = self.config
+        seen = obs.seen
+        radii = np.full(len(seen), c.human_radius) if obs.people_radii is None else np.asarray(obs.people_radii, float)
+        positions = np.asarray(obs.people_positions, dtype=np.float64).copy()
+        velocities = np.where(np.isfinite(obs.people_velocities), obs.people_velocities, 0.0)
+        told = seen.copy()
+        if self.remember_unseen:
+            ids = obs.people_ids if obs.people_ids is not None else np.arange(len(seen))
+            for p in range(len(seen)):
+                if seen[p]:
+                    self.memory[p] = (int(ids[p]), positions[p].copy(), velocities[p].copy(), obs.tick)
+                elif p in self.memory and self.memory[p][0] == int(ids[p]):
+                    _, position, velocity, tick = self.memory[p]
+                    positions[p] = position + velocity * (obs.tick - tick) * c.dt
+                    velocities[p] = velocity
+                    told[p] = True
+        return positions[told], velocities[told], radii[told]
 
     def act(self, obs: Observation) -> np.ndarray:
         check_installed("pyrvo")
@@ -305,22 +342,21 @@ class ORCAPolicy(_Stats):
 
         c = self.config
         t0 = time.perf_counter()
-        args = (self.neighbor_dist, self.max_neighbors, self.time_horizon, self.time_horizon)
-        sim = pyrvo.RVOSimulator(c.dt, *args, c.robot_radius + ORCA_RADIUS_MARGIN + self.safety_space, c.preferred_speed)
+        positions, velocities, radii = self._people(obs)
+        neighbours = len(radii) if self.max_neighbors is None else self.max_neighbors
+        args = (self.reach, max(neighbours, 1), self.time_horizon, self.time_horizon)
+        robot_radius = c.robot_radius + ORCA_RADIUS_MARGIN + self.safety_space
+        sim = pyrvo.RVOSimulator(c.dt, *args, robot_radius, c.preferred_speed)
         add_orca_walls(sim, self.walls)
-        robot = sim.add_agent(tuple(map(float, obs.robot_position)), *args,
-                              c.robot_radius + ORCA_RADIUS_MARGIN + self.safety_space, c.preferred_speed,
+        robot = sim.add_agent(tuple(map(float, obs.robot_position)), *args, robot_radius, c.preferred_speed,
                               tuple(map(float, obs.robot_velocity)))
         delta = self._heading(obs.robot_position, obs.goal) - obs.robot_position
         distance = float(np.linalg.norm(delta))
         speed = min(c.preferred_speed, distance / c.dt)
         pref = delta / distance * speed if distance > 0 else np.zeros(2)
         sim.set_agent_pref_velocity(robot, (float(pref[0]), float(pref[1])))
-        seen = obs.seen
-        radii = np.full(len(seen), c.human_radius) if obs.people_radii is None else obs.people_radii
-        for p, v, r in zip(obs.people_positions[seen], obs.people_velocities[seen], radii[seen]):
-            v = np.where(np.isfinite(v), v, 0.0)
-            agent = sim.add_agent(tuple(map(float, p)), *args, float(r) + ORCA_RADIUS_MARGIN,
+        for p, v, r in zip(positions, velocities, radii):
+            agent = sim.add_agent(tuple(map(float, p)), *args, float(r) + ORCA_RADIUS_MARGIN + self.people_safety_space,
                                   max(float(np.linalg.norm(v)), 1e-3), tuple(map(float, v)))
             sim.set_agent_pref_velocity(agent, (float(v[0]), float(v[1])))
         sim.do_step()
@@ -329,7 +365,6 @@ class ORCAPolicy(_Stats):
         self.replan_ticks.append(obs.tick)
         self.replan_times_s.append(time.perf_counter() - t0)
         return u
-
 
     def _heading(self, position: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """``[2]`` m: the goal, or among static geometry that hides it the route's next vertex
@@ -391,9 +426,10 @@ class RecordedRobot(_Stats):
         return track_velocity(velocity, obs.robot_state, self.robot_model)
 
 
-def make_controller(name: str, planner_options: dict | None = None):
-    """``orca`` -> :class:`ORCAPolicy`; ``human`` -> :class:`RecordedRobot`; any other
-    registry planner name -> :class:`PlannerController`.
+def make_controller(name: str, planner_options: dict | None = None, orca_options: dict | None = None):
+    """``orca`` -> :class:`ORCAPolicy` (with ``orca_options``, e.g. a protocol's
+    ``orca_robot``); ``human`` -> :class:`RecordedRobot`; any other registry planner name ->
+    :class:`PlannerController`.
 
     Raises:
         ConfigError: an unknown name.
@@ -402,7 +438,7 @@ def make_controller(name: str, planner_options: dict | None = None):
     from cobl.planners.registry import PLANNERS, make_planner
 
     if name == ORCA_NAME:
-        return ORCAPolicy()
+        return ORCAPolicy(**(orca_options or {}))
     if name == "human":
         return RecordedRobot()
     if name not in PLANNERS:

@@ -44,7 +44,11 @@ they are 250 cases each run twice; cases 500 on (seed 1425 + 2·i) lie outside i
 then per human the neighbour distance, v_pref, radius and its placement; the goal changes and
 replacements continue the same stream. What differs beyond the tick (theirs 0.25 s): their
 humans are ORCA solves apiece, ours one simulation (above); their goal changes come every 20 of
-their ticks, ours every 50.
+their ticks, ours every 50. Its ORCA robot (``crowd_nav/policy/orca.py`` and the ORCA branch of
+``crowd_sim_var_num.py``, the environment of its published ORCA test log) pads its own radius and
+every human's by 0.01 + 0.15 m, counts every human a neighbour within the shared neighbour
+distance, and keeps each human it no longer sees where their last seen velocity takes them
+(``last_human_states``); ``orca_robot`` gives :class:`~cobl.sim.controllers.ORCAPolicy` the same.
 """
 
 from __future__ import annotations
@@ -71,6 +75,8 @@ class ClosedLoopProtocol:
         invisible: whether the people ignore the robot.
         test_case: ``(index, people) -> Scene``, the protocol's test case ``index``.
         config: :class:`~cobl.sim.config.SimConfig` fields the protocol fixes.
+        orca_robot: :class:`~cobl.sim.controllers.ORCAPolicy` settings of the anchor's ORCA
+            robot (the ``orca`` planner on this protocol).
     """
 
     name: str
@@ -81,6 +87,7 @@ class ClosedLoopProtocol:
     invisible: bool
     test_case: Callable[[int, int], Scene]
     config: dict = field(default_factory=dict)
+    orca_robot: dict = field(default_factory=dict)
 
     def scenes(self, episodes: int, seed: int = 0) -> list[Scene]:
         """Test cases ``seed … seed + episodes − 1`` of the protocol (``seed`` 0: its own first
@@ -243,5 +250,7 @@ PROTOCOLS: dict[str, ClosedLoopProtocol] = {
         test_case=crowdnav_plus_test_case,
         config={"robot_radius": CROWDNAV_RADIUS, "human_radius": CROWDNAV_RADIUS, "max_speed": CROWDNAV_V_PREF,
                 "preferred_speed": CROWDNAV_V_PREF, "goal_tolerance": CROWDNAV_RADIUS, "timeout_s": CROWDNAV_PLUS_TIMEOUT_S,
-                "invisible": True, "sensing_radius": CROWDNAV_PLUS_SENSOR_RANGE, "sensing_surfaces": True}),
+                "invisible": True, "sensing_radius": CROWDNAV_PLUS_SENSOR_RANGE, "sensing_surfaces": True},
+        orca_robot={"safety_space": CROWDNAV_PLUS_SAFETY_SPACE, "people_safety_space": CROWDNAV_PLUS_SAFETY_SPACE,
+                    "neighbor_dist": None, "max_neighbors": None, "remember_unseen": True}),
 }
