@@ -172,3 +172,41 @@ def test_a_late_node_gets_the_latched_map_and_commands_are_stamped_on_request():
     time.sleep(0.1)
     stamped = cmd_r.take(N=16)
     assert stamped and all(isinstance(s, m.TwistStamped) and s.header.stamp.sec > 0 for s in stamped)
+
+
+@pytest.mark.parametrize("background", [True, False])
+def test_cmd_vel_goes_on_at_its_rate_while_a_slow_plan_is_made_in_the_background(background):
+    """A planner that takes 0.4 s a plan: planned on the worker thread, cmd_vel keeps coming at
+    20 Hz from the current plan (no gap over 0.15 s); planned in the loop, the loop waits for
+    each plan and the gaps reach the plan's time."""
+    from cobl.planners.registry import make_planner
+    from cobl.sim.controllers import PlannerController
+
+    class Slow(PlannerController):
+        def replan(self, obs):
+            if self.current is not None:  # the first plan is quick, the others slow
+                time.sleep(0.4)
+            super().replan(obs)
+
+    domain = random.randint(100, 200)
+    node_side, robot_side = Participant(domain, "lo"), Participant(domain, "lo")
+    config = NodeConfig(planner="straight", max_speed=1.0, plan_in_background=background, stale_after_s=2.0)
+    node = PlanningNode(config, node_side, controller=Slow(make_planner("straight")))
+    odom_w, people_w = robot_side.writer("/odom", m.Odometry), robot_side.writer("/people", m.People)
+    goal_w, cmd_r = robot_side.writer("/goal_pose", m.PoseStamped), robot_side.reader("/cmd_vel", m.Twist)
+    time.sleep(0.5)  # discovery
+    goal_w.write(m.PoseStamped(m.Header(m.Time(0, 0), "odom"), m.Pose(m.Point(20.0, 0.0, 0.0))))
+    arrivals, start = [], time.monotonic()
+    while time.monotonic() - start < 2.0:
+        odom_w.write(_odom(0.0, 0.0, 0.0))
+        people_w.write(m.People(m.Header(m.Time(0, 0), "odom"), [m.Person("far", m.Point(0.0, 10.0, 0.0))]))
+        node.step()
+        arrivals += [time.monotonic() for twist in cmd_r.take(N=16) if twist.linear.x > 0.5]
+        time.sleep(0.005)
+    node._finish_job()
+    gaps = np.diff(arrivals[2:])
+    assert node.replans >= 2
+    if background:
+        assert gaps.max() < 0.15 and len(arrivals) > 25
+    else:
+        assert gaps.max() > 0.35

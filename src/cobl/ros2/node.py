@@ -15,6 +15,11 @@ robot's base frame (x forward).
 **When it plans:** at once on every people message that is at least one 0.1 s tick newer than
 the last plan (a tracker at 10 Hz: a plan per message), on a new goal, and every
 ``replan_period_s`` otherwise. Between plans ``cmd_vel`` follows the current plan in time.
+With ``plan_in_background`` (the default) a plan is made on a worker thread while the loop goes
+on reading messages and publishing ``cmd_vel`` from the current plan at ``cmd_rate_hz``, so a
+slow plan (a refined one among people takes several tenths of a second on a small CPU) never
+leaves the base without commands; a people message that comes meanwhile is planned from as soon
+as the plan in flight is done. Before the first plan of a goal the robot is held still.
 
 **When it stops** (zero velocity, and the reason logged once): no goal yet, the goal reached
 (within ``goal_tolerance``), odometry or people older than ``stale_after_s``, or a failed plan
@@ -26,6 +31,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -72,6 +78,7 @@ class NodeConfig:
     barrier_radius: float = 1.0  # m kept from people's centres
     human_radius: float = 0.3  # m
     goal_tolerance: float = 0.3  # m
+    plan_in_background: bool = True  # plan on a worker thread, cmd_vel going on from the current plan
 
     def __post_init__(self) -> None:
         for name in ("cmd_rate_hz", "replan_period_s", "stale_after_s", "robot_radius", "max_speed", "preferred_speed",
@@ -81,7 +88,7 @@ class NodeConfig:
                 raise ConfigError(f"ros2 parameter {name}: expected a positive number, got {value!r}")
         if isinstance(self.max_people, bool) or not isinstance(self.max_people, int) or self.max_people < 1:
             raise ConfigError(f"ros2 parameter max_people: expected a positive integer, got {self.max_people!r}")
-        for name in ("stamped_cmd_vel", "use_map", "map_unknown_occupied"):
+        for name in ("stamped_cmd_vel", "use_map", "map_unknown_occupied", "plan_in_background"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"ros2 parameter {name}: expected true or false, got {getattr(self, name)!r}")
 
@@ -163,6 +170,10 @@ class PlanningNode:
         self.latencies_s: list[float] = []  # people message stamped -> the cmd_vel planned from it written
         self.people_delivery_s = 0.0  # s from the last people message's stamp to its receipt (0: unstamped)
         self.replan_times_s: list[float] = []  # s, every plan's planning time (across goals)
+        self._job: threading.Thread | None = None  # the plan in flight (plan_in_background)
+        self._job_people_at: float | None = None  # when the people message it plans from came
+        self._pending_people_at: float | None = None  # a people message that came while it ran
+        self._shown: tuple = (None, 0)  # (controls, tick) the loop follows while a plan is in flight
 
     # ------------------------------------------------------------ inputs
     def _in_frame(self, header: m.Header, what: str) -> bool:
@@ -201,6 +212,8 @@ class PlanningNode:
     def _new_goal(self, goal: np.ndarray, now: float) -> None:
         from cobl.sim.scenes import Scene
 
+        self._finish_job()  # the controller is not reset under a plan in flight
+        self._pending_people_at = None
         self.goal, self.t0 = goal, now
         start = goal if self.odom is None else robot_from_odometry(self.odom, self.config.robot)[0]
         scene = Scene(name="ros2", start=start, goal=goal, people_start=np.zeros((0, 2)), people_goal=None,
@@ -247,6 +260,9 @@ class PlanningNode:
                 self._publish_cmd(np.zeros(2), now)
             return
         obs = self._observation(now)
+        if self.config.plan_in_background:
+            self._step_in_background(obs, now, people_at)
+            return
         c = self.controller
         before = len(c.replan_ticks)
         if people_at is not None and (c.current is None or obs.tick > c.plan_tick):
@@ -254,13 +270,62 @@ class PlanningNode:
             c.replan(obs)
         control = c.act(obs)  # replans too where the period has run out
         if len(c.replan_ticks) > before:  # the command first, then what it came from
-            self._publish_cmd(control, now)
-            self.replan_times_s.append(c.replan_times_s[-1])
-            if people_at is not None:
-                self.latencies_s.append(self.people_delivery_s + self.clock() - people_at)
-            self._publish_plan()
+            self._planned(control, now, people_at)
         elif now >= self.next_cmd:
             self._publish_cmd(control, now)
+
+    def _planned(self, control: np.ndarray, now: float, people_at: float | None) -> None:
+        """A plan is done: its first command out, then the plan and its markers."""
+        self._publish_cmd(control, now)
+        self.replan_times_s.append(self.controller.replan_times_s[-1])
+        if people_at is not None:
+            self.latencies_s.append(self.people_delivery_s + self.clock() - people_at)
+        self._publish_plan()
+
+    def _step_in_background(self, obs, now: float, people_at: float | None) -> None:
+        """:meth:`step` with the plans made on a worker thread (``plan_in_background``)."""
+        c = self.controller
+        if people_at is not None:
+            self._pending_people_at = people_at
+        if self._job is not None:
+            if self._job.is_alive():  # the loop goes on from the plan it had when the job began
+                if now >= self.next_cmd:
+                    held = self._shown[0] is None  # no plan yet for this goal: held still
+                    self._publish_cmd(np.zeros(2) if held else self._current_control(obs, self._shown), now)
+                return
+            self._finish_job()
+            self._planned(self._current_control(obs), now, self._job_people_at)
+            return
+        c.predictor.observe(obs)
+        fresh = self._pending_people_at is not None and (c.current is None or obs.tick > c.plan_tick)
+        due = c.current is None or obs.tick - c.plan_tick >= min(c.config.replan_every, c.current.shape[1])
+        if fresh or due:
+            self._job_people_at, self._pending_people_at = (self._pending_people_at if fresh else None), None
+            self._shown = (c.current, c.plan_tick)  # the worker replaces them when its plan is done
+            self._job = threading.Thread(target=c.replan, args=(obs,), name="cobl-plan", daemon=True)
+            self._job.start()
+            return
+        if now >= self.next_cmd:
+            self._publish_cmd(self._current_control(obs), now)
+
+    def _current_control(self, obs, plan: tuple | None = None) -> np.ndarray:
+        """The command at ``obs.tick`` of ``plan`` ``(controls [2, T], tick planned at)``
+        (default: the controller's current plan; past its end its last command), tracked where
+        the controller tracks it."""
+        from cobl.sim.tracking import track_velocity
+
+        c = self.controller
+        controls, tick = plan if plan is not None else (c.current, c.plan_tick)
+        k = min(max(obs.tick - tick, 0), controls.shape[1] - 1)
+        if getattr(c, "tracked", False):
+            return track_velocity(controls[:, k], obs.robot_state, c.robot_model)
+        return controls[:, k].copy()
+
+    def _finish_job(self) -> None:
+        """Waits for the plan in flight, if any, and forgets it."""
+        if self._job is not None:
+            self._job.join()
+            self._job = None
 
     def _publish_cmd(self, control: np.ndarray, now: float) -> None:
         c = self.config
@@ -290,4 +355,5 @@ class PlanningNode:
                 self.step()
                 time.sleep(poll_s)
         finally:
+            self._finish_job()
             self._publish_cmd(np.zeros(2), self.clock())
