@@ -219,6 +219,43 @@ def test_previous_plan_is_passed_only_to_planners_that_take_it():
     np.testing.assert_allclose(shifted.states[0, :, 0], warm.scenarios[1].start)
 
 
+class _Refining(_Recording):
+    """A recording planner that refines some plans: its ``variant(refine="always")`` records
+    into ``approach`` instead."""
+
+    refine = "close"
+
+    def __init__(self):
+        super().__init__()
+        self.approach = None
+
+    def variant(self, refine):
+        self.approach = _Recording()
+        self.approach.refine = refine
+        return self.approach
+
+
+def test_within_the_approach_distance_plans_aim_at_the_goal_and_every_one_is_refined():
+    """The robot walks 2.4 m to its goal at about 0.8 m/s: the replans farther than 1 m from the
+    goal go to the planner with the carrot 8 m ahead, the nearer ones to its refining variant
+    with the goal itself; with 0 m, none do; a planner that never refines has no variant."""
+    for within, nearer in ((1.0, True), (0.0, False)):
+        planner = _Refining()
+        ep = run_episode(_scene([0, 0], [0, 2.4]), PlannerController(planner), "replay",
+                         SimConfig(timeout_s=4.0, approach_distance=within))
+        assert ep.outcome == "success"
+        assert planner.approach.refine == "always"
+        starts = [s.start for s in planner.scenarios]
+        assert all(np.linalg.norm(np.array([0, 2.4]) - s) >= within for s in starts)
+        assert bool(planner.approach.scenarios) == nearer
+        assert all(np.linalg.norm(np.array([0, 2.4]) - s.start) < within for s in planner.approach.scenarios)
+        np.testing.assert_allclose([s.goal for s in planner.approach.scenarios], [[0, 2.4]] * len(planner.approach.scenarios))
+        np.testing.assert_allclose([np.linalg.norm(s.goal - s.start) for s in planner.scenarios], 8.0)  # the carrot
+    assert PlannerController(_Recording()).approach_planner is None
+    with pytest.raises(ConfigError, match="approach_distance"):
+        SimConfig(approach_distance=-1.0)
+
+
 def test_config_errors_name_the_field():
     with pytest.raises(ConfigError, match="replan_every"):
         SimConfig(replan_every=0)

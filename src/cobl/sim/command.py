@@ -64,6 +64,10 @@ def add_parser(sub) -> None:
     p.add_argument("--sensing-radius", type=float, default=None, help="m, people farther away are unseen (default: all seen)")
     p.add_argument("--position-noise", type=float, default=0.0, help="m, σ of the noise on observed positions (default 0)")
     p.add_argument("--samples", type=_positive_int, default=1, help="plans per replan; the safest is executed (default 1)")
+    p.add_argument("--approach-distance", type=float, default=2.0, metavar="M",
+                   help="m: within this distance of the goal (the final approach) planners that refine some plans "
+                        "(cobl-select) aim at the goal itself, not the carrot past it, and refine every plan "
+                        "(0: never; default 2)")
     p.add_argument("--robot", choices=ROBOT_DYNAMICS, default="single-integrator",
                    help="the robot's dynamics (default single-integrator); velocity planners (orca, vo, straight and "
                         "CoBL models of the single integrator) are tracked on the others, cbf-qp plans for each")
@@ -114,6 +118,8 @@ def _validate(args) -> tuple[str, str]:
         value = getattr(args, name)
         if value is not None and not value > 0:
             raise ConfigError(f"--{name.replace('_', '-')} must be positive, got {value}")
+    if not args.approach_distance >= 0:
+        raise ConfigError(f"--approach-distance must be >= 0, got {args.approach_distance}")
     if not args.position_noise >= 0:
         raise ConfigError(f"--position-noise must be >= 0, got {args.position_noise}")
     return scene, humans
@@ -134,6 +140,7 @@ def run(args) -> int:
         sensing_radius=args.sensing_radius, position_noise=args.position_noise, invisible=args.invisible,
         samples=args.samples, robot_dynamics=args.robot, omega_max=args.omega_max, a_max=args.a_max,
         start_from_velocity=args.start_from_velocity, tell_extrapolated=args.tell_extrapolated,
+        approach_distance=args.approach_distance,
     )
     protocol = PROTOCOLS.get(scene)
     if protocol is not None:

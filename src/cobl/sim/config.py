@@ -55,6 +55,9 @@ class SimConfig:
     stop_on_collision: bool = True  # end the episode at the first collision (CrowdNav); else keep going
     invisible: bool = False  # reactive people ignore the robot (it is not inserted into ORCA / social force)
     samples: int = 1  # plans drawn per replan; with > 1 the safest (then least deviating) is executed
+    approach_distance: float = 2.0  # m: within this distance of the goal (the final approach) a planner that refines
+    #                                 some of its plans (cobl-select) aims at the goal itself, not the carrot past it,
+    #                                 and refines every plan (0: never)
     record_predictions: bool = False  # keep every replan's prediction in the Episode (for animations)
 
     def __post_init__(self) -> None:
@@ -81,6 +84,8 @@ class SimConfig:
             value = getattr(self, name)
             if value is not None and not (_number(value) and value > 0):
                 raise ConfigError(f"sim config {name}: expected a positive number or None, got {quoted(value)}")
+        if not (_number(self.approach_distance) and self.approach_distance >= 0):
+            raise ConfigError(f"sim config approach_distance: expected a number >= 0, got {quoted(self.approach_distance)}")
         if not (_number(self.position_noise) and self.position_noise >= 0):
             raise ConfigError(f"sim config position_noise: expected a number >= 0, got {quoted(self.position_noise)}")
         for name in ("stop_on_collision", "invisible", "record_predictions", "start_from_velocity", "tell_extrapolated",

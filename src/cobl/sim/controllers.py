@@ -21,7 +21,13 @@
   plan shifted by the ticks executed since (its first controls dropped, the last repeated; its
   states re-rolled from the robot's position) — for warm starts; others are called without it.
   A replan that raises or returns non-finite controls is a *planner failure*: the robot stands
-  still until the next replan.
+  still until the next replan. The final approach of a planner that refines some of its plans
+  (``cobl-select``, :mod:`cobl.planners.refine`): within ``approach_distance`` m of the goal its
+  planning goal is the goal itself (no carrot past it) and every plan is refined (its
+  ``variant(refine="always")``): near the goal a unicycle's sampled plans pass it by or stop
+  short, and the refinement, whose cost is then the distance left to the goal (a plan that gets
+  there sooner costing less), takes it there. Other planners keep the carrot: an 8 s plan to the
+  goal itself crawls.
 * :class:`ORCAPolicy` (``orca``) — RVO2's ORCA driving the robot (the field's standard
   baseline, as CrowdNav's ``orca`` policy): every tick a fresh ORCA simulation holds the robot
   (preferred velocity toward the goal at ``preferred_speed``) and every seen person (their
@@ -176,6 +182,8 @@ class PlannerController(_Stats):
                                   f"{', '.join(missing)} (cobl.sim.predictors.Predictor)")
         self.given_predictor = predictor
         self._warm = accepts_previous_plan(planner)
+        refines = getattr(planner, "refine", "never") != "never" and callable(getattr(planner, "variant", None))
+        self.approach_planner = planner.variant(refine="always") if refines else None  # the final approach's
         self._reset_stats()
 
     def reset(self, scene, config: SimConfig, seed: int = 0) -> None:
@@ -228,8 +236,10 @@ class PlannerController(_Stats):
         wider = 0.0 if obs.people_radii is None or not seen.any() else max(0.0, float(obs.people_radii[seen].max()) - c.human_radius)
         barrier = goal_clear_barrier(c.barrier_radius + wider, c.collision_distance + wider, obs.goal, known,
                                      c.goal_tolerance)
+        approach = self.approach_planner is not None and bool(np.linalg.norm(obs.goal - obs.robot_position) < c.approach_distance)
+        goal = obs.goal.copy() if approach else planning_goal(obs.robot_position, obs.goal, c, self.static, known)
         scenario = Scenario(
-            name=f"{self.scene_name}@{obs.tick}", start=obs.robot_position, goal=planning_goal(obs.robot_position, obs.goal, c, self.static, known),
+            name=f"{self.scene_name}@{obs.tick}", start=obs.robot_position, goal=goal,
             obstacles=known, known_obstacles=known, dt=c.dt, horizon=c.horizon,
             barrier_radius=barrier, collision_radius=c.collision_distance + wider,
             robot=self._robot(obs), static=self.static,
@@ -239,10 +249,11 @@ class PlannerController(_Stats):
         if self._warm:
             kwargs["previous_plan"] = self._previous_plan(obs)
         seed = replan_seed(self.seed, len(self.replan_ticks))
+        planner = self.approach_planner if approach else self.planner
         t0 = time.perf_counter()
         controls = states = None
         try:
-            plan = self.planner.plan(scenario, c.samples, seed, **kwargs)
+            plan = planner.plan(scenario, c.samples, seed, **kwargs)
             controls, states = np.asarray(plan.controls), np.asarray(plan.states)
             if controls.shape[1:] != (2, c.horizon) or not np.all(np.isfinite(controls)):
                 raise FloatingPointError(f"returned controls of shape {controls.shape} with non-finite values"
