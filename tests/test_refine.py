@@ -194,3 +194,19 @@ def test_close_refines_only_the_plans_that_come_closer_to_someone_than_the_barri
         costs = R.plan_costs(torch.tensor(np.concatenate([out.controls[:1], controls[:1]]), dtype=R.DTYPE), s, None, 0.1)
         assert costs[0] <= costs[1]
         assert out.plan_time_s[0] > 0 and out.plan_time_s[1] == 0
+
+
+def test_close_leaves_plans_among_people_said_to_be_extrapolated_to_the_selection():
+    """Told that the people's futures are extrapolated (``known_index``), the planner chose by
+    intrusion probability, which the refinement's cost does not know: "close" leaves the plan."""
+    from cobl.planners.registry import make_planner
+    from cobl.types import Plan
+
+    person = np.broadcast_to(np.array([2.0, 0.5])[:, None], (1, 2, T + 1)).copy()
+    s = Scenario("refine", start=[0.0, 0.0], goal=[4.0, 0.0], obstacles=person, barrier_radius=1.0,
+                 collision_radius=0.7, metadata={"known_index": 0})
+    controls = _walk([0.5, 0.0])
+    plan = Plan("cobl", controls, rollout_np(s.start, controls, s.dt), np.zeros(1))
+    planner = make_planner("cobl", refine="close")
+    planner.refinement = R.Refinement(samples=32, iterations=4)
+    np.testing.assert_array_equal(planner._refined(plan, s, seed=0).controls, controls)

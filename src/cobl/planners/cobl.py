@@ -549,11 +549,14 @@ class CoBLPlanner(CheckpointPlanner):
     def _refined(self, plan: Plan, scenario: Scenario, seed: int) -> Plan:
         """``plan`` refined by :func:`~cobl.planners.refine.refine` where :attr:`refine` asks for
         it (``"static"``: scenarios with static geometry; ``"close"``: those, and the samples that
-        come closer to a known person than the barrier radius), else as it is."""
+        come closer to a known person than the barrier radius, unless the people's futures are
+        said to be extrapolated, ``metadata["known_index"]``), else as it is."""
         if self.refine == "never" or (self.refine == "static" and scenario.static is None):
             return plan
         rows = np.arange(plan.n_samples)
         if self.refine == "close" and scenario.static is None:
+            if scenario.metadata.get("known_index", scenario.horizon) < scenario.horizon:
+                return plan  # told the futures are extrapolated: chosen by intrusion probability, which the cost knows not
             rows = rows[_person_clearance(np.asarray(plan.states), scenario) < scenario.barrier_radius]
             if not rows.size:
                 return plan
