@@ -210,3 +210,68 @@ def test_cmd_vel_goes_on_at_its_rate_while_a_slow_plan_is_made_in_the_background
         assert gaps.max() < 0.15 and len(arrivals) > 25
     else:
         assert gaps.max() > 0.35
+
+
+def _slow_node(domain, plan_s=0.3):
+    """A node whose plans (after the first) take ``plan_s`` s, its robot, people and goal writers."""
+    from cobl.planners.registry import make_planner
+    from cobl.sim.controllers import PlannerController
+
+    class Slow(PlannerController):
+        def replan(self, obs):
+            if self.current is not None:
+                time.sleep(plan_s)
+            super().replan(obs)
+
+    node = PlanningNode(NodeConfig(planner="straight", stale_after_s=2.0), Participant(domain, "lo"),
+                        controller=Slow(make_planner("straight")))
+    robot = Participant(domain, "lo")
+    return node, robot.writer("/odom", m.Odometry), robot.writer("/people", m.People), robot.writer("/goal_pose", m.PoseStamped)
+
+
+def _until(condition, node, seconds=3.0):
+    deadline = time.monotonic() + seconds
+    while not condition() and time.monotonic() < deadline:
+        node.step()
+        node.wait(0.02)
+    return condition()
+
+
+def test_a_people_message_that_came_during_a_plan_is_planned_from_in_the_step_that_ends_it():
+    """No wait for the next cmd_vel or tick: the step that finds the plan done starts the next
+    one; and the loop's wait ends when the plan does, not at its timeout."""
+    node, odom_w, people_w, goal_w = _slow_node(random.randint(100, 200))
+    time.sleep(0.5)  # discovery
+    goal_w.write(m.PoseStamped(m.Header(m.Time(0, 0), "odom"), m.Pose(m.Point(5.0, 0.0, 0.0))))
+    far = m.People(m.Header(m.Time(0, 0), "odom"), [m.Person("far", m.Point(0.0, 10.0, 0.0))])
+    odom_w.write(_odom(0.0, 0.0, 0.0))
+    people_w.write(far)
+    assert _until(lambda: node.replans >= 1, node)  # the quick first plan
+    time.sleep(0.06)  # more than half a tick after the message the first plan was made from
+    odom_w.write(_odom(0.0, 0.0, 0.0))
+    people_w.write(far)
+    assert _until(lambda: node._planning(), node, 1.0)  # a slow plan from it is in flight
+    time.sleep(0.06)
+    odom_w.write(_odom(0.0, 0.0, 0.0))
+    people_w.write(far)  # comes while it runs
+    assert _until(lambda: node._pending_people_at is not None, node, 1.0)
+    t0 = time.monotonic()
+    while node._planning():
+        node.wait(5.0)
+    assert time.monotonic() - t0 < 1.0  # woken by the plan's end
+    odom_w.write(_odom(0.0, 0.0, 0.0))
+    time.sleep(0.05)
+    first_job = node._job
+    node.step()
+    assert node._job is not first_job and node._planning()  # the next plan started in that step
+    assert node._pending_people_at is None and node.replans == 2
+    node.close()
+
+
+def test_a_people_message_is_planned_from_half_a_tick_after_the_last_planned_one():
+    node, *_ = _slow_node(random.randint(100, 200))
+    node.controller.current = np.zeros((2, 80))  # a plan exists
+    node._planned_people_at = 10.0
+    assert not node._fresh(None) and not node._fresh(10.04) and node._fresh(10.05) and node._fresh(10.1)
+    node.controller.current = None  # the first of a goal: always
+    assert node._fresh(10.01)

@@ -581,6 +581,8 @@ def _run_ros2(args) -> int:
             node.run(args.duration)
         except KeyboardInterrupt:
             pass
+        finally:
+            node.close()
         return 0
     from cobl.output import staged_output, write_json
     from cobl.ros2.bench import latency_benchmark, report

@@ -3,11 +3,13 @@
 One process plays the robot and its people tracker beside a :class:`~cobl.ros2.node.PlanningNode`
 on the loopback interface (a random ROS domain): the robot, a single integrator, drives the
 node's ``cmd_vel`` from (0, 0) to (8, 0) and back, five people walk across its way at 1 m/s, the
-tracker publishes them at 10 Hz stamped with the wall clock and odometry goes out at 50 Hz. The
+tracker publishes them at 10 Hz stamped with the wall clock and odometry goes out at 50 Hz (on
+a thread of their own; the node runs as ``cobl ros2 run`` runs it, :meth:`PlanningNode.run`). The
 latency of a people message runs from its stamp to the write of the ``cmd_vel`` the node
 planned from it (delivery over DDS included). Beside it, in the same run, the median and 95th
-percentile of a batch-1 plan of the single-agent scene by the same planner: the target is a
-p95 latency within one such plan + 20 ms.
+percentile of a batch-1 plan of the single-agent scene by the same planner, made in this process
+with nothing else running, half before the node runs and half after: the target is a p95
+latency within one such plan + 20 ms.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from __future__ import annotations
 import math
 import random
 import statistics
+import threading
 import time
 
 import numpy as np
@@ -38,12 +41,13 @@ def _people(t: float) -> tuple[np.ndarray, np.ndarray]:
     return np.stack([xs, y], axis=1), np.stack([np.zeros(5), vy], axis=1)
 
 
-def plan_times(planner_name: str, repeats: int = 20) -> list[float]:
-    """s, batch-1 plans of the single-agent scene by ``planner_name`` (after one warm-up)."""
+def plan_times(planner_name: str, repeats: int = 20, planner=None) -> list[float]:
+    """s, batch-1 plans of the single-agent scene by ``planner_name`` (``planner``: that planner,
+    already made; after one warm-up)."""
     from cobl.planners.registry import make_planner
     from cobl.scenarios.single_agent import single_agent_scenario
 
-    planner, scenario = make_planner(planner_name), single_agent_scenario()
+    planner, scenario = planner or make_planner(planner_name), single_agent_scenario()
     planner.plan(scenario, 1, 0)
     times = []
     for seed in range(repeats):
@@ -53,44 +57,65 @@ def plan_times(planner_name: str, repeats: int = 20) -> list[float]:
     return times
 
 
+class _World(threading.Thread):
+    """The robot and its people tracker (module docstring), on their own thread at their own
+    rates: odometry at 50 Hz (the robot taking the latest ``cmd_vel`` then), people at 10 Hz."""
+
+    def __init__(self, participant, seconds: float) -> None:
+        super().__init__(name="world", daemon=True)
+        self.seconds = seconds
+        self.odom_w, self.people_w = participant.writer("/odom", m.Odometry), participant.writer("/people", m.People)
+        self.goal_w, self.cmd_r = participant.writer("/goal_pose", m.PoseStamped), participant.reader("/cmd_vel", m.Twist)
+
+    def _goal(self, goal: np.ndarray) -> None:
+        self.goal_w.write(m.PoseStamped(m.Header(m.Time.from_seconds(time.time()), "odom"), m.Pose(m.Point(*goal, 0.0))))
+
+    def run(self) -> None:
+        x, v, goal_index = np.zeros(2), np.zeros(2), 0
+        self._goal(GOALS[0])
+        start = last = time.monotonic()
+        next_people = start
+        while (now := time.monotonic()) - start < self.seconds:
+            for twist in self.cmd_r.take(N=32):
+                v = np.array([twist.linear.x, twist.linear.y])  # the robot faces +x: base frame = odom frame
+            x, last = x + v * (now - last), now
+            if np.linalg.norm(x - GOALS[goal_index]) < 0.3:
+                goal_index = 1 - goal_index
+                self._goal(GOALS[goal_index])
+            self.odom_w.write(m.Odometry(m.Header(m.Time.from_seconds(time.time()), "odom"), "base_link",
+                                         m.PoseWithCovariance(m.Pose(m.Point(float(x[0]), float(x[1]), 0.0), quaternion_of(0.0))),
+                                         m.TwistWithCovariance(m.Twist(m.Vector3(float(v[0]), float(v[1]), 0.0)))))
+            if now >= next_people:
+                p, pv = _people(now - start)
+                self.people_w.write(m.People(m.Header(m.Time.from_seconds(time.time()), "odom"),
+                                             [m.Person(f"walker{i}", m.Point(*p[i], 0.0), m.Point(*pv[i], 0.0), 1.0)
+                                              for i in range(len(p))]))
+                next_people += 1.0 / TRACKER_HZ
+            time.sleep(max(0.0, now + 1.0 / ODOM_HZ - time.monotonic()))
+
+
 def latency_benchmark(planner: str = "cobl", seconds: float = 30.0, seed: int = 0) -> dict:
-    """The run of the module docstring; returns its numbers (s)."""
+    """The run of the module docstring; returns its numbers (s). The reference plans are made
+    half before the node runs and half after (the machine's speed drifts over a run)."""
     domain = random.Random(seed).randint(100, 230)
-    node_side, world = Participant(domain, "lo"), Participant(domain, "lo")
+    node_side, world_side = Participant(domain, "lo"), Participant(domain, "lo")
     node = PlanningNode(NodeConfig(planner=planner, max_speed=1.0), node_side, seed=seed)
-    odom_w, people_w = world.writer("/odom", m.Odometry), world.writer("/people", m.People)
-    goal_w, cmd_r = world.writer("/goal_pose", m.PoseStamped), world.reader("/cmd_vel", m.Twist)
+    from cobl.planners.registry import make_planner
+
+    alone = make_planner(planner)  # the reference plans: made here, not in the node's planner process
+    before = plan_times(planner, 10, alone)
+    world = _World(world_side, seconds)
     time.sleep(0.5)  # discovery
-    x, v, goal_index = np.zeros(2), np.zeros(2), 0
-    goal_w.write(m.PoseStamped(m.Header(m.Time.from_seconds(time.time()), "odom"), m.Pose(m.Point(*GOALS[0], 0.0))))
-    start = last = time.monotonic()
-    next_odom = next_people = start
-    while (now := time.monotonic()) - start < seconds:
-        x, last = x + v * (now - last), now
-        if np.linalg.norm(x - GOALS[goal_index]) < 0.3:
-            goal_index = 1 - goal_index
-            goal_w.write(m.PoseStamped(m.Header(m.Time.from_seconds(time.time()), "odom"), m.Pose(m.Point(*GOALS[goal_index], 0.0))))
-        if now >= next_odom:
-            odom_w.write(m.Odometry(m.Header(m.Time.from_seconds(time.time()), "odom"), "base_link",
-                                    m.PoseWithCovariance(m.Pose(m.Point(float(x[0]), float(x[1]), 0.0), quaternion_of(0.0))),
-                                    m.TwistWithCovariance(m.Twist(m.Vector3(float(v[0]), float(v[1]), 0.0)))))
-            next_odom += 1.0 / ODOM_HZ
-        if now >= next_people:
-            p, pv = _people(now - start)
-            people_w.write(m.People(m.Header(m.Time.from_seconds(time.time()), "odom"),
-                                    [m.Person(f"walker{i}", m.Point(*p[i], 0.0), m.Point(*pv[i], 0.0), 1.0)
-                                     for i in range(len(p))]))
-            next_people += 1.0 / TRACKER_HZ
-        node.step()
-        for twist in cmd_r.take(N=32):
-            v = np.array([twist.linear.x, twist.linear.y])  # the robot faces +x: base frame = odom frame
-        time.sleep(0.001)
-    latencies = node.latencies_s
-    plans = plan_times(planner)
-    replans = node.replan_times_s
+    world.start()
+    try:
+        node.run(seconds)
+    finally:
+        node.close()
+    world.join()
+    plans = before + plan_times(planner, 10, alone)
     return {
         "planner": planner, "seconds": seconds, "people_messages": int(seconds * TRACKER_HZ),
-        "latency_s": _summary(latencies), "plan_s": _summary(plans), "replan_s": _summary(replans),
+        "latency_s": _summary(node.latencies_s), "plan_s": _summary(plans), "replan_s": _summary(node.replan_times_s),
         "target_s": statistics.median(plans) + 0.020,
     }
 

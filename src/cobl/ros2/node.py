@@ -12,14 +12,20 @@ and, where there is one, the map (``nav_msgs/OccupancyGrid``, transient local), 
 default ``odom``); messages in another frame are ignored and logged. ``cmd_vel`` is in the
 robot's base frame (x forward).
 
-**When it plans:** at once on every people message that is at least one 0.1 s tick newer than
-the last plan (a tracker at 10 Hz: a plan per message), on a new goal, and every
+**When it plans:** at once on every people message that came at least half a 0.1 s tick after
+the one the last plan was made from (a tracker at 10 Hz: a plan per message), on a new goal, and every
 ``replan_period_s`` otherwise. Between plans ``cmd_vel`` follows the current plan in time.
 With ``plan_in_background`` (the default) a plan is made on a worker thread while the loop goes
 on reading messages and publishing ``cmd_vel`` from the current plan at ``cmd_rate_hz``, so a
 slow plan (a refined one among people takes several tenths of a second on a small CPU) never
 leaves the base without commands; a people message that comes meanwhile is planned from as soon
 as the plan in flight is done. Before the first plan of a goal the robot is held still.
+
+**How it waits:** :meth:`PlanningNode.run` sleeps in a DDS wait set until a message comes, the
+plan in flight is done or the next ``cmd_vel`` is due, never polling. The planner is Python
+holding the interpreter lock between its many small tensor operations; a loop waking every
+millisecond to poll took that lock from it often enough to make the node's plans 1.6 times as
+slow as the same plans made alone (``cobl ros2 latency``, the design note in the ROS 2 guide).
 
 **When it stops** (zero velocity, and the reason logged once): no goal yet, the goal reached
 (within ``goal_tolerance``), odometry or people older than ``stale_after_s``, or a failed plan
@@ -45,6 +51,7 @@ from cobl.ros2.convert import (PeopleRows, markers_from_predictions, path_from_s
 
 LOG = logging.getLogger("cobl.ros2")
 TICK_S = 0.1  # s, the planner's control period (its models' dt)
+FRESH_AFTER_S = TICK_S / 2  # s, how much newer than the last planned-from people message a new one must be
 
 
 @dataclass(frozen=True)
@@ -79,6 +86,7 @@ class NodeConfig:
     human_radius: float = 0.3  # m
     goal_tolerance: float = 0.3  # m
     plan_in_background: bool = True  # plan on a worker thread, cmd_vel going on from the current plan
+    planner_process: bool = True  # the planner in a process of its own (cobl.planners.process)
 
     def __post_init__(self) -> None:
         for name in ("cmd_rate_hz", "replan_period_s", "stale_after_s", "robot_radius", "max_speed", "preferred_speed",
@@ -88,7 +96,7 @@ class NodeConfig:
                 raise ConfigError(f"ros2 parameter {name}: expected a positive number, got {value!r}")
         if isinstance(self.max_people, bool) or not isinstance(self.max_people, int) or self.max_people < 1:
             raise ConfigError(f"ros2 parameter max_people: expected a positive integer, got {self.max_people!r}")
-        for name in ("stamped_cmd_vel", "use_map", "map_unknown_occupied", "plan_in_background"):
+        for name in ("stamped_cmd_vel", "use_map", "map_unknown_occupied", "plan_in_background", "planner_process"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"ros2 parameter {name}: expected true or false, got {getattr(self, name)!r}")
 
@@ -134,6 +142,19 @@ def _take(reader, message_type, n: int) -> list:
     return [s for s in reader.take(N=n) if isinstance(s, message_type)]
 
 
+def _wait_set(participant, readers):
+    """A DDS wait set on ``participant`` woken by new samples on ``readers`` (``None`` skipped),
+    the guard condition that wakes it when a plan is done, and the read conditions (kept alive
+    beside it): ``(WaitSet, GuardCondition, [ReadCondition])``."""
+    from cyclonedds.core import GuardCondition, InstanceState, ReadCondition, SampleState, ViewState, WaitSet
+
+    waitset, done = WaitSet(participant.participant), GuardCondition(participant.participant)
+    conditions = [ReadCondition(r, SampleState.NotRead | ViewState.Any | InstanceState.Any) for r in readers if r is not None]
+    for condition in [*conditions, done]:
+        waitset.attach(condition)
+    return waitset, done, conditions
+
+
 class PlanningNode:
     """The node (module docstring). ``participant``: a :class:`~cobl.ros2.dds.Participant`;
     ``controller``: default a :class:`~cobl.sim.controllers.PlannerController` of
@@ -144,9 +165,11 @@ class PlanningNode:
 
         self.config, self.sim = config, config.sim_config()
         if controller is None:
+            from cobl.planners.process import ProcessPlanner
             from cobl.planners.registry import make_planner
 
-            controller = PlannerController(make_planner(config.planner), name=config.planner)
+            planner = ProcessPlanner(config.planner) if config.planner_process else make_planner(config.planner)
+            controller = PlannerController(planner, name=config.planner)
         self.controller, self.clock, self.seed = controller, clock, int(seed)
         c = config
         self.odom_reader = participant.reader(c.odom_topic, m.Odometry)
@@ -171,9 +194,20 @@ class PlanningNode:
         self.people_delivery_s = 0.0  # s from the last people message's stamp to its receipt (0: unstamped)
         self.replan_times_s: list[float] = []  # s, every plan's planning time (across goals)
         self._job: threading.Thread | None = None  # the plan in flight (plan_in_background)
+        self._job_done = threading.Event()  # set by the job when its plan is done
         self._job_people_at: float | None = None  # when the people message it plans from came
         self._pending_people_at: float | None = None  # a people message that came while it ran
+        self._planned_people_at = -math.inf  # when the people message the last plan was made from came
         self._shown: tuple = (None, 0)  # (controls, tick) the loop follows while a plan is in flight
+        readers = [self.odom_reader, self.people_reader, self.goal_reader, self.map_reader]
+        self._waitset, self._plan_done, self._conditions = _wait_set(participant, readers)
+
+    def close(self) -> None:
+        """Waits for the plan in flight and ends the planner's process, if it has one."""
+        self._finish_job()
+        close = getattr(self.controller.planner, "close", None)
+        if callable(close):
+            close()
 
     # ------------------------------------------------------------ inputs
     def _in_frame(self, header: m.Header, what: str) -> bool:
@@ -259,13 +293,16 @@ class PlanningNode:
             if now >= self.next_cmd:
                 self._publish_cmd(np.zeros(2), now)
             return
-        obs = self._observation(now)
         if self.config.plan_in_background:
-            self._step_in_background(obs, now, people_at)
+            if self._planning() and people_at is None and now < self.next_cmd:
+                return  # nothing to do until the plan is done, a message comes or a command is due
+            self._step_in_background(self._observation(now), now, people_at)
             return
+        obs = self._observation(now)
         c = self.controller
         before = len(c.replan_ticks)
-        if people_at is not None and (c.current is None or obs.tick > c.plan_tick):
+        if self._fresh(people_at):
+            self._planned_people_at = people_at
             c.predictor.observe(obs)
             c.replan(obs)
         control = c.act(obs)  # replans too where the period has run out
@@ -288,25 +325,56 @@ class PlanningNode:
         if people_at is not None:
             self._pending_people_at = people_at
         if self._job is not None:
-            if self._job.is_alive():  # the loop goes on from the plan it had when the job began
+            if self._planning():  # the loop goes on from the plan it had when the job began
                 if now >= self.next_cmd:
                     held = self._shown[0] is None  # no plan yet for this goal: held still
                     self._publish_cmd(np.zeros(2) if held else self._current_control(obs, self._shown), now)
                 return
             self._finish_job()
             self._planned(self._current_control(obs), now, self._job_people_at)
-            return
+            # on at once: a people message that came meanwhile is planned from now
         c.predictor.observe(obs)
-        fresh = self._pending_people_at is not None and (c.current is None or obs.tick > c.plan_tick)
+        fresh = self._fresh(self._pending_people_at)
         due = c.current is None or obs.tick - c.plan_tick >= min(c.config.replan_every, c.current.shape[1])
         if fresh or due:
             self._job_people_at, self._pending_people_at = (self._pending_people_at if fresh else None), None
+            if fresh:
+                self._planned_people_at = self._job_people_at
             self._shown = (c.current, c.plan_tick)  # the worker replaces them when its plan is done
-            self._job = threading.Thread(target=c.replan, args=(obs,), name="cobl-plan", daemon=True)
+            self._job_done.clear()
+            self._job = threading.Thread(target=self._replan, args=(obs,), name="cobl-plan", daemon=True)
             self._job.start()
             return
         if now >= self.next_cmd:
             self._publish_cmd(self._current_control(obs), now)
+
+    def _fresh(self, people_at: float | None) -> bool:
+        """Whether a people message that came at ``people_at`` (s, ``None``: none) is planned
+        from: the first of a goal, or one that came half a tick or more after the one the last
+        plan was made from (a tracker at 10 Hz: a plan per message; at 30 Hz, every second one)."""
+        if people_at is None:
+            return False
+        return self.controller.current is None or people_at - self._planned_people_at >= FRESH_AFTER_S
+
+    def _next_wake(self, now: float) -> float:
+        """s from ``now`` to the next thing due without a message: a ``cmd_vel``, or a pending
+        people message turning fresh (:meth:`_fresh`)."""
+        wake = self.next_cmd
+        if self._pending_people_at is not None and not self._planning():
+            wake = min(wake, self._planned_people_at + FRESH_AFTER_S)
+        return wake - now
+
+    def _replan(self, obs) -> None:
+        """The worker's job: the controller's plan, then the loop woken (:meth:`wait`)."""
+        try:
+            self.controller.replan(obs)
+        finally:
+            self._job_done.set()  # before the thread has ended: the loop must not wait for that
+            self._plan_done.set(True)
+
+    def _planning(self) -> bool:
+        """Whether a plan is in flight (its job not done)."""
+        return self._job is not None and not self._job_done.is_set()
 
     def _current_control(self, obs, plan: tuple | None = None) -> np.ndarray:
         """The command at ``obs.tick`` of ``plan`` ``(controls [2, T], tick planned at)``
@@ -346,14 +414,24 @@ class PlanningNode:
                                                            stamp))
         self.replans += 1
 
-    def run(self, duration_s: float | None = None, poll_s: float = 0.002) -> None:
-        """Step until ``duration_s`` s have passed (``None``: until interrupted), polling the
-        readers every ``poll_s`` s; stops the robot on the way out."""
+    def wait(self, timeout_s: float) -> None:
+        """Blocks (the interpreter lock released) until a message comes to a reader, the plan in
+        flight is done, or ``timeout_s`` s have passed."""
+        from cyclonedds.util import duration
+
+        self._waitset.wait(duration(seconds=max(0.0, timeout_s)))
+        self._plan_done.take()
+
+    def run(self, duration_s: float | None = None, longest_wait_s: float = 0.05) -> None:
+        """Step until ``duration_s`` s have passed (``None``: until interrupted), waiting
+        (:meth:`wait`) between steps until the next ``cmd_vel`` is due, at most ``longest_wait_s``
+        s (how soon stale inputs are noticed); stops the robot on the way out."""
         end = math.inf if duration_s is None else self.clock() + duration_s
         try:
-            while self.clock() < end:
-                self.step()
-                time.sleep(poll_s)
+            while (now := self.clock()) < end:
+                self.step(now)
+                now = self.clock()
+                self.wait(min(self._next_wake(now), longest_wait_s, end - now))
         finally:
             self._finish_job()
             self._publish_cmd(np.zeros(2), self.clock())
