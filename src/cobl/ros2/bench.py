@@ -115,7 +115,7 @@ def latency_benchmark(planner: str = "cobl", seconds: float = 30.0, seed: int = 
     plans = before + plan_times(planner, 10, alone)
     return {
         "planner": planner, "seconds": seconds, "people_messages": int(seconds * TRACKER_HZ),
-        "latency_s": _summary(node.latencies_s), "plan_s": _summary(plans), "replan_s": _summary(node.replan_times_s),
+        "latency_s": _summary(node.latencies_s), "overhead_s": _summary(node.overheads_s), "plan_s": _summary(plans), "replan_s": _summary(node.replan_times_s),
         "target_s": statistics.median(plans) + 0.020,
     }
 
@@ -132,7 +132,8 @@ def report(result: dict) -> str:
     def ms(x):
         return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{1000 * x:.1f}"
 
-    rows = [("people message -> cmd_vel", result["latency_s"]), ("the node's replans", result["replan_s"]),
+    rows = [("people message -> cmd_vel", result["latency_s"]),
+            ("the same less the time of the plan made from it", result["overhead_s"]), ("the node's replans", result["replan_s"]),
             ("batch-1 plan, single-agent scene", result["plan_s"])]
     lines = [f"# ROS 2 latency, {result['planner']}, {result['seconds']:g} s", "",
              "| | n | p50 (ms) | p95 (ms) | max (ms) |", "|---|---|---|---|---|"]

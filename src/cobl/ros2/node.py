@@ -191,6 +191,7 @@ class PlanningNode:
         self.stop_reason: str | None = "no goal yet"
         self.next_cmd = -math.inf
         self.latencies_s: list[float] = []  # people message stamped -> the cmd_vel planned from it written
+        self.overheads_s: list[float] = []  # each of those less the time of the plan made from it
         self.people_delivery_s = 0.0  # s from the last people message's stamp to its receipt (0: unstamped)
         self.replan_times_s: list[float] = []  # s, every plan's planning time (across goals)
         self._job: threading.Thread | None = None  # the plan in flight (plan_in_background)
@@ -201,6 +202,17 @@ class PlanningNode:
         self._shown: tuple = (None, 0)  # (controls, tick) the loop follows while a plan is in flight
         readers = [self.odom_reader, self.people_reader, self.goal_reader, self.map_reader]
         self._waitset, self._plan_done, self._conditions = _wait_set(participant, readers)
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """One plan of the single-agent scene for this robot before any goal, so that the first
+        plan of the first goal does not also pay for loading and tracing the network."""
+        import dataclasses
+
+        from cobl.scenarios.single_agent import single_agent_scenario
+
+        scenario = single_agent_scenario()
+        self.controller.planner.plan(dataclasses.replace(scenario, robot=self.sim.robot()), 1, 0)
 
     def close(self) -> None:
         """Waits for the plan in flight and ends the planner's process, if it has one."""
@@ -311,13 +323,18 @@ class PlanningNode:
         elif now >= self.next_cmd:
             self._publish_cmd(control, now)
 
-    def _planned(self, control: np.ndarray, now: float, people_at: float | None) -> None:
-        """A plan is done: its first command out, then the plan and its markers."""
+    def _planned(self, control: np.ndarray, now: float, people_at: float | None, show: bool = True) -> tuple:
+        """A plan is done: its first command out, then (``show``) the plan and its markers;
+        returns what :meth:`_publish_plan` shows of it."""
         self._publish_cmd(control, now)
         self.replan_times_s.append(self.controller.replan_times_s[-1])
         if people_at is not None:
             self.latencies_s.append(self.people_delivery_s + self.clock() - people_at)
-        self._publish_plan()
+            self.overheads_s.append(self.latencies_s[-1] - self.replan_times_s[-1])
+        shown = (self.controller.current_states, self.controller.last_prediction)
+        if show:
+            self._publish_plan(*shown)
+        return shown
 
     def _step_in_background(self, obs, now: float, people_at: float | None) -> None:
         """:meth:`step` with the plans made on a worker thread (``plan_in_background``)."""
@@ -331,9 +348,23 @@ class PlanningNode:
                     self._publish_cmd(np.zeros(2) if held else self._current_control(obs, self._shown), now)
                 return
             self._finish_job()
-            self._planned(self._current_control(obs), now, self._job_people_at)
-            # on at once: a people message that came meanwhile is planned from now
+            done = self._planned(self._current_control(obs), now, self._job_people_at, show=False)
+            # on at once: a people message that came meanwhile is planned from now, and the plan
+            # just done is shown while the next one is made
+            c.predictor.observe(obs)
+            self._start_if_due(obs)
+            self._publish_plan(*done)
+            return
         c.predictor.observe(obs)
+        if self._start_if_due(obs):
+            return
+        if now >= self.next_cmd:
+            self._publish_cmd(self._current_control(obs), now)
+
+    def _start_if_due(self, obs) -> bool:
+        """Starts a plan on the worker thread where a fresh people message or the replan
+        period asks for one; returns whether it did."""
+        c = self.controller
         fresh = self._fresh(self._pending_people_at)
         due = c.current is None or obs.tick - c.plan_tick >= min(c.config.replan_every, c.current.shape[1])
         if fresh or due:
@@ -344,9 +375,8 @@ class PlanningNode:
             self._job_done.clear()
             self._job = threading.Thread(target=self._replan, args=(obs,), name="cobl-plan", daemon=True)
             self._job.start()
-            return
-        if now >= self.next_cmd:
-            self._publish_cmd(self._current_control(obs), now)
+            return True
+        return False
 
     def _fresh(self, people_at: float | None) -> bool:
         """Whether a people message that came at ``people_at`` (s, ``None``: none) is planned
@@ -406,11 +436,12 @@ class PlanningNode:
         self.cmd_writer.write(message)
         self.next_cmd = now + 1.0 / c.cmd_rate_hz
 
-    def _publish_plan(self) -> None:
+    def _publish_plan(self, states: np.ndarray, prediction: np.ndarray) -> None:
+        """The plan ``states [2, T+1]`` m on ``/cobl/plan``; the people it was made around
+        (``prediction [Q, 2, T+1]`` m) on ``/cobl/markers``."""
         stamp = m.Time.from_seconds(time.time())
-        c = self.controller
-        self.plan_writer.write(path_from_states(c.current_states, self.config.frame, stamp, TICK_S))
-        self.markers_writer.write(markers_from_predictions(c.last_prediction, self.config.barrier_radius, self.config.frame,
+        self.plan_writer.write(path_from_states(states, self.config.frame, stamp, TICK_S))
+        self.markers_writer.write(markers_from_predictions(prediction, self.config.barrier_radius, self.config.frame,
                                                            stamp))
         self.replans += 1
 
