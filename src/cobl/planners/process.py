@@ -2,10 +2,10 @@
 
 A planner is Python between many small tensor operations, so a thread that plans shares the
 interpreter lock with everything else in its process; beside a loop that reads messages and
-writes commands (:class:`cobl.ros2.node.PlanningNode`), its plans got slower than the same
-plans made alone (the ROS 2 guide's latency section). :class:`ProcessPlanner` makes the planner
+writes commands (:class:`cobl.ros2.node.PlanningNode`), each waits on the other (the ROS 2
+guide's latency section). :class:`ProcessPlanner` makes the planner
 in a child process and forwards :meth:`plan` to it: the caller blocks (lock released) until the
-child answers. The scenario goes over a pipe, pickled, except its static geometry, which goes
+child answers. The scenario goes over a socket pair, pickled, except its static geometry, which goes
 once per map and is then referred to by a token.
 
     planner = ProcessPlanner("cobl")

@@ -22,10 +22,10 @@ leaves the base without commands; a people message that comes meanwhile is plann
 as the plan in flight is done. Before the first plan of a goal the robot is held still.
 
 **How it waits:** :meth:`PlanningNode.run` sleeps in a DDS wait set until a message comes, the
-plan in flight is done or the next ``cmd_vel`` is due, never polling. The planner is Python
-holding the interpreter lock between its many small tensor operations; a loop waking every
-millisecond to poll took that lock from it often enough to make the node's plans 1.6 times as
-slow as the same plans made alone (``cobl ros2 latency``, the design note in the ROS 2 guide).
+plan in flight is done or the next ``cmd_vel`` is due, never polling, and the planner runs in a
+process of its own (``planner_process``, :mod:`cobl.planners.process`): the planner is Python
+holding the interpreter lock between its many small tensor operations, and a loop polling
+every millisecond beside it took that lock from it (the ROS 2 guide's latency section).
 
 **When it stops** (zero velocity, and the reason logged once): no goal yet, the goal reached
 (within ``goal_tolerance``), odometry or people older than ``stale_after_s``, or a failed plan
