@@ -76,7 +76,7 @@ def test_simulate_hands_its_planner_flags_to_the_controllers(monkeypatch, tmp_pa
     """--sampler, --eta and --guidance (over the preset's guidance) reach simulate's planners too."""
     made = {}
 
-    def record(name, options):
+    def record(name, options, orca_options=None):
         made[name] = options
         raise ConfigError("recorded")
 
