@@ -88,3 +88,11 @@ def test_refuses_a_foreign_output_folder(tmp_path, capsys):
     assert main(["simulate", "--scene", "circle", "--planners", "straight", "--out", str(out), "--no-progress"]) == 2
     assert "was not written by cobl" in capsys.readouterr().err and (out / "notes.txt").read_text() == "mine"
     assert (out / "notes.txt").read_text() == "mine"
+
+
+def test_plans_start_from_the_robots_velocity_unless_told_not_to():
+    from cobl.cli import build_parser
+
+    parse = build_parser().parse_args
+    assert parse(["simulate", "--scene", "circle"]).start_from_velocity is True
+    assert parse(["simulate", "--scene", "circle", "--no-start-from-velocity"]).start_from_velocity is False

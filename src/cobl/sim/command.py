@@ -11,11 +11,13 @@ planner of its first episode) into ``DIR`` through a temporary folder renamed at
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 from cobl.argtypes import names as _names, non_negative_int as _non_negative_int, positive_int as _positive_int, seed as _seed
 from cobl.errors import ConfigError
 from cobl.options import add_planner_options, planner_options
+from cobl.sim.config import SimConfig
 from cobl.sim.protocols import PROTOCOLS
 from cobl.types import ROBOT_DYNAMICS
 
@@ -77,8 +79,9 @@ def add_parser(sub) -> None:
     p.add_argument("--tell-extrapolated", action="store_true",
                    help="tell the planners that the people's futures are predictions: cobl-select then scores its "
                         "candidates by the chance of intrusion under the deviation model and hedges (16 candidates)")
-    p.add_argument("--start-from-velocity", action="store_true",
-                   help="tell the CoBL planners the robot's velocity: each plan leaves it at most a_max·dt a step")
+    p.add_argument("--start-from-velocity", action=argparse.BooleanOptionalAction, default=SimConfig.start_from_velocity,
+                   help="tell the CoBL planners the robot's velocity: each plan leaves it at most a_max·dt a step "
+                        "(default on; --no-start-from-velocity: a plan may start at any velocity)")
     p.add_argument("--data-dir", default=None, help="ETH/UCY folder (default: $COBL_DATA_DIR, else the user cache)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     add_planner_options(p)
@@ -126,7 +129,6 @@ def _validate(args) -> tuple[str, str]:
 
 
 def run(args) -> int:
-    from cobl.sim.config import SimConfig
     from cobl.extras import check_installed
     from cobl.output import staged_output
     from cobl.sim.controllers import make_controller
