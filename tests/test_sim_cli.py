@@ -90,9 +90,9 @@ def test_refuses_a_foreign_output_folder(tmp_path, capsys):
     assert (out / "notes.txt").read_text() == "mine"
 
 
-def test_plans_start_from_the_robots_velocity_unless_told_not_to():
+def test_plans_start_from_the_robots_velocity_only_when_told():
     from cobl.cli import build_parser
 
     parse = build_parser().parse_args
-    assert parse(["simulate", "--scene", "circle"]).start_from_velocity is True
-    assert parse(["simulate", "--scene", "circle", "--no-start-from-velocity"]).start_from_velocity is False
+    assert parse(["simulate", "--scene", "circle"]).start_from_velocity is False
+    assert parse(["simulate", "--scene", "circle", "--start-from-velocity"]).start_from_velocity is True

@@ -55,9 +55,9 @@ def test_which_robots_are_ramped_and_from_what():
     np.testing.assert_allclose(Robot(dynamics="double-integrator").initial_state([1, 2], [5, 5]), [1, 2, 0, 0])
 
 
-def test_the_simulator_tells_the_velocity_unless_asked_not_to():
-    assert SimConfig(start_from_velocity=False).robot(velocity=(1.0, 0.0)).velocity is None
-    told = SimConfig(max_speed=1.0).robot(velocity=(3.0, 4.0)).velocity  # on by default
+def test_the_simulator_tells_the_velocity_only_when_asked():
+    assert SimConfig().robot(velocity=(1.0, 0.0)).velocity is None  # off by default
+    told = SimConfig(start_from_velocity=True, max_speed=1.0).robot(velocity=(3.0, 4.0)).velocity
     np.testing.assert_allclose(told, [0.6, 0.8])  # rounded onto the speed limit
 
 

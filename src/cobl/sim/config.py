@@ -44,8 +44,8 @@ class SimConfig:
     tell_extrapolated: bool = False  # tell the planners that the people's futures are predictions (the scenario's
     #                                  metadata known_index = 0): cobl-select then scores its candidates by the chance of
     #                                  intrusion under the deviation model and hedges with widening barriers
-    start_from_velocity: bool = True  # plans are told the robot's velocity and leave it at most a_max·dt a
-    #                                   step (Robot.start_ramp); False: a plan may start at any velocity
+    start_from_velocity: bool = False  # plans are told the robot's velocity and leave it at most a_max·dt a
+    #                                    step (Robot.start_ramp); False: a plan may start at any velocity
     goal_mode: str = "carrot"  # "carrot": plan to a point preferred_speed·horizon·dt ahead toward the goal
     #                            (an 8 s plan then cruises instead of decelerating); "goal": the goal itself
     sensing_radius: float | None = None  # m, people farther than this from the robot are unseen (None: all seen)
