@@ -41,13 +41,11 @@ def _people(t: float) -> tuple[np.ndarray, np.ndarray]:
     return np.stack([xs, y], axis=1), np.stack([np.zeros(5), vy], axis=1)
 
 
-def plan_times(planner_name: str, repeats: int = 20, planner=None) -> list[float]:
-    """s, batch-1 plans of the single-agent scene by ``planner_name`` (``planner``: that planner,
-    already made; after one warm-up)."""
-    from cobl.planners.registry import make_planner
+def plan_times(planner, repeats: int = 20) -> list[float]:
+    """s, batch-1 plans of the single-agent scene by ``planner`` (after one warm-up)."""
     from cobl.scenarios.single_agent import single_agent_scenario
 
-    planner, scenario = planner or make_planner(planner_name), single_agent_scenario()
+    scenario = single_agent_scenario()
     planner.plan(scenario, 1, 0)
     times = []
     for seed in range(repeats):
@@ -103,7 +101,7 @@ def latency_benchmark(planner: str = "cobl", seconds: float = 30.0, seed: int = 
     from cobl.planners.registry import make_planner
 
     alone = make_planner(planner)  # the reference plans: made here, not in the node's planner process
-    before = plan_times(planner, 10, alone)
+    before = plan_times(alone, 10)
     world = _World(world_side, seconds)
     time.sleep(0.5)  # discovery
     world.start()
@@ -112,7 +110,7 @@ def latency_benchmark(planner: str = "cobl", seconds: float = 30.0, seed: int = 
     finally:
         node.close()
     world.join()
-    plans = before + plan_times(planner, 10, alone)
+    plans = before + plan_times(alone, 10)
     return {
         "planner": planner, "seconds": seconds, "people_messages": int(seconds * TRACKER_HZ),
         "latency_s": _summary(node.latencies_s), "overhead_s": _summary(node.overheads_s), "plan_s": _summary(plans), "replan_s": _summary(node.replan_times_s),

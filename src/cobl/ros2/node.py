@@ -341,6 +341,7 @@ class PlanningNode:
         c = self.controller
         if people_at is not None:
             self._pending_people_at = people_at
+        done = None  # a plan just finished: shown once the next one is on its way
         if self._job is not None:
             if self._planning():  # the loop goes on from the plan it had when the job began
                 if now >= self.next_cmd:
@@ -349,17 +350,12 @@ class PlanningNode:
                 return
             self._finish_job()
             done = self._planned(self._current_control(obs), now, self._job_people_at, show=False)
-            # on at once: a people message that came meanwhile is planned from now, and the plan
-            # just done is shown while the next one is made
-            c.predictor.observe(obs)
-            self._start_if_due(obs)
-            self._publish_plan(*done)
-            return
         c.predictor.observe(obs)
-        if self._start_if_due(obs):
-            return
-        if now >= self.next_cmd:
+        # on at once: a people message that came during the plan just done is planned from now
+        if not self._start_if_due(obs) and now >= self.next_cmd:
             self._publish_cmd(self._current_control(obs), now)
+        if done is not None:
+            self._publish_plan(*done)
 
     def _start_if_due(self, obs) -> bool:
         """Starts a plan on the worker thread where a fresh people message or the replan
