@@ -32,7 +32,7 @@ def test_plans_made_in_the_child_are_the_plans_made_here(qp):
     for static in (None, WALL, WALL):  # the map sent once, then referred to
         s = _scenario(static)
         np.testing.assert_array_equal(qp.plan(s, 1, 3).controls, here.plan(s, 1, 3).controls)
-    assert qp._child.static is WALL
+    assert qp._pool.children[0].static is WALL
     assert qp.name == "cbf-qp" and qp.robots == tuple(here.robots)
 
 
@@ -55,10 +55,38 @@ def test_a_variant_is_made_in_the_same_child():
     try:
         variant = planner.variant(refine="always")
         assert (planner.refine, variant.refine) == ("never", "always")
-        assert variant._child is planner._child
+        assert variant._pool is planner._pool
         s = _scenario(name="variant")
         here = make_planner("cobl", steps=2).variant(refine="always")
         np.testing.assert_allclose(variant.plan(s, 1, 5).controls, here.plan(s, 1, 5).controls, atol=1e-6)
     finally:
         planner.close()
-    assert planner._child.process.poll() is not None  # closed: the child has ended
+    assert planner._pool.children[0].process.poll() is not None  # closed: the child has ended
+
+
+def test_two_workers_plan_at_once_in_two_children_each_plan_as_made_here():
+    import threading
+
+    planner = ProcessPlanner("cbf-qp", workers=2)
+    here = make_planner("cbf-qp")
+    try:
+        assert planner.workers == 2 and len({c.process.pid for c in planner._pool.children}) == 2
+        results, gate = {}, threading.Barrier(2)
+
+        def plan(seed):
+            gate.wait()
+            results[seed] = planner.plan(_scenario(WALL), 1, seed).controls
+
+        threads = [threading.Thread(target=plan, args=(seed,)) for seed in (1, 2)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        for seed in (1, 2):
+            np.testing.assert_array_equal(results[seed], here.plan(_scenario(WALL), 1, seed).controls)
+        assert all(c.static is WALL for c in planner._pool.children)  # each child planned (free in turn) and was sent the map
+    finally:
+        planner.close()
+    assert all(c.process.poll() is not None for c in planner._pool.children)
+    with pytest.raises(ConfigError, match="workers"):
+        ProcessPlanner("cbf-qp", workers=0)

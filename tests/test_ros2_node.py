@@ -4,6 +4,7 @@ message conversions by hand."""
 
 import math
 import random
+import threading
 import time
 
 import numpy as np
@@ -179,19 +180,12 @@ def test_cmd_vel_goes_on_at_its_rate_while_a_slow_plan_is_made_in_the_background
     """A planner that takes 0.4 s a plan: planned on the worker thread, cmd_vel keeps coming at
     20 Hz from the current plan (no gap over 0.15 s); planned in the loop, the loop waits for
     each plan and the gaps reach the plan's time."""
-    from cobl.planners.registry import make_planner
     from cobl.sim.controllers import PlannerController
-
-    class Slow(PlannerController):
-        def replan(self, obs):
-            if self.current is not None:  # the first plan is quick, the others slow
-                time.sleep(0.4)
-            super().replan(obs)
 
     domain = random.randint(100, 200)
     node_side, robot_side = Participant(domain, "lo"), Participant(domain, "lo")
     config = NodeConfig(planner="straight", max_speed=1.0, plan_in_background=background, stale_after_s=2.0)
-    node = PlanningNode(config, node_side, controller=Slow(make_planner("straight")))
+    node = PlanningNode(config, node_side, controller=PlannerController(_SlowPlanner(0.4)))
     odom_w, people_w = robot_side.writer("/odom", m.Odometry), robot_side.writer("/people", m.People)
     goal_w, cmd_r = robot_side.writer("/goal_pose", m.PoseStamped), robot_side.reader("/cmd_vel", m.Twist)
     time.sleep(0.5)  # discovery
@@ -203,7 +197,7 @@ def test_cmd_vel_goes_on_at_its_rate_while_a_slow_plan_is_made_in_the_background
         node.step()
         arrivals += [time.monotonic() for twist in cmd_r.take(N=16) if twist.linear.x > 0.5]
         time.sleep(0.005)
-    node._finish_job()
+    node.close()
     gaps = np.diff(arrivals[2:])
     assert node.replans >= 2
     if background:
@@ -212,19 +206,33 @@ def test_cmd_vel_goes_on_at_its_rate_while_a_slow_plan_is_made_in_the_background
         assert gaps.max() > 0.35
 
 
-def _slow_node(domain, plan_s=0.3):
+class _SlowPlanner:
+    """The straight-line planner, its plans after the first (warm-up included) taking ``plan_s``
+    s more each; ``workers`` plans may run at once (as a ProcessPlanner's)."""
+
+    name, refine, robots = "slow", "never", ("single-integrator",)
+
+    def __init__(self, plan_s: float, workers: int = 1) -> None:
+        from cobl.planners.registry import make_planner
+
+        self.inner, self.plan_s, self.workers, self.calls = make_planner("straight"), plan_s, workers, 0
+        self.lock = threading.Lock()
+
+    def plan(self, scenario, n_samples=1, seed=0):
+        with self.lock:
+            self.calls += 1
+            slow = self.calls > 2
+        if slow:
+            time.sleep(self.plan_s)
+        return self.inner.plan(scenario, n_samples, seed)
+
+
+def _slow_node(domain, plan_s=0.3, workers=1):
     """A node whose plans (after the first) take ``plan_s`` s, its robot, people and goal writers."""
-    from cobl.planners.registry import make_planner
     from cobl.sim.controllers import PlannerController
 
-    class Slow(PlannerController):
-        def replan(self, obs):
-            if self.current is not None:
-                time.sleep(plan_s)
-            super().replan(obs)
-
     node = PlanningNode(NodeConfig(planner="straight", stale_after_s=2.0), Participant(domain, "lo"),
-                        controller=Slow(make_planner("straight")))
+                        controller=PlannerController(_SlowPlanner(plan_s, workers)))
     robot = Participant(domain, "lo")
     return node, robot.writer("/odom", m.Odometry), robot.writer("/people", m.People), robot.writer("/goal_pose", m.PoseStamped)
 
@@ -261,10 +269,37 @@ def test_a_people_message_that_came_during_a_plan_is_planned_from_in_the_step_th
     assert time.monotonic() - t0 < 1.0  # woken by the plan's end
     odom_w.write(_odom(0.0, 0.0, 0.0))
     time.sleep(0.05)
-    first_job = node._job
+    first_job = node._jobs[0]
     node.step()
-    assert node._job is not first_job and node._planning()  # the next plan started in that step
+    assert node._jobs and node._jobs[0] is not first_job and node._planning()  # the next plan started in that step
     assert node._pending_people_at is None and node.replans == 2
+    node.close()
+
+
+def test_with_two_workers_a_message_during_a_plan_starts_a_second_plan_at_once_and_the_older_is_dropped():
+    node, odom_w, people_w, goal_w = _slow_node(random.randint(100, 200), plan_s=0.3, workers=2)
+    time.sleep(0.5)  # discovery
+    goal_w.write(m.PoseStamped(m.Header(m.Time(0, 0), "odom"), m.Pose(m.Point(5.0, 0.0, 0.0))))
+    far = m.People(m.Header(m.Time(0, 0), "odom"), [m.Person("far", m.Point(0.0, 10.0, 0.0))])
+    odom_w.write(_odom(0.0, 0.0, 0.0))
+    people_w.write(far)
+    assert _until(lambda: node.replans >= 1, node)  # the quick first plan
+    time.sleep(0.06)
+    odom_w.write(_odom(0.0, 0.0, 0.0))
+    people_w.write(far)
+    assert _until(lambda: node._planning(), node, 1.0)  # a slow plan from it
+    time.sleep(0.06)
+    odom_w.write(_odom(0.0, 0.0, 0.0))
+    people_w.write(far)  # comes while it runs: a second worker takes it at once
+    assert _until(lambda: len(node._jobs) == 2, node, 0.2)
+    first, second = node._jobs
+    second.done.wait(2.0)  # the second ends; the first is made to end after it
+    first.done.clear()
+    node.step()
+    assert node._taken == second.number and node.replans == 2
+    first.done.set()
+    node.step()
+    assert node.dropped_plans == 1 and node._taken == second.number and node.replans == 2  # the older one dropped
     node.close()
 
 

@@ -6,7 +6,10 @@ writes commands (:class:`cobl.ros2.node.PlanningNode`), each waits on the other 
 guide's latency section). :class:`ProcessPlanner` makes the planner
 in a child process and forwards :meth:`plan` to it: the caller blocks (lock released) until the
 child answers. The scenario goes over a socket pair, pickled, except its static geometry, which goes
-once per map and is then referred to by a token.
+once per map and is then referred to by a token. With ``workers=n`` there are ``n`` children,
+and :meth:`ProcessPlanner.plan` may be called from ``n`` threads at once, each call made by a
+child that is free: a plan asked for while another is in flight starts at once instead of
+waiting for it.
 
     planner = ProcessPlanner("cobl")
     plan = planner.plan(scenario, 1, seed=0)   # made in the child
@@ -17,6 +20,7 @@ from __future__ import annotations
 
 import io
 import pickle
+import queue
 import socket
 import subprocess
 import sys
@@ -114,12 +118,16 @@ class _Child:
         theirs.close()
         self.conn = Connection(ours.detach())
         self.conn.send((name, options))
+        self.name = name
         self.lock = threading.Lock()
         self.static = None  # the static geometry the child holds
+
+    def wait_ready(self) -> dict:
+        """Waits for the child's planner to be made; returns its :func:`_attributes`."""
         if not self.conn.poll(_START_TIMEOUT_S):
             self.close()
-            raise ConfigError(f"planner {name!r}: its process did not start in {_START_TIMEOUT_S:g} s")
-        self.attributes = {0: self._answer()}  # planner key -> _attributes
+            raise ConfigError(f"planner {self.name!r}: its process did not start in {_START_TIMEOUT_S:g} s")
+        return self._answer()
 
     def _answer(self):
         try:
@@ -156,17 +164,58 @@ class _Child:
             self.process.kill()
 
 
+class _Pool:
+    """``workers`` children of one planner, started at once, and which of them are free."""
+
+    def __init__(self, name: str, options: dict, workers: int) -> None:
+        if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+            raise ConfigError(f"planner workers: expected a positive integer, got {workers!r}")
+        self.children: list[_Child] = []
+        try:
+            for _ in range(workers):
+                self.children.append(_Child(name, options))
+            answers = [child.wait_ready() for child in self.children]
+        except BaseException:
+            self.close()
+            raise
+        self.attributes = {0: answers[0]}  # planner key -> _attributes (the same in every child)
+        self.free: queue.SimpleQueue[_Child] = queue.SimpleQueue()
+        for child in self.children:
+            self.free.put(child)
+
+    def plan(self, key: int, args: tuple, kwargs: dict):
+        child = self.free.get()  # blocks while every child plans
+        try:
+            return child.plan(key, args, kwargs)
+        finally:
+            self.free.put(child)
+
+    def variant(self, key: int, changes: dict) -> int:
+        """The variant ``changes`` of planner ``key``, made in every child; its key."""
+        answers = [child.ask("variant", key, changes) for child in self.children]
+        new_key, attributes = answers[0]
+        assert all(a[0] == new_key for a in answers), "children disagree on the variant's key"
+        self.attributes[new_key] = attributes
+        return new_key
+
+    def close(self) -> None:
+        for child in self.children:
+            child.close()
+
+
 class ProcessPlanner:
-    """The registry planner ``name`` (with ``options``) in a child process (module docstring).
+    """The registry planner ``name`` (with ``options``) in ``workers`` child processes (module
+    docstring).
 
     Attributes ``name``, ``refine`` and ``robots`` are the child planner's; :meth:`variant`
-    makes a variant in the same child. :class:`ConfigError` or the child's own exception when
-    it cannot be made; an exception raised by a plan in the child is raised by :meth:`plan`."""
+    makes a variant in the same children. :class:`ConfigError` or the child's own exception when
+    it cannot be made; an exception raised by a plan in a child is raised by :meth:`plan`."""
 
-    def __init__(self, name: str, _child: _Child | None = None, _key: int = 0, **options) -> None:
-        self._child = _child if _child is not None else _Child(name, options)
+    def __init__(self, name: str, workers: int = 1, _pool: _Pool | None = None, _key: int = 0, **options) -> None:
+        self._pool = _pool if _pool is not None else _Pool(name, options, workers)
         self._key = _key
-        attributes = self._child.attributes[_key]
+        self.workers = len(self._pool.children)
+        attributes = self._pool.attributes[_key]
         self.name = attributes["name"] or name
         self.refine = attributes["refine"]
         self.robots = attributes["robots"]
@@ -176,15 +225,18 @@ class ProcessPlanner:
 
     def plan(self, scenario, n_samples: int = 1, seed: int = 0, previous_plan=None):
         """The child planner's ``plan(scenario, n_samples, seed, previous_plan=...)`` (the last
-        dropped where it takes none)."""
-        return self._child.plan(self._key, (scenario, n_samples, seed), {"previous_plan": previous_plan})
+        dropped where it takes none), made by a free child (waits while all of them plan)."""
+        return self._pool.plan(self._key, (scenario, n_samples, seed), {"previous_plan": previous_plan})
+
+    def warm_up(self, scenario, n_samples: int = 1) -> None:
+        """One plan of ``scenario`` in every child (loading and tracing the network there)."""
+        for child in self._pool.children:
+            child.plan(self._key, (scenario, n_samples, 0), {"previous_plan": None})
 
     def variant(self, **changes) -> "ProcessPlanner":
-        """The child planner's ``variant(**changes)``, made in the same child."""
-        key, attributes = self._child.ask("variant", self._key, changes)
-        self._child.attributes[key] = attributes
-        return ProcessPlanner(self._registry_name, _child=self._child, _key=key)
+        """The child planner's ``variant(**changes)``, made in the same children."""
+        return ProcessPlanner(self._registry_name, _pool=self._pool, _key=self._pool.variant(self._key, changes))
 
     def close(self) -> None:
-        """Ends the child process (every variant's too)."""
-        self._child.close()
+        """Ends the child processes (every variant's too)."""
+        self._pool.close()

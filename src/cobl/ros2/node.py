@@ -18,8 +18,13 @@ the one the last plan was made from (a tracker at 10 Hz: a plan per message), on
 With ``plan_in_background`` (the default) a plan is made on a worker thread while the loop goes
 on reading messages and publishing ``cmd_vel`` from the current plan at ``cmd_rate_hz``, so a
 slow plan (a refined one among people takes several tenths of a second on a small CPU) never
-leaves the base without commands; a people message that comes meanwhile is planned from as soon
-as the plan in flight is done. Before the first plan of a goal the robot is held still.
+leaves the base without commands. A people message that comes meanwhile is planned from at once
+where a planner worker is free (``planner_workers`` processes, default 2: a plan that runs over
+the tracker's period does not hold the next message back), else as soon as one is; a plan that
+ends after a plan from newer messages was taken is dropped. Before the first plan of a goal the
+robot is held still. The controller is only touched by the loop: a plan is asked for
+(:meth:`~cobl.sim.controllers.PlannerController.request`) and taken
+(:meth:`~cobl.sim.controllers.PlannerController.accept`) there, and only made on the worker.
 
 **How it waits:** :meth:`PlanningNode.run` sleeps in a DDS wait set until a message comes, the
 plan in flight is done or the next ``cmd_vel`` is due, never polling, and the planner runs in a
@@ -87,6 +92,7 @@ class NodeConfig:
     goal_tolerance: float = 0.3  # m
     plan_in_background: bool = True  # plan on a worker thread, cmd_vel going on from the current plan
     planner_process: bool = True  # the planner in a process of its own (cobl.planners.process)
+    planner_workers: int = 2  # planner processes, plans in flight at once (1 without planner_process)
 
     def __post_init__(self) -> None:
         for name in ("cmd_rate_hz", "replan_period_s", "stale_after_s", "robot_radius", "max_speed", "preferred_speed",
@@ -94,8 +100,10 @@ class NodeConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"ros2 parameter {name}: expected a positive number, got {value!r}")
-        if isinstance(self.max_people, bool) or not isinstance(self.max_people, int) or self.max_people < 1:
-            raise ConfigError(f"ros2 parameter max_people: expected a positive integer, got {self.max_people!r}")
+        for name in ("max_people", "planner_workers"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ConfigError(f"ros2 parameter {name}: expected a positive integer, got {value!r}")
         for name in ("stamped_cmd_vel", "use_map", "map_unknown_occupied", "plan_in_background", "planner_process"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"ros2 parameter {name}: expected true or false, got {getattr(self, name)!r}")
@@ -155,6 +163,19 @@ def _wait_set(participant, readers):
     return waitset, done, conditions
 
 
+@dataclass(eq=False)
+class _Job:
+    """A plan in flight: the ``number``-th started, its request, and when the newest people
+    message it was asked with came (s)."""
+
+    number: int
+    request: object
+    people_up_to: float
+    thread: threading.Thread | None = None
+    outcome: object = None
+    done: threading.Event = dataclasses.field(default_factory=threading.Event)
+
+
 class PlanningNode:
     """The node (module docstring). ``participant``: a :class:`~cobl.ros2.dds.Participant`;
     ``controller``: default a :class:`~cobl.sim.controllers.PlannerController` of
@@ -168,7 +189,8 @@ class PlanningNode:
             from cobl.planners.process import ProcessPlanner
             from cobl.planners.registry import make_planner
 
-            planner = ProcessPlanner(config.planner) if config.planner_process else make_planner(config.planner)
+            planner = (ProcessPlanner(config.planner, workers=config.planner_workers) if config.planner_process
+                       else make_planner(config.planner))
             controller = PlannerController(planner, name=config.planner)
         self.controller, self.clock, self.seed = controller, clock, int(seed)
         c = config
@@ -190,16 +212,18 @@ class PlanningNode:
         self.replans = 0  # plans published
         self.stop_reason: str | None = "no goal yet"
         self.next_cmd = -math.inf
-        self.latencies_s: list[float] = []  # people message stamped -> the cmd_vel planned from it written
-        self.overheads_s: list[float] = []  # each of those less the time of the plan made from it
-        self.people_delivery_s = 0.0  # s from the last people message's stamp to its receipt (0: unstamped)
-        self.replan_times_s: list[float] = []  # s, every plan's planning time (across goals)
-        self._job: threading.Thread | None = None  # the plan in flight (plan_in_background)
-        self._job_done = threading.Event()  # set by the job when its plan is done
-        self._job_people_at: float | None = None  # when the people message it plans from came
-        self._pending_people_at: float | None = None  # a people message that came while it ran
-        self._planned_people_at = -math.inf  # when the people message the last plan was made from came
-        self._shown: tuple = (None, 0)  # (controls, tick) the loop follows while a plan is in flight
+        # s, each people message stamped -> the first cmd_vel written from a plan made from it or
+        # from newer people messages (a message left unplanned counts till a newer one's plan is out)
+        self.latencies_s: list[float] = []
+        self.overheads_s: list[float] = []  # each of those less the time of the plan that took it out
+        self.replan_times_s: list[float] = []  # s, every plan's planning time (across goals, dropped plans too)
+        self.dropped_plans = 0  # plans that ended after a plan from newer messages was taken
+        self._unreflected: list[tuple[float, float]] = []  # (came at, its delivery s) of people messages
+        self._workers = max(1, int(getattr(self.controller.planner, "workers", 1)))  # plans in flight at once
+        self._jobs: list[_Job] = []  # the plans in flight (plan_in_background), oldest first
+        self._started = self._taken = 0  # plans started; the last taken (in start order)
+        self._pending_people_at: float | None = None  # a people message not yet planned from
+        self._planned_people_at = -math.inf  # when the people message the newest plan started from came
         readers = [self.odom_reader, self.people_reader, self.goal_reader, self.map_reader]
         self._waitset, self._plan_done, self._conditions = _wait_set(participant, readers)
         self._warm_up()
@@ -211,12 +235,14 @@ class PlanningNode:
 
         from cobl.scenarios.single_agent import single_agent_scenario
 
-        scenario = single_agent_scenario()
-        self.controller.planner.plan(dataclasses.replace(scenario, robot=self.sim.robot()), 1, 0)
+        scenario = dataclasses.replace(single_agent_scenario(), robot=self.sim.robot())
+        planner = self.controller.planner
+        warm_up = getattr(planner, "warm_up", None)  # a ProcessPlanner: every child
+        warm_up(scenario) if callable(warm_up) else planner.plan(scenario, 1, 0)
 
     def close(self) -> None:
-        """Waits for the plan in flight and ends the planner's process, if it has one."""
-        self._finish_job()
+        """Waits for the plans in flight and ends the planner's processes, if it has any."""
+        self._drop_jobs()
         close = getattr(self.controller.planner, "close", None)
         if callable(close):
             close()
@@ -240,7 +266,7 @@ class PlanningNode:
                 self.positions, self.velocities = self.people.update(people, now)
                 self.people_time = people_at = now
                 stamp = people.header.stamp.seconds()  # wall clock of its sender, where it stamps
-                self.people_delivery_s = time.time() - stamp if stamp > 0 else 0.0
+                self._unreflected.append((now, time.time() - stamp if stamp > 0 else 0.0))
         if self.map_reader is not None:
             for grid in _take(self.map_reader, m.OccupancyGrid, 4):
                 if self._in_frame(grid.header, "the map"):
@@ -258,7 +284,7 @@ class PlanningNode:
     def _new_goal(self, goal: np.ndarray, now: float) -> None:
         from cobl.sim.scenes import Scene
 
-        self._finish_job()  # the controller is not reset under a plan in flight
+        self._drop_jobs()  # plans for the old goal
         self._pending_people_at = None
         self.goal, self.t0 = goal, now
         start = goal if self.odom is None else robot_from_odometry(self.odom, self.config.robot)[0]
@@ -302,12 +328,13 @@ class PlanningNode:
             (LOG.info if reason in (None, "goal reached") else LOG.warning)("%s", "moving" if reason is None else f"stopping: {reason}")
             self.stop_reason = reason
         if reason is not None:
+            self._unreflected.clear()  # nothing is planned from them
             if now >= self.next_cmd:
                 self._publish_cmd(np.zeros(2), now)
             return
         if self.config.plan_in_background:
-            if self._planning() and people_at is None and now < self.next_cmd:
-                return  # nothing to do until the plan is done, a message comes or a command is due
+            if self._jobs and people_at is None and now < self.next_cmd and not self._any_done():
+                return  # nothing to do until a plan is done, a message comes or a command is due
             self._step_in_background(self._observation(now), now, people_at)
             return
         obs = self._observation(now)
@@ -319,107 +346,124 @@ class PlanningNode:
             c.replan(obs)
         control = c.act(obs)  # replans too where the period has run out
         if len(c.replan_ticks) > before:  # the command first, then what it came from
-            self._planned(control, now, people_at)
+            self._publish_cmd(control, now)
+            self.replan_times_s.append(c.replan_times_s[-1])
+            self._reflected(now, c.replan_times_s[-1])
+            self._publish_plan(c.current_states, c.last_prediction)
         elif now >= self.next_cmd:
             self._publish_cmd(control, now)
 
-    def _planned(self, control: np.ndarray, now: float, people_at: float | None, show: bool = True) -> tuple:
-        """A plan is done: its first command out, then (``show``) the plan and its markers;
-        returns what :meth:`_publish_plan` shows of it."""
-        self._publish_cmd(control, now)
-        self.replan_times_s.append(self.controller.replan_times_s[-1])
-        if people_at is not None:
-            self.latencies_s.append(self.people_delivery_s + self.clock() - people_at)
-            self.overheads_s.append(self.latencies_s[-1] - self.replan_times_s[-1])
-        shown = (self.controller.current_states, self.controller.last_prediction)
-        if show:
-            self._publish_plan(*shown)
-        return shown
+    def _reflected(self, up_to: float, plan_s: float) -> None:
+        """The ``cmd_vel`` just written comes from a plan made from the people messages that came
+        by ``up_to`` (s) in ``plan_s`` s: their latencies are taken."""
+        written, left = self.clock(), []
+        for came, delivery in self._unreflected:
+            if came <= up_to:
+                self.latencies_s.append(delivery + written - came)
+                self.overheads_s.append(self.latencies_s[-1] - plan_s)
+            else:
+                left.append((came, delivery))
+        self._unreflected = left
 
     def _step_in_background(self, obs, now: float, people_at: float | None) -> None:
-        """:meth:`step` with the plans made on a worker thread (``plan_in_background``)."""
+        """:meth:`step` with the plans made on worker threads (``plan_in_background``)."""
         c = self.controller
         if people_at is not None:
             self._pending_people_at = people_at
-        done = None  # a plan just finished: shown once the next one is on its way
-        if self._job is not None:
-            if self._planning():  # the loop goes on from the plan it had when the job began
-                if now >= self.next_cmd:
-                    held = self._shown[0] is None  # no plan yet for this goal: held still
-                    self._publish_cmd(np.zeros(2) if held else self._current_control(obs, self._shown), now)
-                return
-            self._finish_job()
-            done = self._planned(self._current_control(obs), now, self._job_people_at, show=False)
+        taken = None  # the newest plan just done: shown once the next one is on its way
+        for job in [job for job in self._jobs if job.done.is_set()]:
+            self._jobs.remove(job)
+            job.thread.join()
+            self.replan_times_s.append(job.outcome.elapsed_s)
+            if job.number > self._taken:
+                self._taken = job.number
+                c.accept(job.request, job.outcome)
+                taken = job
+            else:
+                self.dropped_plans += 1
+        if taken is not None:
+            self._publish_cmd(self._current_control(obs), now)  # the command first
+            self._reflected(taken.people_up_to, taken.outcome.elapsed_s)
         c.predictor.observe(obs)
-        # on at once: a people message that came during the plan just done is planned from now
-        if not self._start_if_due(obs) and now >= self.next_cmd:
+        # on at once: a people message that came during a plan is planned from where a worker is free
+        self._start_if_due(obs)
+        if taken is None and now >= self.next_cmd:
             self._publish_cmd(self._current_control(obs), now)
-        if done is not None:
-            self._publish_plan(*done)
+        if taken is not None:
+            self._publish_plan(c.current_states, c.last_prediction)
 
     def _start_if_due(self, obs) -> bool:
-        """Starts a plan on the worker thread where a fresh people message or the replan
-        period asks for one; returns whether it did."""
+        """Starts a plan on a worker thread where a worker is free and a fresh people message or
+        the replan period asks for one; returns whether it did."""
         c = self.controller
+        if len(self._jobs) >= self._workers:
+            return False
         fresh = self._fresh(self._pending_people_at)
-        due = c.current is None or obs.tick - c.plan_tick >= min(c.config.replan_every, c.current.shape[1])
-        if fresh or due:
-            self._job_people_at, self._pending_people_at = (self._pending_people_at if fresh else None), None
-            if fresh:
-                self._planned_people_at = self._job_people_at
-            self._shown = (c.current, c.plan_tick)  # the worker replaces them when its plan is done
-            self._job_done.clear()
-            self._job = threading.Thread(target=self._replan, args=(obs,), name="cobl-plan", daemon=True)
-            self._job.start()
-            return True
-        return False
+        due = not self._jobs and (c.current is None or obs.tick - c.plan_tick >= min(c.config.replan_every, c.current.shape[1]))
+        if not (fresh or due):
+            return False
+        if fresh:
+            self._planned_people_at = self._pending_people_at
+        self._pending_people_at = None
+        self._started += 1
+        job = _Job(self._started, c.request(obs), self.people_time)
+        job.thread = threading.Thread(target=self._run_job, args=(job,), name=f"cobl-plan-{job.number}", daemon=True)
+        self._jobs.append(job)
+        job.thread.start()
+        return True
 
     def _fresh(self, people_at: float | None) -> bool:
         """Whether a people message that came at ``people_at`` (s, ``None``: none) is planned
-        from: the first of a goal, or one that came half a tick or more after the one the last
-        plan was made from (a tracker at 10 Hz: a plan per message; at 30 Hz, every second one)."""
+        from: the first of a goal, or one that came half a tick or more after the one the newest
+        plan was started from (a tracker at 10 Hz: a plan per message; at 30 Hz, every second one)."""
         if people_at is None:
             return False
         return self.controller.current is None or people_at - self._planned_people_at >= FRESH_AFTER_S
 
     def _next_wake(self, now: float) -> float:
         """s from ``now`` to the next thing due without a message: a ``cmd_vel``, or a pending
-        people message turning fresh (:meth:`_fresh`)."""
+        people message turning fresh (:meth:`_fresh`) where a worker is free."""
         wake = self.next_cmd
-        if self._pending_people_at is not None and not self._planning():
+        if self._pending_people_at is not None and len(self._jobs) < self._workers:
             wake = min(wake, self._planned_people_at + FRESH_AFTER_S)
         return wake - now
 
-    def _replan(self, obs) -> None:
-        """The worker's job: the controller's plan, then the loop woken (:meth:`wait`)."""
+    def _run_job(self, job: "_Job") -> None:
+        """A worker's job: the plan (:func:`~cobl.sim.controllers.execute`), then the loop woken
+        (:meth:`wait`)."""
+        from cobl.sim.controllers import execute
+
         try:
-            self.controller.replan(obs)
+            job.outcome = execute(job.request)
         finally:
-            self._job_done.set()  # before the thread has ended: the loop must not wait for that
+            job.done.set()  # before the thread has ended: the loop must not wait for that
             self._plan_done.set(True)
 
     def _planning(self) -> bool:
-        """Whether a plan is in flight (its job not done)."""
-        return self._job is not None and not self._job_done.is_set()
+        """Whether a plan is in flight (a job not done)."""
+        return any(not job.done.is_set() for job in self._jobs)
 
-    def _current_control(self, obs, plan: tuple | None = None) -> np.ndarray:
-        """The command at ``obs.tick`` of ``plan`` ``(controls [2, T], tick planned at)``
-        (default: the controller's current plan; past its end its last command), tracked where
-        the controller tracks it."""
+    def _any_done(self) -> bool:
+        return any(job.done.is_set() for job in self._jobs)
+
+    def _current_control(self, obs) -> np.ndarray:
+        """The command at ``obs.tick`` of the controller's current plan (past its end its last
+        command; none yet: held still), tracked where the controller tracks it."""
         from cobl.sim.tracking import track_velocity
 
         c = self.controller
-        controls, tick = plan if plan is not None else (c.current, c.plan_tick)
-        k = min(max(obs.tick - tick, 0), controls.shape[1] - 1)
+        if c.current is None:
+            return np.zeros(2)
+        k = min(max(obs.tick - c.plan_tick, 0), c.current.shape[1] - 1)
         if getattr(c, "tracked", False):
-            return track_velocity(controls[:, k], obs.robot_state, c.robot_model)
-        return controls[:, k].copy()
+            return track_velocity(c.current[:, k], obs.robot_state, c.robot_model)
+        return c.current[:, k].copy()
 
-    def _finish_job(self) -> None:
-        """Waits for the plan in flight, if any, and forgets it."""
-        if self._job is not None:
-            self._job.join()
-            self._job = None
+    def _drop_jobs(self) -> None:
+        """Waits for the plans in flight, if any, and forgets them."""
+        for job in self._jobs:
+            job.thread.join()
+        self._jobs.clear()
 
     def _publish_cmd(self, control: np.ndarray, now: float) -> None:
         c = self.config
@@ -460,5 +504,5 @@ class PlanningNode:
                 now = self.clock()
                 self.wait(min(self._next_wake(now), longest_wait_s, end - now))
         finally:
-            self._finish_job()
+            self._drop_jobs()
             self._publish_cmd(np.zeros(2), self.clock())

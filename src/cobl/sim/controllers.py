@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import inspect
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -159,6 +160,50 @@ class _Stats:
             self.failure_message = message
 
 
+@dataclass(frozen=True)
+class PlanRequest:
+    """A plan :meth:`PlannerController.request` asks for: ``planner.plan(scenario, samples,
+    seed, **kwargs)``, to run from ``tick`` on, around the seen people's ``prediction
+    [Q, 2, T+1]`` m."""
+
+    tick: int
+    planner: object
+    scenario: Scenario
+    samples: int
+    seed: int
+    kwargs: dict
+    prediction: np.ndarray
+
+
+@dataclass(frozen=True)
+class PlanOutcome:
+    """What :func:`execute` made: the chosen sample's ``controls [2, T]`` m/s and ``states
+    [2, T+1]`` m, or ``error`` (a message; the arrays ``None``), in ``elapsed_s`` s."""
+
+    controls: np.ndarray | None
+    states: np.ndarray | None
+    error: str | None
+    elapsed_s: float
+
+
+def execute(request: PlanRequest) -> PlanOutcome:
+    """Makes the plan of ``request`` and chooses its sample (:func:`select_sample`); a planner
+    that raises or returns controls of the wrong shape or non-finite ones gives an ``error``.
+    Touches no controller: safe on a worker thread."""
+    t0 = time.perf_counter()
+    try:
+        plan = request.planner.plan(request.scenario, request.samples, request.seed, **request.kwargs)
+        controls, states = np.asarray(plan.controls), np.asarray(plan.states)
+        horizon = request.scenario.horizon
+        if controls.shape[1:] != (2, horizon) or not np.all(np.isfinite(controls)):
+            raise FloatingPointError(f"returned controls of shape {controls.shape} with non-finite values"
+                                     if controls.shape[1:] == (2, horizon) else f"returned controls of shape {controls.shape}")
+        k = select_sample(controls, states, request.scenario)
+        return PlanOutcome(controls[k], states[k], None, time.perf_counter() - t0)
+    except Exception as err:  # a failing planner stops the robot; the episode records it
+        return PlanOutcome(None, None, f"{type(err).__name__}: {err}", time.perf_counter() - t0)
+
+
 class PlannerController(_Stats):
     """A :class:`~cobl.planners.base.Planner` in receding horizon (module docstring).
 
@@ -206,6 +251,7 @@ class PlannerController(_Stats):
         self.current_states: np.ndarray | None = None
         self.last_prediction = np.zeros((0, 2, config.horizon + 1))  # [Q, 2, T+1] m, the last replan's seen people
         self.plan_tick = 0
+        self._requests = 0  # plans asked for this episode (the seed of each, replan_seed)
         self._reset_stats()
 
     def _robot(self, obs: Observation) -> Robot:
@@ -228,6 +274,15 @@ class PlannerController(_Stats):
         return Plan(self.name, controls, states, np.zeros(1))
 
     def replan(self, obs: Observation) -> None:
+        """A plan from ``obs``, made now and executed from ``obs.tick`` on."""
+        request = self.request(obs)
+        self.accept(request, execute(request))
+
+    def request(self, obs: Observation) -> "PlanRequest":
+        """What a plan from ``obs`` asks of the planner (the people predicted, the scenario, the
+        seed); :func:`execute` makes it, on any thread, and :meth:`accept` takes it. Split so that
+        a caller (:class:`cobl.ros2.node.PlanningNode`) can make plans on worker threads while
+        this controller is only ever touched by one."""
         c = self.config
         prediction = self.predictor.predict(obs, c.horizon, c.dt)  # [P, 2, T+1]
         seen = obs.seen
@@ -248,30 +303,26 @@ class PlannerController(_Stats):
         kwargs = {}
         if self._warm:
             kwargs["previous_plan"] = self._previous_plan(obs)
-        seed = replan_seed(self.seed, len(self.replan_ticks))
-        planner = self.approach_planner if approach else self.planner
-        t0 = time.perf_counter()
-        controls = states = None
-        try:
-            plan = planner.plan(scenario, c.samples, seed, **kwargs)
-            controls, states = np.asarray(plan.controls), np.asarray(plan.states)
-            if controls.shape[1:] != (2, c.horizon) or not np.all(np.isfinite(controls)):
-                raise FloatingPointError(f"returned controls of shape {controls.shape} with non-finite values"
-                                         if controls.shape[1:] == (2, c.horizon) else f"returned controls of shape {controls.shape}")
-            k = select_sample(controls, states, scenario)
-            controls, states = controls[k], states[k]
-        except Exception as err:  # a failing planner stops the robot; the episode records it
-            self._fail(f"{type(err).__name__}: {err}")
+        self._requests += 1
+        return PlanRequest(obs.tick, self.approach_planner if approach else self.planner, scenario,
+                           c.samples, replan_seed(self.seed, self._requests - 1), kwargs, known)
+
+    def accept(self, request: "PlanRequest", outcome: "PlanOutcome") -> None:
+        """Executes ``outcome`` (of :func:`execute`) from ``request.tick`` on; a failed plan
+        (its ``error``) stops the robot until the next."""
+        c = self.config
+        controls, states = outcome.controls, outcome.states
+        if outcome.error is not None:
+            self._fail(outcome.error)
             controls = np.zeros((2, c.horizon))
             states = np.full((2, c.horizon + 1), np.nan)
-        elapsed = time.perf_counter() - t0
-        self.current, self.current_states, self.plan_tick = controls, states, obs.tick
-        self.replan_ticks.append(obs.tick)
-        self.replan_times_s.append(elapsed)
+        self.current, self.current_states, self.plan_tick = controls, states, request.tick
+        self.replan_ticks.append(request.tick)
+        self.replan_times_s.append(outcome.elapsed_s)
         self.plans.append(states)
-        self.last_prediction = known
+        self.last_prediction = request.prediction
         if c.record_predictions:
-            self.predictions.append(known)
+            self.predictions.append(request.prediction)
 
     def act(self, obs: Observation) -> np.ndarray:
         self.predictor.observe(obs)
