@@ -64,27 +64,19 @@ def test_a_variant_is_made_in_the_same_child():
     assert planner._pool.children[0].process.poll() is not None  # closed: the child has ended
 
 
-def test_two_workers_plan_at_once_in_two_children_each_plan_as_made_here():
-    import threading
-
+def test_two_workers_a_plan_asked_for_while_one_child_plans_is_made_by_the_other():
     planner = ProcessPlanner("cbf-qp", workers=2)
     here = make_planner("cbf-qp")
     try:
         assert planner.workers == 2 and len({c.process.pid for c in planner._pool.children}) == 2
-        results, gate = {}, threading.Barrier(2)
-
-        def plan(seed):
-            gate.wait()
-            results[seed] = planner.plan(_scenario(WALL), 1, seed).controls
-
-        threads = [threading.Thread(target=plan, args=(seed,)) for seed in (1, 2)]
-        for t in threads:
-            t.start()
-        for t in threads:
-            t.join()
-        for seed in (1, 2):
-            np.testing.assert_array_equal(results[seed], here.plan(_scenario(WALL), 1, seed).controls)
-        assert all(c.static is WALL for c in planner._pool.children)  # each child planned (free in turn) and was sent the map
+        first, second = planner._pool.children
+        np.testing.assert_array_equal(planner.plan(_scenario(WALL), 1, 1).controls, here.plan(_scenario(WALL), 1, 1).controls)
+        assert (first.static, second.static) == (WALL, None)  # the first child makes the plans that do not overlap
+        busy = planner._pool.free.get()  # as if it were planning
+        assert busy is first
+        np.testing.assert_array_equal(planner.plan(_scenario(WALL), 1, 2).controls, here.plan(_scenario(WALL), 1, 2).controls)
+        assert second.static is WALL  # made by the other child, sent the map first
+        planner._pool.free.put(busy)
     finally:
         planner.close()
     assert all(c.process.poll() is not None for c in planner._pool.children)

@@ -8,8 +8,9 @@ in a child process and forwards :meth:`plan` to it: the caller blocks (lock rele
 child answers. The scenario goes over a socket pair, pickled, except its static geometry, which goes
 once per map and is then referred to by a token. With ``workers=n`` there are ``n`` children,
 and :meth:`ProcessPlanner.plan` may be called from ``n`` threads at once, each call made by a
-child that is free: a plan asked for while another is in flight starts at once instead of
-waiting for it.
+child that is free (the one freed last: plans that do not overlap are all made by one child,
+its caches warm): a plan asked for while another is in flight starts at once instead of waiting
+for it.
 
     planner = ProcessPlanner("cobl")
     plan = planner.plan(scenario, 1, seed=0)   # made in the child
@@ -179,8 +180,10 @@ class _Pool:
             self.close()
             raise
         self.attributes = {0: answers[0]}  # planner key -> _attributes (the same in every child)
-        self.free: queue.SimpleQueue[_Child] = queue.SimpleQueue()
-        for child in self.children:
+        # last freed, first taken: one child makes every plan that does not overlap another, its
+        # caches warm; the others only take the overlaps
+        self.free: queue.LifoQueue[_Child] = queue.LifoQueue()
+        for child in reversed(self.children):
             self.free.put(child)
 
     def plan(self, key: int, args: tuple, kwargs: dict):
