@@ -121,6 +121,7 @@ def latency_benchmark(planner: str = "cobl", seconds: float = 30.0, seed: int = 
     return {
         "planner": planner, "seconds": seconds, "people_messages": int(seconds * TRACKER_HZ),
         "latency_s": _summary(node.latencies_s), "overhead_s": _summary(node.overheads_s), "plan_s": _summary(plans), "replan_s": _summary(node.replan_times_s),
+        "dropped_plans": node.dropped_plans,
         "target_s": float(np.percentile(plans, 95)) + 0.020, "median_plan_plus_20ms_s": statistics.median(plans) + 0.020,
     }
 
@@ -144,6 +145,7 @@ def report(result: dict) -> str:
              "| | n | p50 (ms) | p95 (ms) | max (ms) |", "|---|---|---|---|---|"]
     lines += [f"| {name} | {s['n']} | {ms(s['p50'])} | {ms(s['p95'])} | {ms(s['max'])} |" for name, s in rows]
     met = result["latency_s"]["p95"] is not None and result["latency_s"]["p95"] <= result["target_s"]
+    lines += ["", f"Plans dropped (a plan from newer messages taken first): {result['dropped_plans']}."]
     lines += ["", f"Target: p95 latency ≤ p95 plan alone + 20 ms = {ms(result['target_s'])} ms: "
               f"{'met' if met else 'not met'}. (Median plan alone + 20 ms = {ms(result['median_plan_plus_20ms_s'])} ms.)"]
     return "\n".join(lines) + "\n"

@@ -27,8 +27,8 @@ robot is held still. The controller is only touched by the loop: a plan is asked
 (:meth:`~cobl.sim.controllers.PlannerController.accept`) there, and only made on the worker.
 
 **How it waits:** :meth:`PlanningNode.run` sleeps in a DDS wait set until a message comes, the
-plan in flight is done or the next ``cmd_vel`` is due, never polling, and the planner runs in a
-process of its own (``planner_process``, :mod:`cobl.planners.process`): the planner is Python
+plan in flight is done or the next ``cmd_vel`` is due, never polling, and the planners run in
+processes of their own (``planner_process``, :mod:`cobl.planners.process`): the planner is Python
 holding the interpreter lock between its many small tensor operations, and a loop polling
 every millisecond beside it took that lock from it (the ROS 2 guide's latency section).
 
