@@ -210,3 +210,30 @@ def test_close_leaves_plans_among_people_said_to_be_extrapolated_to_the_selectio
     planner = make_planner("cobl", refine="close")
     planner.refinement = R.Refinement(samples=32, iterations=4)
     np.testing.assert_array_equal(planner._refined(plan, s, seed=0).controls, controls)
+
+
+@pytest.mark.parametrize("dynamics, refined", [("single-integrator", False), ("unicycle", True), ("double-integrator", True)])
+def test_close_refines_a_unicycle_or_double_integrator_plan_that_ends_short_of_its_goal(dynamics, refined):
+    """Nobody near, a plan that stands still 4 m from its goal: "close" refines it for the
+    robots of REFINE_SHORT_OF_GOAL_M (it then ends nearer the goal) and leaves it for the single
+    integrator; a plan that ends at the goal is left for every robot."""
+    import dataclasses
+
+    from cobl.planners.cobl import REFINE_SHORT_OF_GOAL_M
+    from cobl.planners.registry import make_planner
+    from cobl.types import Plan
+
+    s = _scenario()
+    s = dataclasses.replace(s, robot=dataclasses.replace(s.robot, dynamics=dynamics))
+    planner = make_planner("cobl", refine="close")
+    planner.refinement = R.Refinement(samples=32, iterations=4)
+    standing = np.zeros((1, 2, T))
+    plan = Plan("cobl", standing, s.robot.positions(s.start, s.goal, standing, s.dt), np.zeros(1))
+    out = planner._refined(plan, s, seed=0)
+    end = np.linalg.norm(np.asarray(out.states)[0, :, -1] - np.asarray(s.goal))
+    assert (not np.array_equal(out.controls, standing)) == refined == (dynamics in REFINE_SHORT_OF_GOAL_M)
+    assert (end < 4.0 - 0.5) == refined
+    if dynamics != "double-integrator":  # a plan that ends at the goal (0.5 m/s for 8 s: 4 m)
+        walk = _walk([0.5, 0.0]) if dynamics == "single-integrator" else np.stack([np.full(T, 0.5), np.zeros(T)])[None]
+        arrived = Plan("cobl", walk, s.robot.positions(s.start, s.goal, walk, s.dt), np.zeros(1))
+        np.testing.assert_array_equal(planner._refined(arrived, s, seed=0).controls, walk)

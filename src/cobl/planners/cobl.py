@@ -48,6 +48,13 @@ IM2COL_UP_TO = 8
 # The shipped checkpoint a CoBLPlanner samples unless told otherwise (cobl.checkpoints).
 DEFAULT_CHECKPOINT = "cobl"
 ROUTE_CACHE = 256  # routes kept per planner (a closed loop asks for a new one at every replan)
+# m: with refine="close", a plan of these robots that ends farther than this from its goal is
+# refined too (the closed loop's goal tolerance). Their models (12 000 training steps, the losses
+# still falling) end many plans short of the goal or past it; on crossing-dev at 4 samples,
+# seed 0, the unicycle's cobl-select goal error fell from 1.76 to 0.18 m and the double
+# integrator's from 0.86 to 0.05 m (2026-12-22). Not the single integrator's: its reported
+# tables and closed-loop protocols were measured without it (on crossing-dev 0.19 -> 0.05 m).
+REFINE_SHORT_OF_GOAL_M = {"unicycle": 0.3, "double-integrator": 0.3}
 
 NETWORKS = ("traced", "fused", "module")  # CoBLPlanner(network=...)
 # From this many samples per call the fast network computes Mish as unet1d.exp_mish (measured:
@@ -324,7 +331,13 @@ class CoBLPlanner(CheckpointPlanner):
             (default), ``"static"`` (scenarios with walls, furniture or a map), ``"close"``
             (those, and every plan that comes closer to a known person than the barrier radius:
             guidance alone does not turn a plan aside from a person who closes in at the robot's
-            own speed, see the design note on refining among people), ``"always"``.
+            own speed, see the design note on refining among people; for a unicycle or double
+            integrator also every plan that ends farther from its goal than
+            :data:`REFINE_SHORT_OF_GOAL_M`, unless ``refine_short_of_goal`` is false), ``"always"``.
+        refine_short_of_goal: whether ``refine="close"`` refines the plans of the robots of
+            :data:`REFINE_SHORT_OF_GOAL_M` that end short of their goal (default true; the
+            closed loop turns it off: its planning goal is a carrot that a plan at the preferred
+            speed just reaches, :class:`~cobl.sim.controllers.PlannerController`).
         device: ``"cpu"`` (default), ``"cuda[:N]"`` or ``"auto"`` (:func:`cobl.devices.resolve_device`).
         precision: ``"fp32"`` (default), or ``"bf16"`` / ``"fp16"``: the network's forward pass
             under CUDA autocast (CUDA only; :mod:`cobl.devices`).
@@ -353,6 +366,7 @@ class CoBLPlanner(CheckpointPlanner):
         extrapolated_candidates: int | None = None,
         candidate_radius_growths: Sequence[float] = (),
         refine: str = "never",
+        refine_short_of_goal: bool = True,
         device: str = "cpu",
         precision: str = "fp32",
         name: str = "cobl",
@@ -365,12 +379,12 @@ class CoBLPlanner(CheckpointPlanner):
         self._robot_planners: dict[str, CoBLPlanner] = {}  # the other robots' shipped models (_for_robot)
         self.refinement = Refinement()
         self._configure(sampler, steps, eta, clip_controls, guidance, network, warm_start, candidates,
-                        extrapolated_candidates, candidate_radius_growths, refine)
+                        extrapolated_candidates, candidate_radius_growths, refine, refine_short_of_goal)
 
     def _configure(self, sampler: str, steps: int, eta: float, clip_controls: float | None, guidance,
                    network: str = "traced", warm_start: int = 0, candidates: int = 1,
                    extrapolated_candidates: int | None = None, candidate_radius_growths: Sequence[float] = (),
-                   refine: str = "never") -> None:
+                   refine: str = "never", refine_short_of_goal: bool = True) -> None:
         if network not in NETWORKS:
             raise ConfigError(f"network must be one of {NETWORKS}, got {network!r}")
         self.sampler = DiffusionOptions(sampler=sampler, steps=steps, eta=eta).sampler_for(self.process, clip_controls)
@@ -398,14 +412,19 @@ class CoBLPlanner(CheckpointPlanner):
         if refine not in REFINE_MODES:
             raise ConfigError(f"refine must be one of {REFINE_MODES}, got {refine!r}")
         self.refine = refine
+        if not isinstance(refine_short_of_goal, bool):
+            raise ConfigError(f"refine_short_of_goal must be true or false, got {refine_short_of_goal!r}")
+        self.refine_short_of_goal = refine_short_of_goal
         self.guidance_config = guidance_config(guidance)
 
     def variant(self, name: str | None = None, **options) -> "CoBLPlanner":
         """A planner sharing this one's network with some of ``sampler``, ``steps``, ``eta``,
         ``clip_controls``, ``guidance``, ``network``, ``warm_start``, ``candidates``,
-        ``extrapolated_candidates``, ``candidate_radius_growths``, ``refine`` changed (no checkpoint reload)."""
+        ``extrapolated_candidates``, ``candidate_radius_growths``, ``refine``, ``refine_short_of_goal``
+        changed (no checkpoint reload)."""
         unknown = set(options) - {"sampler", "steps", "eta", "clip_controls", "guidance", "network", "warm_start",
-                                  "candidates", "extrapolated_candidates", "candidate_radius_growths", "refine"}
+                                  "candidates", "extrapolated_candidates", "candidate_radius_growths", "refine",
+                                  "refine_short_of_goal"}
         if unknown:
             raise ConfigError(f"unknown CoBL planner options {sorted(unknown)}")
         other = copy.copy(self)
@@ -419,7 +438,8 @@ class CoBLPlanner(CheckpointPlanner):
         return {"sampler": self.sampler_name, "steps": self.steps, "eta": self.eta, "clip_controls": self.clip_controls,
                 "guidance": self.guidance_config, "network": self.network, "warm_start": self.warm_start,
                 "candidates": self.candidates, "extrapolated_candidates": self.extrapolated_candidates,
-                "candidate_radius_growths": self.candidate_radius_growths, "refine": self.refine}
+                "candidate_radius_growths": self.candidate_radius_growths, "refine": self.refine,
+                "refine_short_of_goal": self.refine_short_of_goal}
 
     @property
     def robots(self) -> tuple[str, ...]:
@@ -549,15 +569,21 @@ class CoBLPlanner(CheckpointPlanner):
     def _refined(self, plan: Plan, scenario: Scenario, seed: int) -> Plan:
         """``plan`` refined by :func:`~cobl.planners.refine.refine` where :attr:`refine` asks for
         it (``"static"``: scenarios with static geometry; ``"close"``: those, and the samples that
-        come closer to a known person than the barrier radius, unless the people's futures are
-        said to be extrapolated, ``metadata["known_index"]``), else as it is."""
+        come closer to a known person than the barrier radius or, for the robots of
+        :data:`REFINE_SHORT_OF_GOAL_M`, end farther than it from the goal, unless the people's
+        futures are said to be extrapolated, ``metadata["known_index"]``), else as it is."""
         if self.refine == "never" or (self.refine == "static" and scenario.static is None):
             return plan
         rows = np.arange(plan.n_samples)
         if self.refine == "close" and scenario.static is None:
             if scenario.metadata.get("known_index", scenario.horizon) < scenario.horizon:
                 return plan  # told the futures are extrapolated: chosen by intrusion probability, which the cost knows not
-            rows = rows[_person_clearance(np.asarray(plan.states), scenario) < scenario.barrier_radius]
+            states = np.asarray(plan.states)
+            chosen = _person_clearance(states, scenario) < scenario.barrier_radius
+            short = REFINE_SHORT_OF_GOAL_M.get(scenario.robot.dynamics) if self.refine_short_of_goal else None
+            if short is not None:
+                chosen |= np.linalg.norm(states[:, :, -1] - np.asarray(scenario.goal)[None], axis=1) > short
+            rows = rows[chosen]
             if not rows.size:
                 return plan
         began = time.perf_counter()
