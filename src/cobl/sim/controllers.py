@@ -229,7 +229,8 @@ class PlannerController(_Stats):
         self._warm = accepts_previous_plan(planner)
         refines = getattr(planner, "refine", "never") != "never" and callable(getattr(planner, "variant", None))
         self.approach_planner = planner.variant(refine="always") if refines else None  # the final approach's
-        if refines:  # its planning goal is a carrot that a plan at the preferred speed just reaches, not a goal it falls short of
+        if refines and getattr(planner, "refine_short_of_goal", False):
+            # its planning goal is a carrot that a plan at the preferred speed just reaches, not a goal it falls short of
             self.planner = planner.variant(refine_short_of_goal=False)
         self._reset_stats()
 
