@@ -1,5 +1,6 @@
 """Plans that start from the robot's velocity: the ramp's envelope by hand, which robots it
-constrains, and a CoBL plan of a moving robot whose first control is within a_max·dt of it."""
+constrains, and a CoBL plan of a moving robot whose first control is within a_max·dt of it;
+with the robot's acceleration known, the jerk envelope by hand and a plan that keeps it."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from cobl.dynamics import ramp_from
 from cobl.planners.registry import make_planner
 from cobl.scenarios.single_agent import single_agent_scenario
 from cobl.sim.config import SimConfig
+from cobl.sim.scenes import Scene
 from cobl.types import Robot
 
 
@@ -41,15 +43,40 @@ def test_controls_inside_the_envelope_and_unramped_channels_are_kept():
         ramp_from(u, np.zeros(2), np.array([True, True]), 0.0)
 
 
+def test_the_jerk_envelope_carries_the_acceleration_on_and_leaves_it_by_one_jerk_step_a_step():
+    # at 0.5 m/s, speeding up by 1 m/s² (0.1 m/s a step); the plan wants to stop at once
+    u = np.zeros((1, 2, 4))
+    out = ramp_from(u, np.array([0.5, 0.0]), np.array([True, False]), 0.3, np.array([0.1, 0.0]), 0.1)
+    # carried on: 0.6, 0.7, 0.8, 0.9; the envelope 0.1·(t+1)(t+2)/2 = 0.1, 0.3, 0.6, 1.0 below it
+    np.testing.assert_allclose(out[0, 0], [0.5, 0.4, 0.2, 0.0])
+    executed = np.concatenate([[0.4, 0.5], out[0, 0]])  # the two last executed speeds, then the plan
+    assert np.abs(np.diff(executed, 2)).max() <= 0.1 + 1e-12  # j ≤ 0.1 / dt² = 10 m/s³
+    without = ramp_from(u, np.array([0.5, 0.0]), np.array([True, False]), 0.3)
+    np.testing.assert_allclose(without[0, 0], [0.2, 0.0, 0.0, 0.0])  # the acceleration's envelope alone
+
+
+def test_the_acceleration_envelope_holds_over_the_jerk_envelope():
+    u = np.full((1, 2, 3), 3.0)  # wants 3 m/s from a robot at 0.5 m/s speeding up by 5 m/s²
+    out = ramp_from(u, np.array([0.5, 0.5]), np.array([True, False]), 0.3, np.array([0.5, 0.0]), 0.1)
+    np.testing.assert_allclose(out[0, 0], [0.8, 1.1, 1.4])  # the jerk envelope's 1.1, 1.8, 2.6 are too fast
+    np.testing.assert_array_equal(out[0, 1], u[0, 1])
+    with pytest.raises(ValueError, match="jerk step"):
+        ramp_from(u, np.zeros(2), np.array([True, True]), 0.3, np.zeros(2), None)
+
+
 def test_which_robots_are_ramped_and_from_what():
     assert Robot().start_ramp(0.1) is None  # velocity unknown
-    current, ramped = Robot(velocity=(0.3, -0.4)).start_ramp(0.1)
+    current, ramped, trend = Robot(velocity=(0.3, -0.4)).start_ramp(0.1)
     np.testing.assert_allclose(current, [0.3, -0.4])
-    assert ramped.tolist() == [True, True]
-    current, ramped = Robot(dynamics="unicycle", heading=np.pi / 2, velocity=(0.1, 0.8)).start_ramp(0.1)
+    assert ramped.tolist() == [True, True] and trend is None  # acceleration unknown
+    _, _, trend = Robot(velocity=(0.3, -0.4), acceleration=(2.0, -1.0)).start_ramp(0.1)
+    np.testing.assert_allclose(trend, [0.2, -0.1])
+    current, ramped, trend = Robot(dynamics="unicycle", heading=np.pi / 2, velocity=(0.1, 0.8),
+                                   acceleration=(0.3, 2.0)).start_ramp(0.1)
     np.testing.assert_allclose(current, [0.8, 0.0])  # the speed along the heading
+    np.testing.assert_allclose(trend, [0.2, 0.0])  # and its rate of change: the acceleration along it
     assert ramped.tolist() == [True, False]
-    current, _ = Robot(dynamics="unicycle", heading=0.0, velocity=(-0.5, 0.0)).start_ramp(0.1)
+    current, _, _ = Robot(dynamics="unicycle", heading=0.0, velocity=(-0.5, 0.0)).start_ramp(0.1)
     assert current[0] == 0.0  # a forward-only robot moving backwards starts from standing
     assert Robot(dynamics="double-integrator", velocity=(1.0, 0.0)).start_ramp(0.1) is None  # its state
     np.testing.assert_allclose(Robot(dynamics="double-integrator").initial_state([1, 2], [5, 5]), [1, 2, 0, 0])
@@ -59,6 +86,34 @@ def test_the_simulator_tells_the_velocity_only_when_asked():
     assert SimConfig().robot(velocity=(1.0, 0.0)).velocity is None  # off by default
     told = SimConfig(start_from_velocity=True, max_speed=1.0).robot(velocity=(3.0, 4.0)).velocity
     np.testing.assert_allclose(told, [0.6, 0.8])  # rounded onto the speed limit
+
+
+def test_the_simulator_tells_the_acceleration_of_the_last_tick():
+    from cobl.sim.episode import make_world
+
+    scene = Scene(name="open", start=np.zeros(2), goal=np.array([5.0, 0.0]), people_start=np.zeros((0, 2)),
+                  people_goal=np.zeros((0, 2)), people_speed=np.ones(0), tracks=np.zeros((0, 2, 1)), dt=0.1)
+    world = make_world(scene, "replay", SimConfig(start_from_velocity=True))
+    np.testing.assert_allclose(world.observe().robot_acceleration, [0.0, 0.0])  # from rest
+    world.step(np.array([0.5, 0.0]))
+    world.step(np.array([0.7, 0.0]))
+    obs = world.observe()
+    np.testing.assert_allclose(obs.robot_acceleration, [2.0, 0.0])  # (0.7 − 0.5) / 0.1
+    robot = SimConfig(start_from_velocity=True).robot(velocity=obs.robot_velocity, acceleration=obs.robot_acceleration)
+    np.testing.assert_allclose(robot.acceleration, [2.0, 0.0])
+    assert SimConfig().robot(velocity=obs.robot_velocity, acceleration=obs.robot_acceleration).acceleration is None
+    with pytest.raises(ValueError, match="only with its velocity"):
+        Robot(acceleration=(1.0, 0.0))
+
+
+def test_a_plan_told_the_acceleration_leaves_it_within_j_max():
+    s = single_agent_scenario()
+    robot = Robot(velocity=(0.0, 1.0), acceleration=(0.0, 0.0), j_max=5.0)
+    plan = make_planner("cobl", steps=5).plan(dataclasses.replace(s, robot=robot), 4, seed=0)
+    t = np.arange(1, s.horizon + 1)
+    deviation = np.linalg.norm(plan.controls - np.array([0.0, 1.0])[None, :, None], axis=1)  # carried on: 1 m/s
+    assert np.all(deviation <= 5.0 * s.dt ** 2 * t * (t + 1) / 2 + 1e-9)
+    assert deviation[:, 3].max() > 0.0  # the plan does leave it
 
 
 def test_a_moving_robots_plan_leaves_its_velocity_within_a_max():

@@ -39,6 +39,7 @@ def _as_points(value, name: str, length: int | None = None) -> np.ndarray:
 
 
 ROBOT_DYNAMICS: tuple[str, ...] = ("single-integrator", "unicycle", "double-integrator")
+JERK_MAX = 10.0  # m/s³, Robot.j_max
 
 
 @dataclass(frozen=True)
@@ -59,9 +60,13 @@ class Robot:
             unknown (a double integrator then starts at rest). Where it is known, a plan starts
             from it (:meth:`start_ramp`): the double integrator's is its state, the single
             integrator's first control and the unicycle's first speed are within ``a_max·dt`` of it.
+        acceleration: ``(ax, ay)`` m/s², the robot's acceleration at the start, known only with
+            its ``velocity``; ``None`` (default): unknown. Where it is known, the single
+            integrator's and the unicycle's plans also leave it at most ``j_max`` (:meth:`start_ramp`).
         omega_max: rad/s, the unicycle's turn-rate bound.
         a_max: m/s², the acceleration bound (the double integrator's control bound; how fast the
             other robots' plans may leave their known velocity).
+        j_max: m/s³, how fast a plan may leave the robot's known acceleration.
     """
 
     radius: float = 0.3
@@ -71,9 +76,11 @@ class Robot:
     velocity: tuple[float, float] | None = None
     omega_max: float = 2.0
     a_max: float = 3.0
+    acceleration: tuple[float, float] | None = None
+    j_max: float = JERK_MAX
 
     def __post_init__(self) -> None:
-        for name in ("radius", "max_speed", "omega_max", "a_max"):
+        for name in ("radius", "max_speed", "omega_max", "a_max", "j_max"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (np.isfinite(value) and value > 0):
                 raise ValueError(f"robot {name} must be a positive number, got {value!r}")
@@ -83,6 +90,8 @@ class Robot:
                                              and np.isfinite(self.heading)):
             raise ValueError(f"robot heading must be a finite number of radians or None, got {self.heading!r}")
         if self.velocity is None:
+            if self.acceleration is not None:
+                raise ValueError("robot acceleration is known only with its velocity; velocity is None")
             return
         velocity = tuple(float(v) for v in np.asarray(self.velocity, dtype=np.float64).reshape(-1))
         if len(velocity) != 2 or not all(np.isfinite(velocity)):
@@ -90,6 +99,11 @@ class Robot:
         if np.hypot(*velocity) > self.max_speed + 1e-9:
             raise ValueError(f"robot velocity {list(velocity)} is faster than its max_speed {self.max_speed} m/s")
         object.__setattr__(self, "velocity", velocity)
+        if self.acceleration is not None:
+            acceleration = tuple(float(a) for a in np.asarray(self.acceleration, dtype=np.float64).reshape(-1))
+            if len(acceleration) != 2 or not all(np.isfinite(acceleration)):
+                raise ValueError(f"robot acceleration must be two finite numbers (m/s²) or None, got {self.acceleration!r}")
+            object.__setattr__(self, "acceleration", acceleration)
 
     def model(self, dt: float):
         """Its :mod:`cobl.dynamics` model at step ``dt`` s, with its limits."""
@@ -111,20 +125,28 @@ class Robot:
             return np.array([start[0], start[1], *(self.velocity or (0.0, 0.0))])
         return start.copy()
 
-    def start_ramp(self, dt: float) -> tuple[np.ndarray, np.ndarray] | None:
+    def start_ramp(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray | None] | None:
         """How a plan must leave the robot's known :attr:`velocity`: ``(current [2], ramped [2]
-        bool)``, the control it has now and which of its channels must change by at most
-        ``a_max·dt`` a step from it (the single integrator's velocity, both channels; the
-        unicycle's speed, the first; :func:`cobl.dynamics.ramp_from` applies it); ``None`` where
-        nothing constrains the first control (velocity unknown, or a double integrator, whose
-        state already holds its velocity)."""
+        bool, trend [2] or None)``, the control it has now, which of its channels must change by
+        at most ``a_max·dt`` a step from it (the single integrator's velocity, both channels; the
+        unicycle's speed, the first) and, where :attr:`acceleration` is known, how much those
+        change a step now (acceleration·dt; the unicycle's along its heading), which a plan leaves
+        by at most ``j_max·dt²`` a step (:func:`cobl.dynamics.ramp_from` applies both); ``None``
+        where nothing constrains the first control (velocity unknown, or a double integrator,
+        whose state already holds its velocity)."""
         if self.velocity is None or self.dynamics == "double-integrator":
             return None
+        a = None if self.acceleration is None else np.asarray(self.acceleration, dtype=np.float64)
         if self.dynamics == "unicycle":
-            speed = float(np.hypot(*self.velocity)) if self.heading is None else \
-                max(0.0, float(np.dot(self.velocity, (np.cos(self.heading), np.sin(self.heading)))))  # along the heading
-            return np.array([speed, 0.0]), np.array([True, False])
-        return np.asarray(self.velocity, dtype=np.float64), np.array([True, True])
+            if self.heading is None:
+                speed = float(np.hypot(*self.velocity))
+                along = np.asarray(self.velocity) / speed if speed > 0 else np.zeros(2)
+            else:
+                along = np.array([np.cos(self.heading), np.sin(self.heading)])
+                speed = max(0.0, float(np.dot(self.velocity, along)))  # along the heading
+            trend = None if a is None else np.array([float(np.dot(a, along)) * dt, 0.0])
+            return np.array([speed, 0.0]), np.array([True, False]), trend
+        return np.asarray(self.velocity, dtype=np.float64), np.array([True, True]), None if a is None else a * dt
 
     def positions(self, start, goal, controls, dt: float) -> np.ndarray:
         """``controls [n, 2, T]`` driven from :meth:`initial_state` -> positions ``[n, 2, T+1]`` m."""

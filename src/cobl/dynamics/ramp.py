@@ -1,28 +1,50 @@
 """Plans that start from the robot's current motion: the first controls of a plan are held
 within an acceleration bound of the control the robot has now, widening by ``a_max·dt`` a step,
-so that replanning does not jump the commanded velocity (:meth:`cobl.types.Robot.start_ramp`)."""
+so that replanning does not jump the commanded velocity, and, where the robot's acceleration is
+known, within a jerk bound of that control carried on at that acceleration, widening by
+``j_max·dt²·(t+1)`` a step, so that it does not jump the acceleration either
+(:meth:`cobl.types.Robot.start_ramp`)."""
 
 from __future__ import annotations
 
 import numpy as np
 
 
-def ramp_from(controls: np.ndarray, current: np.ndarray, ramped: np.ndarray, step: float) -> np.ndarray:
+def ramp_from(controls: np.ndarray, current: np.ndarray, ramped: np.ndarray, step: float,
+              trend: np.ndarray | None = None, jerk_step: float | None = None) -> np.ndarray:
     """``controls [n, 2, T]`` with the ``ramped [2]`` (bool) channels of control t moved radially
     into the ball of radius ``step·(t + 1)`` around ``current [2]`` where they lie outside it:
     ``‖u_t − c‖ ≤ step·(t + 1)`` over those channels (``step`` = a_max·dt, in the controls'
     units a step), so the first control is within ``step`` of the current one and the plan is
-    free again once the bound passes its own controls. Other channels are unchanged."""
+    free again once the bound passes its own controls. Other channels are unchanged.
+
+    With ``trend [2]`` (how much the control changes a step now: the acceleration·dt) and
+    ``jerk_step`` (j_max·dt², the most that change may change a step), the channels are first
+    moved into the ball of radius ``jerk_step·(t+1)(t+2)/2`` around ``c + trend·(t + 1)``: a
+    control that carries on at the current acceleration and leaves it by at most ``jerk_step`` a
+    step, so that a replan does not jump the acceleration either. The acceleration's ball is
+    applied last and always holds."""
     u = np.array(controls, dtype=np.float64, copy=True)
     if step <= 0 or not np.isfinite(step):
         raise ValueError(f"ramp step must be a positive number, got {step!r}")
+    if trend is not None and (jerk_step is None or jerk_step <= 0 or not np.isfinite(jerk_step)):
+        raise ValueError(f"ramp jerk step must be a positive number with a trend, got {jerk_step!r}")
     channels = np.flatnonzero(ramped)
     if channels.size == 0 or u.size == 0:
         return u
+    t = np.arange(1, u.shape[-1] + 1)  # [T]
     c = np.asarray(current, dtype=np.float64)[channels][None, :, None]  # [1, k, 1]
-    d = u[:, channels] - c  # [n, k, T]
-    bound = step * np.arange(1, u.shape[-1] + 1)  # [T]
-    norm = np.linalg.norm(d, axis=1, keepdims=True)  # [n, 1, T]
-    outside = norm > bound
-    u[:, channels] = np.where(outside, c + d * (bound / np.where(outside, norm, 1.0)), u[:, channels])
+    if trend is not None:
+        carried = c + np.asarray(trend, dtype=np.float64)[channels][None, :, None] * t  # [1, k, T]
+        u[:, channels] = _into_balls(u[:, channels], carried, jerk_step * t * (t + 1) / 2)
+    u[:, channels] = _into_balls(u[:, channels], c, step * t)
     return u
+
+
+def _into_balls(u: np.ndarray, centre: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """``u [n, k, T]`` moved radially into the balls of ``radius [T]`` around ``centre`` (broadcast
+    to ``u``) where it lies outside them."""
+    d = u - centre
+    norm = np.linalg.norm(d, axis=1, keepdims=True)  # [n, 1, T]
+    outside = norm > radius
+    return np.where(outside, centre + d * (radius / np.where(outside, norm, 1.0)), u)

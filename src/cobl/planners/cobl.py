@@ -252,12 +252,15 @@ def _limiter(robot, x0: torch.Tensor, scenarios: Sequence[Scenario], config):
 
 
 def _from_current(controls: np.ndarray, scenario: Scenario) -> np.ndarray:
-    """``controls [n, 2, T]`` leaving the robot's known velocity at most ``a_max·dt`` a step
-    (:meth:`~cobl.types.Robot.start_ramp`; unchanged where it is unknown)."""
+    """``controls [n, 2, T]`` leaving the robot's known velocity at most ``a_max·dt`` a step and
+    its known acceleration at most ``j_max·dt`` a step (:meth:`~cobl.types.Robot.start_ramp`;
+    unchanged where they are unknown)."""
     ramp = scenario.robot.start_ramp(scenario.dt)
     if ramp is None:
         return controls
-    return ramp_from(controls, *ramp, scenario.robot.a_max * scenario.dt)
+    current, ramped, trend = ramp
+    robot, dt = scenario.robot, scenario.dt
+    return ramp_from(controls, current, ramped, robot.a_max * dt, trend, robot.j_max * dt * dt)
 
 
 def _person_clearance(states: np.ndarray, scenario: Scenario) -> np.ndarray:

@@ -76,11 +76,15 @@ def add_parser(sub) -> None:
     p.add_argument("--omega-max", type=float, default=2.0, help="rad/s, the unicycle's turn-rate bound (default 2)")
     p.add_argument("--a-max", type=float, default=3.0,
                    help="m/s², the double integrator's acceleration bound, and the start ramp's (default 3)")
+    p.add_argument("--j-max", type=float, default=SimConfig.j_max,
+                   help=f"m/s³, how fast a plan may leave the robot's acceleration with --start-from-velocity "
+                        f"(default {SimConfig.j_max:g})")
     p.add_argument("--tell-extrapolated", action="store_true",
                    help="tell the planners that the people's futures are predictions: cobl-select then scores its "
                         "candidates by the chance of intrusion under the deviation model and hedges (16 candidates)")
     p.add_argument("--start-from-velocity", action=argparse.BooleanOptionalAction, default=SimConfig.start_from_velocity,
-                   help="tell the CoBL planners the robot's velocity: each plan leaves it at most a_max·dt a step "
+                   help="tell the CoBL planners the robot's velocity and acceleration: each plan leaves them at most "
+                        "a_max·dt and j_max·dt a step "
                         "(default off: a plan may start at any velocity)")
     p.add_argument("--data-dir", default=None, help="ETH/UCY folder (default: $COBL_DATA_DIR, else the user cache)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -117,7 +121,7 @@ def _validate(args) -> tuple[str, str]:
         raise ConfigError(f"--people applies to the generated scenes ({', '.join(GENERATED_SCENES)}), not {scene}")
     if len(set(args.planners)) != len(args.planners):
         raise ConfigError(f"--planners lists a planner twice: {','.join(args.planners)}")
-    for name in ("timeout", "goal_tolerance", "barrier_radius", "sensing_radius", "omega_max", "a_max"):
+    for name in ("timeout", "goal_tolerance", "barrier_radius", "sensing_radius", "omega_max", "a_max", "j_max"):
         value = getattr(args, name)
         if value is not None and not value > 0:
             raise ConfigError(f"--{name.replace('_', '-')} must be positive, got {value}")
@@ -141,7 +145,7 @@ def run(args) -> int:
         timeout_s=args.timeout, barrier_radius=args.barrier_radius, goal_mode=args.goal_mode,
         sensing_radius=args.sensing_radius, position_noise=args.position_noise, invisible=args.invisible,
         samples=args.samples, robot_dynamics=args.robot, omega_max=args.omega_max, a_max=args.a_max,
-        start_from_velocity=args.start_from_velocity, tell_extrapolated=args.tell_extrapolated,
+        j_max=args.j_max, start_from_velocity=args.start_from_velocity, tell_extrapolated=args.tell_extrapolated,
         approach_distance=args.approach_distance,
     )
     protocol = PROTOCOLS.get(scene)

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cobl.errors import ConfigError, quoted
-from cobl.types import ROBOT_DYNAMICS, Robot
+from cobl.types import JERK_MAX, ROBOT_DYNAMICS, Robot
 
 PREDICTORS: tuple[str, ...] = ("cv", "linear", "orca", "full")
 GOAL_MODES: tuple[str, ...] = ("carrot", "goal")
@@ -41,11 +41,13 @@ class SimConfig:
     robot_dynamics: str = "single-integrator"  # the robot: "single-integrator" | "unicycle" | "double-integrator"
     omega_max: float = 2.0  # rad/s, the unicycle's turn-rate bound
     a_max: float = 3.0  # m/s², the double integrator's acceleration bound (and the start ramp's, below)
+    j_max: float = JERK_MAX  # m/s³, how fast a plan told the robot's velocity may leave its acceleration (below)
     tell_extrapolated: bool = False  # tell the planners that the people's futures are predictions (the scenario's
     #                                  metadata known_index = 0): cobl-select then scores its candidates by the chance of
     #                                  intrusion under the deviation model and hedges with widening barriers
-    start_from_velocity: bool = False  # plans are told the robot's velocity and leave it at most a_max·dt a
-    #                                    step (Robot.start_ramp); False: a plan may start at any velocity
+    start_from_velocity: bool = False  # plans are told the robot's velocity and acceleration and leave them at most
+    #                                    a_max·dt and j_max·dt a step (Robot.start_ramp); False: a plan may start
+    #                                    at any velocity
     goal_mode: str = "carrot"  # "carrot": plan to a point preferred_speed·horizon·dt ahead toward the goal
     #                            (an 8 s plan then cruises instead of decelerating); "goal": the goal itself
     sensing_radius: float | None = None  # m, people farther than this from the robot are unseen (None: all seen)
@@ -62,7 +64,7 @@ class SimConfig:
 
     def __post_init__(self) -> None:
         positive = ("dt", "goal_tolerance", "robot_radius", "human_radius", "barrier_radius",
-                    "preferred_speed", "max_speed", "omega_max", "a_max")
+                    "preferred_speed", "max_speed", "omega_max", "a_max", "j_max")
         for name in positive:
             value = getattr(self, name)
             if not (_number(value) and value > 0):
@@ -94,18 +96,21 @@ class SimConfig:
             if not isinstance(value, (bool, np.bool_)):
                 raise ConfigError(f"sim config {name}: expected true or false, got {quoted(value)}")
 
-    def robot(self, state=None, velocity=None) -> Robot:
+    def robot(self, state=None, velocity=None, acceleration=None) -> Robot:
         """The robot as a planner sees it (:class:`~cobl.types.Robot`), in ``state [n]`` (the
         world's robot state: its heading or velocity; ``None``: at rest, facing the goal),
-        moving at ``velocity [2]`` m/s where :attr:`start_from_velocity` tells plans of it."""
+        moving at ``velocity [2]`` m/s and accelerating at ``acceleration [2]`` m/s² where
+        :attr:`start_from_velocity` tells plans of them."""
         heading = None
         told = None if velocity is None or not self.start_from_velocity else _speed_limited(velocity, self.max_speed)
+        speeding = None if told is None or acceleration is None else tuple(map(float, acceleration))
         if state is not None and self.robot_dynamics == "unicycle":
             heading = float(state[2])
         if state is not None and self.robot_dynamics == "double-integrator":
-            told = (float(state[2]), float(state[3]))
+            told, speeding = (float(state[2]), float(state[3])), None
         return Robot(radius=self.robot_radius, max_speed=self.max_speed, dynamics=self.robot_dynamics, heading=heading,
-                     velocity=told, omega_max=self.omega_max, a_max=self.a_max)
+                     velocity=told, omega_max=self.omega_max, a_max=self.a_max, acceleration=speeding,
+                     j_max=self.j_max)
 
     @property
     def collision_distance(self) -> float:

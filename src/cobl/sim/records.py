@@ -54,6 +54,8 @@ class Observation:
             ``human_radius``.
         people_ids: ``[P]`` int the person in each row (a row whose id changes holds someone
             new: a predictor must not join the two), or None: the same person in a row throughout.
+        robot_acceleration: ``[2]`` m/s², the change of ``robot_velocity`` over the last tick
+            divided by dt (zero at the start, from rest), or None: unknown.
     """
 
     tick: int
@@ -68,6 +70,7 @@ class Observation:
     identified: bool = True
     people_radii: np.ndarray | None = None
     people_ids: np.ndarray | None = None
+    robot_acceleration: np.ndarray | None = None
 
     @property
     def seen(self) -> np.ndarray:

@@ -145,6 +145,7 @@ class World:
         self.max_ticks = int(round(self.timeout_s / config.dt))
         self.tick = 0
         self.velocity = np.zeros(2)
+        self.acceleration = np.zeros(2)  # m/s², of the executed velocity over the last tick
         position = self._position(self.state)
         self.robot_positions = [position]
         self.robot_states = [self.state.copy()]
@@ -238,6 +239,7 @@ class World:
             robot_velocity=self.velocity.copy(), robot_state=self.state.copy(), goal=self.goal.copy(),
             people_positions=positions, people_velocities=velocities, future=future,
             people_radii=self.people_radii, people_ids=_ids(self.people),
+            robot_acceleration=self.acceleration.copy(),
         )
         return self._observation
 
@@ -279,7 +281,9 @@ class World:
         collided = bool(np.any(distance[counted] < self.collision_distances[counted]))
         wall = self.scene.static is not None and wall_contact(self.scene.static, p0, p1, c.robot_radius)
         self.state = next_state
-        self.velocity = (p1 - p0) / c.dt
+        velocity = (p1 - p0) / c.dt
+        self.acceleration = (velocity - self.velocity) / c.dt
+        self.velocity = velocity
         self.tick += 1
         self.robot_positions.append(p1)
         self.robot_states.append(next_state.copy())
