@@ -149,3 +149,18 @@ def test_a_plan_held_to_the_limit_at_every_step_differs_from_the_clipped_output(
     paper = make_planner("cobl", steps=5, guidance={"speed_limit": False, "limit_steps": False}).plan(slow, 4, seed=0).controls
     alone = make_planner("cobl", steps=5, guidance={"speed_limit": False}).plan(slow, 4, seed=0).controls
     np.testing.assert_allclose(alone, paper)  # no speed limit: nothing to hold at the steps either
+
+
+def test_the_refinement_searches_only_plans_that_leave_the_robots_motion_as_executed():
+    from cobl.planners.refine import Refinement, refine
+
+    s = single_agent_scenario()
+    robot = Robot(dynamics="unicycle", heading=0.0, velocity=(1.0, 0.0), acceleration=(-2.0, 0.0), j_max=5.0)
+    moving = dataclasses.replace(s, robot=robot)
+    wants = np.zeros((1, 2, s.horizon))
+    wants[0, 0] = 2.0  # full speed at once, against a robot slowing down
+    out = refine(wants, moving, None, 0.1, Refinement(16, 2, 0.5, 0.5, 0.9), seed=0)
+    t = np.arange(1, s.horizon + 1)
+    carried = 1.0 - 0.2 * t
+    assert np.all(np.abs(out[0, 0] - carried) <= 5.0 * 0.01 * t * (t + 1) / 2 + 1e-6)  # float32 search
+    assert np.all(out[0, 0] >= 0.0) and np.all(out[0, 0] <= 2.0)  # within v ∈ [0, max_speed] though carried below 0

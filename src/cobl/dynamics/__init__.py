@@ -3,11 +3,11 @@
 from cobl.dynamics.base import Dynamics
 from cobl.dynamics.double_integrator import DoubleIntegrator
 from cobl.dynamics.planar import PositionRollout, planar, velocities
-from cobl.dynamics.ramp import ramp_from
+from cobl.dynamics.ramp import ramp_from, start_from
 from cobl.dynamics.single_integrator import SingleIntegrator
 from cobl.dynamics.unicycle import Unicycle
 
-__all__ = ["DYNAMICS", "DoubleIntegrator", "Dynamics", "PositionRollout", "SingleIntegrator", "Unicycle", "get_dynamics", "planar", "ramp_from",
+__all__ = ["DYNAMICS", "DoubleIntegrator", "Dynamics", "PositionRollout", "SingleIntegrator", "Unicycle", "get_dynamics", "planar", "ramp_from", "start_from",
            "make_dynamics", "robot_dynamics", "velocities"]
 
 DYNAMICS = {"single-integrator": SingleIntegrator, "unicycle": Unicycle, "double-integrator": DoubleIntegrator}

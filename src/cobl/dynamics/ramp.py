@@ -48,3 +48,22 @@ def _into_balls(u: np.ndarray, centre: np.ndarray, radius: np.ndarray) -> np.nda
     norm = np.linalg.norm(d, axis=1, keepdims=True)  # [n, 1, T]
     outside = norm > radius
     return np.where(outside, centre + d * (radius / np.where(outside, norm, 1.0)), u)
+
+
+def start_from(controls: np.ndarray, robot, dt: float) -> np.ndarray:
+    """``controls [n, 2, T]`` of ``robot`` (a :class:`cobl.types.Robot`) leaving its known motion
+    (:meth:`~cobl.types.Robot.start_ramp`, :func:`ramp_from` at ``a_max·dt`` and
+    ``j_max·dt²`` a step) and then put back within its limits, which an envelope carried on at
+    the current acceleration may cross (the unicycle's v ∈ [0, max_speed], the single
+    integrator's ‖u‖ ≤ max_speed); unchanged where the motion is unknown."""
+    ramp = robot.start_ramp(dt)
+    if ramp is None:
+        return np.asarray(controls, dtype=np.float64)
+    current, ramped, trend = ramp
+    u = ramp_from(controls, current, ramped, robot.a_max * dt, trend, robot.j_max * dt * dt)
+    if robot.dynamics == "unicycle":
+        u[:, 0] = np.clip(u[:, 0], 0.0, robot.max_speed)
+    else:
+        speed = np.linalg.norm(u, axis=1, keepdims=True)
+        u = u * np.minimum(1.0, robot.max_speed / np.maximum(speed, 1e-12))
+    return u

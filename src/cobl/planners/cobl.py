@@ -21,7 +21,7 @@ from cobl.config import GuidanceConfig
 from cobl.devices import AutocastNetwork
 from cobl.diffusion.forward import ForwardProcess
 from cobl.diffusion.noise import sample_noise
-from cobl.dynamics import SingleIntegrator, planar, ramp_from
+from cobl.dynamics import SingleIntegrator, planar, start_from
 from cobl.errors import ConfigError, OptionError
 from cobl.geometry.route import Route, plan_route
 from cobl.guidance import Guidance, ObstacleSet, StaticField
@@ -249,18 +249,6 @@ def _limiter(robot, x0: torch.Tensor, scenarios: Sequence[Scenario], config):
         return u * torch.clamp(top.to(u.dtype) / u.norm(dim=1, keepdim=True).clamp_min(1e-12), max=1.0)
 
     return held
-
-
-def _from_current(controls: np.ndarray, scenario: Scenario) -> np.ndarray:
-    """``controls [n, 2, T]`` leaving the robot's known velocity at most ``a_max·dt`` a step and
-    its known acceleration at most ``j_max·dt`` a step (:meth:`~cobl.types.Robot.start_ramp`;
-    unchanged where they are unknown)."""
-    ramp = scenario.robot.start_ramp(scenario.dt)
-    if ramp is None:
-        return controls
-    current, ramped, trend = ramp
-    robot, dt = scenario.robot, scenario.dt
-    return ramp_from(controls, current, ramped, robot.a_max * dt, trend, robot.j_max * dt * dt)
 
 
 def _person_clearance(states: np.ndarray, scenario: Scenario) -> np.ndarray:
@@ -593,8 +581,8 @@ class CoBLPlanner(CheckpointPlanner):
         margin = self.guidance_config.static_margin
         route = None if scenario.static is None else self._route(scenario, scenario.robot.radius + margin)
         controls = np.array(plan.controls, dtype=np.float64)
-        controls[rows] = _from_current(refine(controls[rows], scenario, route, margin, self.refinement, seed, keys=rows),
-                                       scenario)
+        # refine keeps every sequence it tries within the robot's limits and start ramp
+        controls[rows] = refine(controls[rows], scenario, route, margin, self.refinement, seed, keys=rows)
         states = scenario.robot.positions(scenario.start, scenario.goal, controls, scenario.dt)
         times = np.array(plan.plan_time_s, dtype=np.float64)
         times[rows] += (time.perf_counter() - began) / rows.size
@@ -683,5 +671,5 @@ class CoBLPlanner(CheckpointPlanner):
                 u = limit(u)
         out = u.double().cpu().numpy()
         for b, s in enumerate(scenarios):
-            out[b : b + 1] = _from_current(out[b : b + 1], s)
+            out[b : b + 1] = start_from(out[b : b + 1], s.robot, s.dt)
         return out

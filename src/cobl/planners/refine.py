@@ -42,7 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from cobl.dynamics import SingleIntegrator, planar
+from cobl.dynamics import SingleIntegrator, planar, start_from
 from cobl.errors import ConfigError
 from cobl.geometry.route import Route, walk
 from cobl.types import Scenario
@@ -127,14 +127,19 @@ def _robot(scenario: Scenario, n: int, dtype):
 
 def _limit(controls: torch.Tensor, scenario: Scenario) -> torch.Tensor:
     """``controls [M, 2, T]`` within the scenario's robot's limits (its speed disc for the
-    single integrator)."""
+    single integrator) and leaving its known motion as the planner's plans do
+    (:func:`~cobl.dynamics.start_from`), so that what is refined is what will be executed."""
     robot = scenario.robot.model(scenario.dt)
     if isinstance(robot, SingleIntegrator):
         max_speed = scenario.robot.max_speed
         speed = controls.square().sum(dim=1, keepdim=True).sqrt()  # torch's norm over 2 is slow
-        return controls * (max_speed / speed.clamp_min(max_speed))
-    x0 = torch.as_tensor(scenario.robot.initial_state(scenario.start, scenario.goal), dtype=controls.dtype)
-    return robot.limit(controls, x0.expand(len(controls), -1))
+        limited = controls * (max_speed / speed.clamp_min(max_speed))
+    else:
+        x0 = torch.as_tensor(scenario.robot.initial_state(scenario.start, scenario.goal), dtype=controls.dtype)
+        limited = robot.limit(controls, x0.expand(len(controls), -1))
+    if scenario.robot.start_ramp(scenario.dt) is None:
+        return limited
+    return torch.as_tensor(start_from(limited.numpy(), scenario.robot, scenario.dt), dtype=controls.dtype)
 
 
 def route_walk(scenario: Scenario, route: Route | None) -> np.ndarray:
@@ -191,7 +196,7 @@ def _search(controls: np.ndarray, keys: list[int], scenario: Scenario, route: Ro
     frac = where - low
     elite = max(1, int(round(config.elite * M)))
     with torch.no_grad():
-        mean = torch.as_tensor(controls, dtype=DTYPE)  # [n, 2, T]
+        mean = _limit(torch.as_tensor(controls, dtype=DTYPE), scenario)  # [n, 2, T], as the trials are
         best = mean.clone()
         best_cost = plan_costs(best, scenario, route, margin)
         noise = config.noise
