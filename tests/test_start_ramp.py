@@ -47,7 +47,7 @@ def test_the_jerk_envelope_carries_the_acceleration_on_and_leaves_it_by_one_jerk
     # at 0.5 m/s, speeding up by 1 m/s² (0.1 m/s a step); the plan wants to stop at once
     u = np.zeros((1, 2, 4))
     out = ramp_from(u, np.array([0.5, 0.0]), np.array([True, False]), 0.3, np.array([0.1, 0.0]), 0.1)
-    # carried on: 0.6, 0.7, 0.8, 0.9; the envelope 0.1·(t+1)(t+2)/2 = 0.1, 0.3, 0.6, 1.0 below it
+    # the slowest: changes of 0.1 − 0.1·(k+1) = 0, −0.1, −0.2, −0.3 a step: 0.5, 0.4, 0.2, −0.1
     np.testing.assert_allclose(out[0, 0], [0.5, 0.4, 0.2, 0.0])
     executed = np.concatenate([[0.4, 0.5], out[0, 0]])  # the two last executed speeds, then the plan
     assert np.abs(np.diff(executed, 2)).max() <= 0.1 + 1e-12  # j ≤ 0.1 / dt² = 10 m/s³
@@ -55,10 +55,10 @@ def test_the_jerk_envelope_carries_the_acceleration_on_and_leaves_it_by_one_jerk
     np.testing.assert_allclose(without[0, 0], [0.2, 0.0, 0.0, 0.0])  # the acceleration's envelope alone
 
 
-def test_the_acceleration_envelope_holds_over_the_jerk_envelope():
+def test_the_jerk_envelope_keeps_the_change_a_step_within_a_max():
     u = np.full((1, 2, 3), 3.0)  # wants 3 m/s from a robot at 0.5 m/s speeding up by 5 m/s²
     out = ramp_from(u, np.array([0.5, 0.5]), np.array([True, False]), 0.3, np.array([0.5, 0.0]), 0.1)
-    np.testing.assert_allclose(out[0, 0], [0.8, 1.1, 1.4])  # the jerk envelope's 1.1, 1.8, 2.6 are too fast
+    np.testing.assert_allclose(out[0, 0], [0.8, 1.1, 1.4])  # the change a step held to a_max·dt = 0.3
     np.testing.assert_array_equal(out[0, 1], u[0, 1])
     with pytest.raises(ValueError, match="jerk step"):
         ramp_from(u, np.zeros(2), np.array([True, True]), 0.3, np.zeros(2), None)
@@ -111,9 +111,12 @@ def test_a_plan_told_the_acceleration_leaves_it_within_j_max():
     robot = Robot(velocity=(0.0, 1.0), acceleration=(0.0, 0.0), j_max=5.0)
     plan = make_planner("cobl", steps=5).plan(dataclasses.replace(s, robot=robot), 4, seed=0)
     t = np.arange(1, s.horizon + 1)
-    deviation = np.linalg.norm(plan.controls - np.array([0.0, 1.0])[None, :, None], axis=1)  # carried on: 1 m/s
-    assert np.all(deviation <= 5.0 * s.dt ** 2 * t * (t + 1) / 2 + 1e-9)
-    assert deviation[:, 3].max() > 0.0  # the plan does leave it
+    # each axis: its change a step starts at 0 and moves by ≤ 5·0.01 a step, within a_max·dt = 0.3
+    reach = np.cumsum(np.minimum(0.05 * t, 0.3))  # 0.05, 0.15, 0.30, 0.50, …
+    change = np.abs(plan.controls - np.array([0.0, 1.0])[None, :, None])  # [n, 2, T]
+    assert np.all(change <= reach + 1e-9)
+    assert np.all(np.linalg.norm(change, axis=1) <= 0.3 * t + 1e-9)  # and the velocity's envelope
+    assert change[:, :, 3].max() > 0.0  # the plan does leave it
 
 
 def test_a_moving_robots_plan_leaves_its_velocity_within_a_max():

@@ -1,8 +1,8 @@
 """Plans that start from the robot's current motion: the first controls of a plan are held
 within an acceleration bound of the control the robot has now, widening by ``a_max·dt`` a step,
 so that replanning does not jump the commanded velocity, and, where the robot's acceleration is
-known, within a jerk bound of that control carried on at that acceleration, widening by
-``j_max·dt²·(t+1)`` a step, so that it does not jump the acceleration either
+known, within what a control can reach from it whose acceleration starts at the robot's and
+changes by at most ``j_max·dt`` a step, so that it does not jump the acceleration either
 (:meth:`cobl.types.Robot.start_ramp`)."""
 
 from __future__ import annotations
@@ -19,11 +19,12 @@ def ramp_from(controls: np.ndarray, current: np.ndarray, ramped: np.ndarray, ste
     free again once the bound passes its own controls. Other channels are unchanged.
 
     With ``trend [2]`` (how much the control changes a step now: the acceleration·dt) and
-    ``jerk_step`` (j_max·dt², the most that change may change a step), the channels are first
-    moved into the ball of radius ``jerk_step·(t+1)(t+2)/2`` around ``c + trend·(t + 1)``: a
-    control that carries on at the current acceleration and leaves it by at most ``jerk_step`` a
-    step, so that a replan does not jump the acceleration either. The acceleration's ball is
-    applied last and always holds."""
+    ``jerk_step`` (j_max·dt², the most that change may change a step), each ramped channel is
+    first clipped into what a control can reach from ``c`` whose change a step starts at the
+    trend (within ±``step``), moves by at most ``jerk_step`` a step and stays within ±``step``:
+    ``c + Σ_{k ≤ t} clip(trend ± jerk_step·(k + 1), ±step)``, so that a replan does not jump
+    the acceleration either and cannot brake or speed up faster than ``step`` a step. The
+    ball is applied last and always holds."""
     u = np.array(controls, dtype=np.float64, copy=True)
     if step <= 0 or not np.isfinite(step):
         raise ValueError(f"ramp step must be a positive number, got {step!r}")
@@ -35,19 +36,16 @@ def ramp_from(controls: np.ndarray, current: np.ndarray, ramped: np.ndarray, ste
     t = np.arange(1, u.shape[-1] + 1)  # [T]
     c = np.asarray(current, dtype=np.float64)[channels][None, :, None]  # [1, k, 1]
     if trend is not None:
-        carried = c + np.asarray(trend, dtype=np.float64)[channels][None, :, None] * t  # [1, k, T]
-        u[:, channels] = _into_balls(u[:, channels], carried, jerk_step * t * (t + 1) / 2)
-    u[:, channels] = _into_balls(u[:, channels], c, step * t)
-    return u
-
-
-def _into_balls(u: np.ndarray, centre: np.ndarray, radius: np.ndarray) -> np.ndarray:
-    """``u [n, k, T]`` moved radially into the balls of ``radius [T]`` around ``centre`` (broadcast
-    to ``u``) where it lies outside them."""
-    d = u - centre
+        now = np.clip(np.asarray(trend, dtype=np.float64)[channels], -step, step)[None, :, None]  # [1, k, 1]
+        fastest = np.cumsum(np.minimum(now + jerk_step * t, step), axis=-1)  # [1, k, T]
+        slowest = np.cumsum(np.maximum(now - jerk_step * t, -step), axis=-1)
+        u[:, channels] = np.clip(u[:, channels], c + slowest, c + fastest)
+    d = u[:, channels] - c  # [n, k, T]
+    bound = step * t
     norm = np.linalg.norm(d, axis=1, keepdims=True)  # [n, 1, T]
-    outside = norm > radius
-    return np.where(outside, centre + d * (radius / np.where(outside, norm, 1.0)), u)
+    outside = norm > bound
+    u[:, channels] = np.where(outside, c + d * (bound / np.where(outside, norm, 1.0)), u[:, channels])
+    return u
 
 
 def start_from(controls: np.ndarray, robot, dt: float) -> np.ndarray:
