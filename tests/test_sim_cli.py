@@ -94,5 +94,5 @@ def test_plans_start_from_the_robots_velocity_only_when_told():
     from cobl.cli import build_parser
 
     parse = build_parser().parse_args
-    assert parse(["simulate", "--scene", "circle"]).start_from_velocity is False
+    assert parse(["simulate", "--scene", "circle"]).start_from_velocity is None  # by the robot
     assert parse(["simulate", "--scene", "circle", "--start-from-velocity"]).start_from_velocity is True

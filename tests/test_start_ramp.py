@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from cobl.dynamics import ramp_from
+from cobl.errors import ConfigError
 from cobl.planners.registry import make_planner
 from cobl.scenarios.single_agent import single_agent_scenario
 from cobl.sim.config import SimConfig
@@ -86,6 +87,16 @@ def test_the_simulator_tells_the_velocity_only_when_asked():
     assert SimConfig().robot(velocity=(1.0, 0.0)).velocity is None  # off by default
     told = SimConfig(start_from_velocity=True, max_speed=1.0).robot(velocity=(3.0, 4.0)).velocity
     np.testing.assert_allclose(told, [0.6, 0.8])  # rounded onto the speed limit
+
+
+def test_by_default_a_unicycles_plans_are_told_its_velocity_and_a_single_integrators_are_not():
+    assert SimConfig(robot_dynamics="unicycle").tells_velocity
+    assert not SimConfig().tells_velocity
+    assert not SimConfig(robot_dynamics="unicycle", start_from_velocity=False).tells_velocity
+    assert SimConfig(start_from_velocity=True).tells_velocity
+    assert SimConfig(robot_dynamics="unicycle").robot(np.zeros(3), velocity=(0.5, 0.0)).velocity == (0.5, 0.0)
+    with pytest.raises(ConfigError, match="start_from_velocity"):
+        SimConfig(start_from_velocity="yes")
 
 
 def test_the_simulator_tells_the_acceleration_of_the_last_tick():

@@ -84,8 +84,8 @@ def add_parser(sub) -> None:
                         "candidates by the chance of intrusion under the deviation model and hedges (16 candidates)")
     p.add_argument("--start-from-velocity", action=argparse.BooleanOptionalAction, default=SimConfig.start_from_velocity,
                    help="tell the CoBL planners the robot's velocity and acceleration: each plan leaves them at most "
-                        "a_max·dt and j_max·dt a step "
-                        "(default off: a plan may start at any velocity)")
+                        "a_max·dt and j_max·dt a step (default: on for a unicycle, which cannot start at any speed, "
+                        "off for a single integrator, whose plans may start at any velocity)")
     p.add_argument("--data-dir", default=None, help="ETH/UCY folder (default: $COBL_DATA_DIR, else the user cache)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     add_planner_options(p)

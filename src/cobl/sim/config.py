@@ -45,9 +45,10 @@ class SimConfig:
     tell_extrapolated: bool = False  # tell the planners that the people's futures are predictions (the scenario's
     #                                  metadata known_index = 0): cobl-select then scores its candidates by the chance of
     #                                  intrusion under the deviation model and hedges with widening barriers
-    start_from_velocity: bool = False  # plans are told the robot's velocity and acceleration and leave them at most
-    #                                    a_max·dt and j_max·dt a step (Robot.start_ramp); False: a plan may start
-    #                                    at any velocity
+    start_from_velocity: bool | None = None  # plans are told the robot's velocity and acceleration and leave them at
+    #                                          most a_max·dt and j_max·dt a step (Robot.start_ramp); False: a plan may
+    #                                          start at any velocity; None: told for a unicycle (a differential drive
+    #                                          cannot start at any speed), not for a single integrator
     goal_mode: str = "carrot"  # "carrot": plan to a point preferred_speed·horizon·dt ahead toward the goal
     #                            (an 8 s plan then cruises instead of decelerating); "goal": the goal itself
     sensing_radius: float | None = None  # m, people farther than this from the robot are unseen (None: all seen)
@@ -90,8 +91,9 @@ class SimConfig:
             raise ConfigError(f"sim config approach_distance: expected a number >= 0, got {quoted(self.approach_distance)}")
         if not (_number(self.position_noise) and self.position_noise >= 0):
             raise ConfigError(f"sim config position_noise: expected a number >= 0, got {quoted(self.position_noise)}")
-        for name in ("stop_on_collision", "invisible", "record_predictions", "start_from_velocity", "tell_extrapolated",
-                     "sensing_surfaces"):
+        if self.start_from_velocity is not None and not isinstance(self.start_from_velocity, (bool, np.bool_)):
+            raise ConfigError(f"sim config start_from_velocity: expected true, false or null, got {quoted(self.start_from_velocity)}")
+        for name in ("stop_on_collision", "invisible", "record_predictions", "tell_extrapolated", "sensing_surfaces"):
             value = getattr(self, name)
             if not isinstance(value, (bool, np.bool_)):
                 raise ConfigError(f"sim config {name}: expected true or false, got {quoted(value)}")
@@ -100,9 +102,9 @@ class SimConfig:
         """The robot as a planner sees it (:class:`~cobl.types.Robot`), in ``state [n]`` (the
         world's robot state: its heading or velocity; ``None``: at rest, facing the goal),
         moving at ``velocity [2]`` m/s and accelerating at ``acceleration [2]`` m/s² where
-        :attr:`start_from_velocity` tells plans of them."""
+        :attr:`tells_velocity`."""
         heading = None
-        told = None if velocity is None or not self.start_from_velocity else _speed_limited(velocity, self.max_speed)
+        told = None if velocity is None or not self.tells_velocity else _speed_limited(velocity, self.max_speed)
         speeding = None if told is None or acceleration is None else tuple(map(float, acceleration))
         if state is not None and self.robot_dynamics == "unicycle":
             heading = float(state[2])
@@ -111,6 +113,14 @@ class SimConfig:
         return Robot(radius=self.robot_radius, max_speed=self.max_speed, dynamics=self.robot_dynamics, heading=heading,
                      velocity=told, omega_max=self.omega_max, a_max=self.a_max, acceleration=speeding,
                      j_max=self.j_max)
+
+    @property
+    def tells_velocity(self) -> bool:
+        """Whether plans are told the robot's velocity (:attr:`start_from_velocity`; by default
+        for a unicycle only)."""
+        if self.start_from_velocity is None:
+            return self.robot_dynamics == "unicycle"
+        return bool(self.start_from_velocity)
 
     @property
     def collision_distance(self) -> float:
