@@ -30,10 +30,11 @@ def test_an_rclpy_node_on_fast_dds_drives_by_the_cobl_node():
     domain = random.randint(100, 200)
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp",
            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    peer = subprocess.Popen([str(PEER), str(ROOT / "tests" / "ros2_peer" / "peer.py"), "2.0", "0.0", "9.0", "1.0"],
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # the node first, its planner processes warm, so that the peer's timed run finds it up on a busy machine
     node = PlanningNode(NodeConfig(planner="straight", stale_after_s=0.3), Participant(domain, "lo"))
     people = Participant(domain, "lo").writer("/people", m.People)
+    peer = subprocess.Popen([str(PEER), str(ROOT / "tests" / "ros2_peer" / "peer.py"), "2.0", "0.0", "9.0", "1.0"],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 30.0
         while peer.poll() is None and time.monotonic() < deadline:
@@ -44,6 +45,7 @@ def test_an_rclpy_node_on_fast_dds_drives_by_the_cobl_node():
     finally:
         if peer.poll() is None:
             peer.kill()
+        node.close()
     assert peer.returncode == 0, err[-2000:]
     result = json.loads(out.strip().splitlines()[-1])
     assert result["cmd_vel"] > 0 and result["plans"] > 0, result
