@@ -245,21 +245,28 @@ def _until(condition, node, seconds=3.0):
     return condition()
 
 
-def test_a_people_message_that_came_during_a_plan_is_planned_from_in_the_step_that_ends_it():
-    """No wait for the next cmd_vel or tick: the step that finds the plan done starts the next
-    one; and the loop's wait ends when the plan does, not at its timeout."""
-    node, odom_w, people_w, goal_w = _slow_node(random.randint(100, 200))
+def _a_slow_plan_in_flight(node, odom_w, people_w, goal_w):
+    """A goal, the quick first plan, then (more than half a tick after the message that one was
+    made from) a people message whose slow plan is in flight, 0.06 s ago -> (node, odom writer,
+    people writer, the people message)."""
     time.sleep(0.5)  # discovery
     goal_w.write(m.PoseStamped(m.Header(m.Time(0, 0), "odom"), m.Pose(m.Point(5.0, 0.0, 0.0))))
     far = m.People(m.Header(m.Time(0, 0), "odom"), [m.Person("far", m.Point(0.0, 10.0, 0.0))])
     odom_w.write(_odom(0.0, 0.0, 0.0))
     people_w.write(far)
     assert _until(lambda: node.replans >= 1, node)  # the quick first plan
-    time.sleep(0.06)  # more than half a tick after the message the first plan was made from
+    time.sleep(0.06)
     odom_w.write(_odom(0.0, 0.0, 0.0))
     people_w.write(far)
     assert _until(lambda: node._planning(), node, 1.0)  # a slow plan from it is in flight
     time.sleep(0.06)
+    return node, odom_w, people_w, far
+
+
+def test_a_people_message_that_came_during_a_plan_is_planned_from_in_the_step_that_ends_it():
+    """No wait for the next cmd_vel or tick: the step that finds the plan done starts the next
+    one; and the loop's wait ends when the plan does, not at its timeout."""
+    node, odom_w, people_w, far = _a_slow_plan_in_flight(*_slow_node(random.randint(100, 200)))
     odom_w.write(_odom(0.0, 0.0, 0.0))
     people_w.write(far)  # comes while it runs
     assert _until(lambda: node._pending_people_at is not None, node, 1.0)
@@ -277,18 +284,7 @@ def test_a_people_message_that_came_during_a_plan_is_planned_from_in_the_step_th
 
 
 def test_with_two_workers_a_message_during_a_plan_starts_a_second_plan_at_once_and_the_older_is_dropped():
-    node, odom_w, people_w, goal_w = _slow_node(random.randint(100, 200), plan_s=0.3, workers=2)
-    time.sleep(0.5)  # discovery
-    goal_w.write(m.PoseStamped(m.Header(m.Time(0, 0), "odom"), m.Pose(m.Point(5.0, 0.0, 0.0))))
-    far = m.People(m.Header(m.Time(0, 0), "odom"), [m.Person("far", m.Point(0.0, 10.0, 0.0))])
-    odom_w.write(_odom(0.0, 0.0, 0.0))
-    people_w.write(far)
-    assert _until(lambda: node.replans >= 1, node)  # the quick first plan
-    time.sleep(0.06)
-    odom_w.write(_odom(0.0, 0.0, 0.0))
-    people_w.write(far)
-    assert _until(lambda: node._planning(), node, 1.0)  # a slow plan from it
-    time.sleep(0.06)
+    node, odom_w, people_w, far = _a_slow_plan_in_flight(*_slow_node(random.randint(100, 200), plan_s=0.3, workers=2))
     odom_w.write(_odom(0.0, 0.0, 0.0))
     people_w.write(far)  # comes while it runs: a second worker takes it at once
     assert _until(lambda: len(node._jobs) == 2, node, 0.2)

@@ -105,13 +105,13 @@ class SimConfig:
         :attr:`tells_velocity`."""
         heading = None
         told = None if velocity is None or not self.tells_velocity else _speed_limited(velocity, self.max_speed)
-        speeding = None if told is None or acceleration is None else tuple(map(float, acceleration))
+        accelerating = None if told is None or acceleration is None else tuple(map(float, acceleration))
         if state is not None and self.robot_dynamics == "unicycle":
             heading = float(state[2])
         if state is not None and self.robot_dynamics == "double-integrator":
-            told, speeding = (float(state[2]), float(state[3])), None
+            told, accelerating = (float(state[2]), float(state[3])), None
         return Robot(radius=self.robot_radius, max_speed=self.max_speed, dynamics=self.robot_dynamics, heading=heading,
-                     velocity=told, omega_max=self.omega_max, a_max=self.a_max, acceleration=speeding,
+                     velocity=told, omega_max=self.omega_max, a_max=self.a_max, acceleration=accelerating,
                      j_max=self.j_max)
 
     @property

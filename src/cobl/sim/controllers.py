@@ -47,6 +47,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import inspect
 import time
 from dataclasses import dataclass
@@ -262,9 +264,9 @@ class PlannerController(_Stats):
         a single integrator of the same size and speed limit."""
         c = self.config
         if self.tracked:
-            told = c.robot(velocity=obs.robot_velocity, acceleration=obs.robot_acceleration)  # known where start_from_velocity says
-            return Robot(radius=c.robot_radius, max_speed=c.max_speed, velocity=told.velocity, a_max=c.a_max,
-                         acceleration=told.acceleration, j_max=c.j_max)
+            # its velocity and acceleration known where the config tells them
+            return dataclasses.replace(c.robot(velocity=obs.robot_velocity, acceleration=obs.robot_acceleration),
+                                       dynamics="single-integrator")
         return c.robot(obs.robot_state, obs.robot_velocity, obs.robot_acceleration)
 
     def _previous_plan(self, obs: Observation):
