@@ -378,3 +378,25 @@ def test_the_barrier_shrinks_only_so_far_that_the_goal_is_not_shut_in():
     # the disc of success (0.3 m round the goal) outside the barrier: 0.94 − 0.3, not below 0.7
     assert goal_clear_barrier(1.0, 0.6, goal, standing([0.85, 3.6]), tolerance=0.3) == pytest.approx(0.7)
     assert goal_clear_barrier(1.0, 0.6, goal, standing([0.0, 5.2]), tolerance=0.3) == pytest.approx(0.9)
+
+
+def test_the_final_approach_aims_at_the_part_of_the_disc_of_success_that_people_leave_free():
+    from cobl.sim.controllers import reachable_goal
+
+    def standing(*points):
+        return np.repeat(np.asarray(points, float)[:, :, None], 81, axis=2)
+
+    goal, robot = np.array([0.0, 4.0]), np.array([0.0, 2.0])
+    # nobody within the barrier of the goal, nobody at all, nobody left: the goal itself
+    np.testing.assert_array_equal(reachable_goal(goal, 0.3, 0.7, standing([0.0, 4.8]), robot), goal)
+    np.testing.assert_array_equal(reachable_goal(goal, 0.3, 0.7, np.zeros((0, 2, 81)), robot), goal)
+    np.testing.assert_array_equal(reachable_goal(goal, 0.3, 0.7, np.full((1, 2, 81), np.nan), robot), goal)
+    # a person standing 0.6 m from the goal, beside it: the rings at 0.09 / 0.18 / 0.27 m keep
+    # 0.7 m from them only on the far side; of those, the one nearest the robot (below the goal):
+    # 16 directions 22.5° apart, 247.5° at 0.27 m keeps 0.746 m (270° only 0.658 m)
+    aim = reachable_goal(goal, 0.3, 0.7, standing([0.6, 4.0]), robot)
+    np.testing.assert_allclose(aim, goal + 0.27 * np.array([np.cos(np.radians(247.5)), np.sin(np.radians(247.5))]))
+    assert np.linalg.norm(aim - [0.6, 4.0]) == pytest.approx(0.746, abs=1e-3)
+    # a person 0.35 m from the goal: no point of the disc keeps 0.7 m; the farthest from them
+    aim = reachable_goal(goal, 0.3, 0.7, standing([0.0, 4.35]), robot)
+    np.testing.assert_allclose(aim, [0.0, 3.73], atol=1e-12)

@@ -23,7 +23,10 @@
   A replan that raises or returns non-finite controls is a *planner failure*: the robot stands
   still until the next replan. The final approach of a planner that refines some of its plans
   (``cobl-select``, :mod:`cobl.planners.refine`): within ``approach_distance`` m of the goal its
-  planning goal is the goal itself (no carrot past it) and every plan is refined (its
+  planning goal is the goal itself (no carrot past it) — or, where someone is predicted to stand
+  within that replan's barrier of the goal, the point of the disc of success nearest the robot
+  that keeps the barrier from everyone (:func:`reachable_goal`: a plan aimed at a goal inside a
+  barrier stops at the barrier's edge, outside the disc, till the timeout) — and every plan is refined (its
   ``variant(refine="always")``): near the goal a unicycle's sampled plans pass it by or stop
   short, and the refinement, whose cost is then the distance left to the goal (a plan that gets
   there sooner costing less), takes it there. Other planners keep the carrot: an 8 s plan to the
@@ -65,6 +68,8 @@ from cobl.types import Robot, Scenario
 
 ORCA_NAME = "orca"
 GOAL_MARGIN = 0.1  # m beyond the collision distance that a barrier shrunk to let the robot reach its goal keeps
+APPROACH_DIRECTIONS = 16  # directions round the goal searched for a point of the disc of success clear of people
+APPROACH_RINGS = (0.3, 0.6, 0.9)  # the rings searched, in goal tolerances (inside it: reaching one is arriving)
 
 
 def goal_clear_barrier(barrier: float, collision: float, goal: np.ndarray, people: np.ndarray,
@@ -78,6 +83,28 @@ def goal_clear_barrier(barrier: float, collision: float, goal: np.ndarray, peopl
         return barrier
     nearest = float(np.linalg.norm(last - np.asarray(goal)[None], axis=1).min())
     return min(barrier, max(collision + GOAL_MARGIN, nearest - tolerance))
+
+
+def reachable_goal(goal: np.ndarray, tolerance: float, barrier: float, people: np.ndarray,
+                   position: np.ndarray) -> np.ndarray:
+    """``[2]`` m, the point a plan in the final approach aims at (module docstring): the ``goal
+    [2]`` m itself where it keeps ``barrier`` m from every person's last predicted position
+    (``people [Q, 2, T+1]`` m, NaN rows nobody), else the point of the disc of success
+    (``tolerance`` m round the goal, searched on rings at :data:`APPROACH_RINGS` of it) nearest
+    the robot's ``position [2]`` m that keeps it, else the one farthest from them."""
+    goal = np.asarray(goal, dtype=np.float64)
+    last = people[:, :, -1] if len(people) else np.zeros((0, 2))
+    last = last[np.all(np.isfinite(last), axis=1)]
+    if not len(last) or np.linalg.norm(last - goal[None], axis=1).min() >= barrier:
+        return goal.copy()
+    angles = np.linspace(0.0, 2 * np.pi, APPROACH_DIRECTIONS, endpoint=False)
+    directions = np.stack([np.cos(angles), np.sin(angles)], axis=-1)  # [A, 2]
+    points = goal[None] + (np.asarray(APPROACH_RINGS)[:, None, None] * tolerance * directions[None]).reshape(-1, 2)
+    clearance = np.linalg.norm(points[:, None] - last[None], axis=2).min(axis=1)  # [R·A] m
+    clear = np.flatnonzero(clearance >= barrier)
+    if not clear.size:
+        return points[int(np.argmax(clearance))].copy()
+    return points[clear[np.argmin(np.linalg.norm(points[clear] - np.asarray(position)[None], axis=1))]].copy()
 
 
 def planning_goal(position: np.ndarray, goal: np.ndarray, config: SimConfig, static=None,
@@ -298,7 +325,8 @@ class PlannerController(_Stats):
         barrier = goal_clear_barrier(c.barrier_radius + wider, c.collision_distance + wider, obs.goal, known,
                                      c.goal_tolerance)
         approach = self.approach_planner is not None and bool(np.linalg.norm(obs.goal - obs.robot_position) < c.approach_distance)
-        goal = obs.goal.copy() if approach else planning_goal(obs.robot_position, obs.goal, c, self.static, known)
+        goal = (reachable_goal(obs.goal, c.goal_tolerance, barrier, known, obs.robot_position) if approach
+                else planning_goal(obs.robot_position, obs.goal, c, self.static, known))
         scenario = Scenario(
             name=f"{self.scene_name}@{obs.tick}", start=obs.robot_position, goal=goal,
             obstacles=known, known_obstacles=known, dt=c.dt, horizon=c.horizon,
