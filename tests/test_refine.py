@@ -128,6 +128,19 @@ def test_the_route_walk_goes_at_walk_speed_or_faster_where_the_route_is_long():
     np.testing.assert_allclose(R.route_walk(slow, None)[0], 1.5)
 
 
+def test_the_walk_refined_beside_the_plans_lets_a_person_in_the_way_go_first():
+    """A person stands at x = 1.5 m on the way to the goal for 2 s, then is gone. Walked at once
+    (1 m/s) the robot reaches 0.75 m of them at 0.75 s, walked after 1 s it is 0.5 m from them
+    at 2 s: collisions (0.7 m + the 5 cm margin). After 2 s it never comes within 1.5 m; after 3 s
+    it is later for nothing. With nobody there the walk goes at once."""
+    people = np.full((1, 2, T + 1), np.nan)
+    people[0, :, :21] = np.array([1.5, 0.0])[:, None]
+    s = _scenario(people=people)
+    np.testing.assert_array_equal(R.start_walk(s, None, 0.1), R.route_walk(s, None, 2.0))
+    assert np.abs(R.route_walk(s, None, 2.0)[:, :20]).max() == 0.0 and R.route_walk(s, None, 2.0)[0, 20] == 1.0
+    np.testing.assert_array_equal(R.start_walk(_scenario(), None, 0.1), R.route_walk(_scenario(), None))
+
+
 def test_a_plan_that_wanders_near_its_goal_is_replaced_by_the_refined_route_walk():
     """The goal is 0.5 m away; the plan walks a circle of 0.6 m radius for 8 s, ending where it
     started. Refined on its own it still loiters; with the walk start it is within 5 cm of the

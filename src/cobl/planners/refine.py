@@ -13,7 +13,8 @@ shrinking by ``shrink`` per round) are rolled out and scored, and the mean of th
 the plan itself included, so refining never makes a plan worse by its cost. With
 ``walk_start`` the route itself, walked at ``WALK_SPEED`` (faster where it is longer than the
 horizon covers at that speed, never over the speed limit) and standing at the goal, is refined
-beside the plans, and a plan whose own result costs more is replaced by the walk's: a local
+beside the plans — of the walks that first stand for each of ``WALK_DELAYS`` (a person in a
+door or in the way goes first), the one that costs least —, and a plan whose own result costs more is replaced by the walk's: a local
 search cannot unwind a sample that wanders for 8 s into one that steps 0.5 m to a goal and
 stands there (every knot would have to cancel the sample's own motion), and a robot near its
 goal in the closed loop then loiters instead of arriving.
@@ -56,6 +57,7 @@ DTYPE = torch.float32
 PROGRESS = 1.0  # per m of route length left, averaged over the plan's states
 SMOOTH = 0.02  # per m²/s of control change
 WALK_SPEED = 1.0  # m/s, the speed of the route walk refined beside the plans (walk_start)
+WALK_DELAYS = (0.0, 1.0, 2.0, 3.0)  # s the route walks stand first; the cheapest is refined (start_walk)
 WALK_KEY = 2**31  # the route walk's perturbation stream (plan j's is j)
 
 
@@ -142,14 +144,15 @@ def _limit(controls: torch.Tensor, scenario: Scenario) -> torch.Tensor:
     return torch.as_tensor(start_from(limited.numpy(), scenario.robot, scenario.dt), dtype=controls.dtype)
 
 
-def route_walk(scenario: Scenario, route: Route | None) -> np.ndarray:
-    """``[2, T]`` m/s: ``route`` (``None``: the straight line to the goal) walked at
-    ``WALK_SPEED``, or at the speed that covers it in the horizon where that is faster, within
-    the robot's speed limit; standing at the goal."""
+def route_walk(scenario: Scenario, route: Route | None, delay: float = 0.0) -> np.ndarray:
+    """``[2, T]`` m/s: ``route`` (``None``: the straight line to the goal) walked after standing
+    ``delay`` s, at ``WALK_SPEED`` or at the speed that covers it in the rest of the horizon
+    where that is faster, within the robot's speed limit; standing at the goal."""
     vertices = np.stack([scenario.start, scenario.goal]) if route is None else route.vertices
     length = float(np.linalg.norm(np.diff(vertices, axis=0), axis=1).sum())
-    speed = min(max(WALK_SPEED, length / (scenario.horizon * scenario.dt)), scenario.robot.max_speed)
-    velocities = walk(vertices, scenario.horizon, scenario.dt, speed)
+    wait = min(int(round(delay / scenario.dt)), scenario.horizon - 1)
+    speed = min(max(WALK_SPEED, length / ((scenario.horizon - wait) * scenario.dt)), scenario.robot.max_speed)
+    velocities = np.concatenate([np.zeros((2, wait)), walk(vertices, scenario.horizon - wait, scenario.dt, speed)], axis=1)
     robot = scenario.robot.model(scenario.dt)
     if isinstance(robot, SingleIntegrator):
         return velocities
@@ -157,6 +160,18 @@ def route_walk(scenario: Scenario, route: Route | None) -> np.ndarray:
     points = np.concatenate([vertices[:1].T, vertices[:1].T + np.cumsum(velocities, axis=1) * scenario.dt], axis=1)
     _, controls = robot.controls_from_positions(torch.as_tensor(points[None]))
     return _limit(controls, scenario)[0].numpy()
+
+
+def start_walk(scenario: Scenario, route: Route | None, margin: float) -> np.ndarray:
+    """``[2, T]`` m/s: the cheapest (:func:`plan_costs`) of the :func:`route_walk` s after each of
+    :data:`WALK_DELAYS`, the one the refinement starts from beside the plans (a person in a door
+    or in the way: the walk that lets them pass first)."""
+    walks = np.stack([route_walk(scenario, route, delay) for delay in WALK_DELAYS])
+    if len(walks) == 1:
+        return walks[0]
+    with torch.no_grad():
+        costs = plan_costs(_limit(torch.as_tensor(walks, dtype=DTYPE), scenario), scenario, route, margin)
+    return walks[int(costs.argmin())]
 
 
 def refine(controls: np.ndarray, scenario: Scenario, route: Route | None, margin: float,
@@ -172,7 +187,7 @@ def refine(controls: np.ndarray, scenario: Scenario, route: Route | None, margin
     if len(keys) != n:
         raise ValueError(f"{len(keys)} keys for {n} plans")
     if config.walk_start:
-        starts = np.concatenate([starts, route_walk(scenario, route)[None]])
+        starts = np.concatenate([starts, start_walk(scenario, route, margin)[None]])
         keys.append(WALK_KEY)
     best, best_cost = _search(starts, keys, scenario, route, margin, config, seed)
     if config.walk_start:
