@@ -167,8 +167,6 @@ def start_walk(scenario: Scenario, route: Route | None, margin: float) -> np.nda
     :data:`WALK_DELAYS`, the one the refinement starts from beside the plans (a person in a door
     or in the way: the walk that lets them pass first)."""
     walks = np.stack([route_walk(scenario, route, delay) for delay in WALK_DELAYS])
-    if len(walks) == 1:
-        return walks[0]
     with torch.no_grad():
         costs = plan_costs(_limit(torch.as_tensor(walks, dtype=DTYPE), scenario), scenario, route, margin)
     return walks[int(costs.argmin())]

@@ -51,7 +51,6 @@
 from __future__ import annotations
 
 import dataclasses
-
 import inspect
 import time
 from dataclasses import dataclass
@@ -72,13 +71,18 @@ APPROACH_DIRECTIONS = 16  # directions round the goal searched for a point of th
 APPROACH_RINGS = (0.3, 0.6, 0.9)  # the rings searched, in goal tolerances (inside it: reaching one is arriving)
 
 
+def _last_positions(people: np.ndarray) -> np.ndarray:
+    """``[Q', 2]`` m: the last predicted positions of ``people [Q, 2, T+1]`` m that are present."""
+    last = people[:, :, -1] if len(people) else np.zeros((0, 2))
+    return last[np.all(np.isfinite(last), axis=1)]
+
+
 def goal_clear_barrier(barrier: float, collision: float, goal: np.ndarray, people: np.ndarray,
                        tolerance: float = 0.0) -> float:
     """m, ``barrier`` shrunk so the disc of radius ``tolerance`` m round the ``goal [2]`` m lies
     outside it around every person's last predicted position (``people [Q, 2, T+1]`` m, NaN
     rows nobody), never below ``collision + GOAL_MARGIN`` (module docstring)."""
-    last = people[:, :, -1] if len(people) else np.zeros((0, 2))
-    last = last[np.all(np.isfinite(last), axis=1)]
+    last = _last_positions(people)
     if not len(last):
         return barrier
     nearest = float(np.linalg.norm(last - np.asarray(goal)[None], axis=1).min())
@@ -93,8 +97,7 @@ def reachable_goal(goal: np.ndarray, tolerance: float, barrier: float, people: n
     (``tolerance`` m round the goal, searched on rings at :data:`APPROACH_RINGS` of it) nearest
     the robot's ``position [2]`` m that keeps it, else the one farthest from them."""
     goal = np.asarray(goal, dtype=np.float64)
-    last = people[:, :, -1] if len(people) else np.zeros((0, 2))
-    last = last[np.all(np.isfinite(last), axis=1)]
+    last = _last_positions(people)
     if not len(last) or np.linalg.norm(last - goal[None], axis=1).min() >= barrier:
         return goal.copy()
     angles = np.linspace(0.0, 2 * np.pi, APPROACH_DIRECTIONS, endpoint=False)
