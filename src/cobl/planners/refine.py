@@ -14,7 +14,9 @@ the plan itself included, so refining never makes a plan worse by its cost. With
 ``walk_start`` the route itself, walked at ``WALK_SPEED`` (faster where it is longer than the
 horizon covers at that speed, never over the speed limit) and standing at the goal, is refined
 beside the plans — of the walks that first stand for each of ``WALK_DELAYS`` (a person in a
-door or in the way goes first), the one that costs least —, and a plan whose own result costs more is replaced by the walk's: a local
+door or in the way goes first), the one that costs least; among static geometry, where each of
+them comes within someone's collision radius, the walk through space and time
+(:func:`people_walk`) where it costs less —, and a plan whose own result costs more is replaced by the walk's: a local
 search cannot unwind a sample that wanders for 8 s into one that steps 0.5 m to a goal and
 stands there (every knot would have to cancel the sample's own motion), and a robot near its
 goal in the closed loop then loiters instead of arriving.
