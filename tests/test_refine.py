@@ -141,22 +141,16 @@ def test_the_walk_refined_beside_the_plans_lets_a_person_in_the_way_go_first():
     np.testing.assert_array_equal(R.start_walk(_scenario(), None, 0.1), R.route_walk(_scenario(), None))
 
 
-def test_where_every_route_walk_runs_into_someone_in_the_door_the_walk_steps_aside_and_waits():
-    """Someone stands in the door (2, 0) for the whole horizon: every route walk, whenever it
-    sets off, walks into them (their collision radius). The walk through space and time keeps
-    1 m from them, standing aside, and costs less; it is the one refined. With the door free the
-    route walk that goes at once is."""
-    s = _scenario(static=DOOR, people=np.repeat(np.array([[2.0, 0.0]])[:, :, None], T + 1, axis=2))
-    route = plan_route(DOOR, s.start, s.goal, 0.4)
-    for delay in R.WALK_DELAYS:
-        walked = rollout_np(s.start, R.route_walk(s, route, delay)[None], s.dt)[0]
-        assert np.linalg.norm(walked - [[2.0], [0.0]], axis=0).min() < 0.75
-    chosen = R.start_walk(s, route, 0.1)
-    np.testing.assert_array_equal(chosen, R.people_walk(s, route, 0.1))
-    x = rollout_np(s.start, chosen[None], s.dt)[0]
-    assert np.linalg.norm(x - [[2.0], [0.0]], axis=0).min() >= 1.0 - 1e-9
-    free = _scenario(static=DOOR)
-    np.testing.assert_array_equal(R.start_walk(free, route, 0.1), R.route_walk(free, route))
+def test_a_unicycle_walks_the_route_from_the_heading_it_has():
+    """A unicycle facing north (its heading told), the goal 4 m east: the route walk's controls
+    turn it east first, and driven from north they end within 0.3 m of the goal."""
+    import dataclasses
+
+    s = dataclasses.replace(_scenario(), robot=Robot(dynamics="unicycle", heading=np.pi / 2))
+    controls = R.route_walk(s, None)
+    end = s.robot.positions(s.start, s.goal, controls[None], s.dt)[0, :, -1]
+    assert np.linalg.norm(end - s.goal) < 0.3
+    assert controls[1, 0] < 0  # turning clockwise, toward east
 
 
 def test_a_plan_that_wanders_near_its_goal_is_replaced_by_the_refined_route_walk():

@@ -14,9 +14,7 @@ the plan itself included, so refining never makes a plan worse by its cost. With
 ``walk_start`` the route itself, walked at ``WALK_SPEED`` (faster where it is longer than the
 horizon covers at that speed, never over the speed limit) and standing at the goal, is refined
 beside the plans — of the walks that first stand for each of ``WALK_DELAYS`` (a person in a
-door or in the way goes first), the one that costs least; among static geometry, where each of
-them comes within someone's collision radius, the walk through space and time
-(:func:`people_walk`) where it costs less —, and a plan whose own result costs more is replaced by the walk's: a local
+door or in the way goes first), the one that costs least —, and a plan whose own result costs more is replaced by the walk's: a local
 search cannot unwind a sample that wanders for 8 s into one that steps 0.5 m to a goal and
 stands there (every knot would have to cancel the sample's own motion), and a robot near its
 goal in the closed loop then loiters instead of arriving.
@@ -48,7 +46,6 @@ import torch
 from cobl.dynamics import SingleIntegrator, planar, start_from
 from cobl.errors import ConfigError
 from cobl.geometry.route import Route, walk
-from cobl.geometry.timed_walk import timed_walk
 from cobl.types import Scenario
 
 WALL = 100.0  # per m·s of intrusion into the wall margin
@@ -95,7 +92,8 @@ def plan_costs(controls: torch.Tensor, scenario: Scenario, route: Route | None, 
     docstring); ``route``: the scenario's route (world frame), or ``None`` for the straight
     distance; ``margin`` m: the wall margin beyond the robot's radius."""
     dt = scenario.dt
-    x = _positions(controls, scenario)  # [M, 2, T+1] m
+    start = torch.as_tensor(scenario.start, dtype=controls.dtype).expand(len(controls), 2)
+    x = _robot(scenario, len(controls), controls.dtype).rollout(start, controls)  # [M, 2, T+1] m
     states = x[:, :, 1:].transpose(1, 2)  # [M, T, 2]
     if route is None:
         gx, gy = (float(g) for g in scenario.goal)
@@ -109,26 +107,14 @@ def plan_costs(controls: torch.Tensor, scenario: Scenario, route: Route | None, 
         cost = cost + dt * intrusion.sum(-1)
     people = torch.as_tensor(scenario.known_obstacles, dtype=x.dtype)  # [Q, 2, T+1], NaN where absent
     if people.shape[0]:
-        gap = _gaps(x, people)
+        dx = x[:, None, 0, 1:] - people[None, :, 0, 1:]  # [M, Q, T]
+        dy = x[:, None, 1, 1:] - people[None, :, 1, 1:]
+        gap = (dx * dx + dy * dy).sqrt()
         intrusion = PEOPLE * (scenario.barrier_radius - gap).clamp_min(0)
         intrusion = intrusion + COLLISION * (scenario.collision_radius + COLLISION_MARGIN - gap).clamp_min(0)
         cost = cost + dt * torch.nan_to_num(intrusion, nan=0.0).sum((1, 2))
     change = controls.diff(dim=-1)
     return cost + SMOOTH * dt * change.pow(2).sum((1, 2))
-
-
-def _positions(controls: torch.Tensor, scenario: Scenario) -> torch.Tensor:
-    """``controls [M, 2, T]`` of the scenario's robot from its start -> positions ``[M, 2, T+1]`` m."""
-    start = torch.as_tensor(scenario.start, dtype=controls.dtype).expand(len(controls), 2)
-    return _robot(scenario, len(controls), controls.dtype).rollout(start, controls)
-
-
-def _gaps(x: torch.Tensor, people: torch.Tensor) -> torch.Tensor:
-    """Positions ``x [M, 2, T+1]`` and ``people [Q, 2, T+1]`` m -> centre distances ``[M, Q, T]``
-    m at t = 1 … T (NaN where a person is absent)."""
-    dx = x[:, None, 0, 1:] - people[None, :, 0, 1:]
-    dy = x[:, None, 1, 1:] - people[None, :, 1, 1:]
-    return (dx * dx + dy * dy).sqrt()  # torch's norm over 2 is slow
 
 
 def _robot(scenario: Scenario, n: int, dtype):
@@ -167,57 +153,28 @@ def route_walk(scenario: Scenario, route: Route | None, delay: float = 0.0) -> n
     wait = min(int(round(delay / scenario.dt)), scenario.horizon - 1)
     speed = min(max(WALK_SPEED, length / ((scenario.horizon - wait) * scenario.dt)), scenario.robot.max_speed)
     velocities = np.concatenate([np.zeros((2, wait)), walk(vertices, scenario.horizon - wait, scenario.dt, speed)], axis=1)
-    return _walk_controls(scenario, velocities)
-
-
-def people_walk(scenario: Scenario, route: Route, margin: float) -> np.ndarray | None:
-    """``[2, T]`` m/s: the fastest walk among the known people and the static geometry
-    (:func:`~cobl.geometry.timed_walk.timed_walk` at the robot's speed limit, keeping the
-    barrier radius from everyone, else the collision radius + ``COLLISION_MARGIN``, and the
-    robot's radius + ``margin`` from the geometry), or ``None`` where none keeps them."""
-    points = timed_walk(scenario.start, scenario.goal, scenario.known_obstacles, scenario.dt, scenario.robot.max_speed,
-                        (scenario.barrier_radius, scenario.collision_radius + COLLISION_MARGIN), scenario.static,
-                        scenario.robot.radius + margin, route.vertices,
-                        None if route.to_goal is None else route.distance_to_goal)
-    return None if points is None else _walk_controls(scenario, np.diff(points, axis=1) / scenario.dt)
-
-
-def _walk_controls(scenario: Scenario, velocities: np.ndarray) -> np.ndarray:
-    """``velocities [2, T]`` m/s from the start -> the scenario's robot's controls ``[2, T]``
-    that track them: the velocities themselves for the single integrator, else the controls
-    of the walk's positions (``controls_from_positions``) within its limits, from where it starts."""
     robot = scenario.robot.model(scenario.dt)
     if isinstance(robot, SingleIntegrator):
         return velocities
-    start = np.asarray(scenario.start, np.float64)[:, None]
-    points = np.concatenate([start, start + np.cumsum(velocities, axis=1) * scenario.dt], axis=1)
-    _, controls = robot.controls_from_positions(torch.as_tensor(points[None]))
+    # another robot: the controls that track the walk, within its limits, from where it starts
+    # (a unicycle from the heading it has, not the walk's own)
+    points = torch.as_tensor(np.concatenate([vertices[:1].T, vertices[:1].T + np.cumsum(velocities, axis=1) * scenario.dt], axis=1)[None])
+    if scenario.robot.dynamics == "unicycle":
+        heading = torch.tensor([scenario.robot.initial_state(scenario.start, scenario.goal)[2]])
+        _, controls = robot.controls_from_positions(points, heading=heading)
+    else:
+        _, controls = robot.controls_from_positions(points)
     return _limit(controls, scenario)[0].numpy()
 
 
 def start_walk(scenario: Scenario, route: Route | None, margin: float) -> np.ndarray:
-    """``[2, T]`` m/s: the walk the refinement starts from beside the plans. The cheapest
-    (:func:`plan_costs`) of the :func:`route_walk` s after each of :data:`WALK_DELAYS` (a person
-    in a door or in the way: the walk that lets them pass first); among static geometry, where
-    every one of them comes within a person's collision radius (+ ``COLLISION_MARGIN``), the
-    :func:`people_walk` where it is cheaper (people who cross the door one after another: a
-    walk that steps aside, waits and goes)."""
+    """``[2, T]`` m/s: the cheapest (:func:`plan_costs`) of the :func:`route_walk` s after each of
+    :data:`WALK_DELAYS`, the one the refinement starts from beside the plans (a person in a door
+    or in the way: the walk that lets them pass first)."""
     walks = np.stack([route_walk(scenario, route, delay) for delay in WALK_DELAYS])
     with torch.no_grad():
-        limited = _limit(torch.as_tensor(walks, dtype=DTYPE), scenario)
-        costs = plan_costs(limited, scenario, route, margin)
-        best = walks[int(costs.argmin())]
-        if route is None or not scenario.num_obstacles:
-            return best
-        people = torch.as_tensor(scenario.known_obstacles, dtype=DTYPE)
-        gap = torch.nan_to_num(_gaps(_positions(limited, scenario), people), nan=float("inf"))
-        if bool((gap.amin((1, 2)) >= scenario.collision_radius + COLLISION_MARGIN).any()):
-            return best
-        timed = people_walk(scenario, route, margin)
-        if timed is None:
-            return best
-        cost = plan_costs(_limit(torch.as_tensor(timed[None], dtype=DTYPE), scenario), scenario, route, margin)
-    return timed if float(cost[0]) < float(costs.min()) else best
+        costs = plan_costs(_limit(torch.as_tensor(walks, dtype=DTYPE), scenario), scenario, route, margin)
+    return walks[int(costs.argmin())]
 
 
 def refine(controls: np.ndarray, scenario: Scenario, route: Route | None, margin: float,
