@@ -143,28 +143,6 @@ def test_a_slow_sideways_shuffle_is_followed_by_turning_toward_it():
     assert bool(uni.within_limits(u).all())
 
 
-def test_a_track_is_followed_from_the_heading_the_unicycle_has():
-    """4 s east at 1 m/s, then 4 s standing, for a unicycle that faces north. Told its heading,
-    the conversion turns it east first (a quarter turn at ω_max = 2 rad/s: 0.8 s) and it catches
-    up with the track, ending within 0.25 m of its end (catching up, it runs 0.2 m past: it
-    cannot back up); the controls from the track's own
-    heading (east), driven from north, go north instead and end 5.7 m away."""
-    uni = Unicycle(DT)
-    t = np.arange(41) * DT
-    track = np.concatenate([np.stack([t, np.zeros_like(t)]), np.tile([[4.0], [0.0]], 40)], axis=1)
-    track = torch.tensor(track[None], dtype=torch.float64)  # [1, 2, 81]
-    north = torch.tensor([math.pi / 2], dtype=torch.float64)
-    x0, u = uni.controls_from_positions(track, heading=north)
-    assert x0[0, 2].item() == pytest.approx(math.pi / 2)
-    assert bool(uni.within_limits(u).all())
-    assert u[0, 1, :7].max().item() == pytest.approx(-uni.omega_max)  # turning clockwise, toward east
-    driven = uni.position(uni.rollout(x0, u))
-    assert (driven[0, :, -1] - track[0, :, -1]).norm().item() < 0.25
-    _, own = uni.controls_from_positions(track)
-    astray = uni.position(uni.rollout(x0, own))
-    assert (astray[0, :, -1] - track[0, :, -1]).norm().item() > 5.0
-
-
 def test_a_parabola_to_double_integrator_controls_and_back_is_exact():
     di = DoubleIntegrator(dt=DT)
     t = DT * np.arange(T + 1)

@@ -141,18 +141,6 @@ def test_the_walk_refined_beside_the_plans_lets_a_person_in_the_way_go_first():
     np.testing.assert_array_equal(R.start_walk(_scenario(), None, 0.1), R.route_walk(_scenario(), None))
 
 
-def test_a_unicycle_walks_the_route_from_the_heading_it_has():
-    """A unicycle facing north (its heading told), the goal 4 m east: the route walk's controls
-    turn it east first, and driven from north they end within 0.3 m of the goal."""
-    import dataclasses
-
-    s = dataclasses.replace(_scenario(), robot=Robot(dynamics="unicycle", heading=np.pi / 2))
-    controls = R.route_walk(s, None)
-    end = s.robot.positions(s.start, s.goal, controls[None], s.dt)[0, :, -1]
-    assert np.linalg.norm(end - s.goal) < 0.3
-    assert controls[1, 0] < 0  # turning clockwise, toward east
-
-
 def test_a_plan_that_wanders_near_its_goal_is_replaced_by_the_refined_route_walk():
     """The goal is 0.5 m away; the plan walks a circle of 0.6 m radius for 8 s, ending where it
     started. Refined on its own it still loiters; with the walk start it is within 5 cm of the

@@ -220,20 +220,17 @@ class Unicycle:
         held = torch.gather(raw, 1, source)
         return torch.where(moving.any(-1, keepdim=True), held, torch.zeros_like(held)), moving
 
-    def controls_from_positions(self, positions: torch.Tensor, still_speed: float = STILL_SPEED,
-                                heading: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    def controls_from_positions(self, positions: torch.Tensor, still_speed: float = STILL_SPEED) -> tuple[torch.Tensor, torch.Tensor]:
         """A recorded track ``positions [B, 2, T+1]`` m -> (initial state ``[B, 3]``, controls
-        ``[B, 2, T]``) that drive it (module docstring), inside the limits; ``heading [B]`` rad:
-        the unicycle's heading at the first point (default: the track's own there)."""
+        ``[B, 2, T]``) that drive it (module docstring), inside the limits."""
         N = positions.shape[-1]
-        headings, moving = self._headings(positions, still_speed)  # [B, T+1]
-        first = headings[:, :1] if heading is None else torch.as_tensor(heading, dtype=positions.dtype).reshape(-1, 1)
-        state = torch.cat([positions[:, :, 0], first], dim=1)
+        heading, moving = self._headings(positions, still_speed)  # [B, T+1]
+        state = torch.cat([positions[:, :, 0], heading[:, :1]], dim=1)
         x0, controls = state.clone(), []
         for t in range(N - 1):
             chord = positions[:, :, t + 1] - state[:, :2]
             behind = ~moving[:, t + 1] & (chord.norm(dim=1) > CATCH_UP)
-            target = torch.where(behind, torch.atan2(chord[:, 1], chord[:, 0]), headings[:, t + 1])
+            target = torch.where(behind, torch.atan2(chord[:, 1], chord[:, 0]), heading[:, t + 1])
             turn = wrap_angle(target - state[:, 2])
             a = turn.clamp(-self.omega_max * self.dt, self.omega_max * self.dt)
             s, c = _chord_factors(a)

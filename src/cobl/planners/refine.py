@@ -157,13 +157,8 @@ def route_walk(scenario: Scenario, route: Route | None, delay: float = 0.0) -> n
     if isinstance(robot, SingleIntegrator):
         return velocities
     # another robot: the controls that track the walk, within its limits, from where it starts
-    # (a unicycle from the heading it has, not the walk's own)
-    points = torch.as_tensor(np.concatenate([vertices[:1].T, vertices[:1].T + np.cumsum(velocities, axis=1) * scenario.dt], axis=1)[None])
-    if scenario.robot.dynamics == "unicycle":
-        heading = torch.tensor([scenario.robot.initial_state(scenario.start, scenario.goal)[2]])
-        _, controls = robot.controls_from_positions(points, heading=heading)
-    else:
-        _, controls = robot.controls_from_positions(points)
+    points = np.concatenate([vertices[:1].T, vertices[:1].T + np.cumsum(velocities, axis=1) * scenario.dt], axis=1)
+    _, controls = robot.controls_from_positions(torch.as_tensor(points[None]))
     return _limit(controls, scenario)[0].numpy()
 
 
