@@ -4,6 +4,8 @@ the speed limit, and through a door a guided sample stops in front of."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -139,6 +141,29 @@ def test_the_walk_refined_beside_the_plans_lets_a_person_in_the_way_go_first():
     np.testing.assert_array_equal(R.start_walk(s, None, 0.1), R.route_walk(s, None, 2.0))
     assert np.abs(R.route_walk(s, None, 2.0)[:, :20]).max() == 0.0 and R.route_walk(s, None, 2.0)[0, 20] == 1.0
     np.testing.assert_array_equal(R.start_walk(_scenario(), None, 0.1), R.route_walk(_scenario(), None))
+
+
+def test_where_every_route_walk_runs_into_someone_in_the_door_the_walk_steps_aside_and_waits():
+    """Someone stands in the door (2, 0) for the whole horizon: every route walk, whenever it
+    sets off, walks into them (their collision radius). The walk through space and time keeps
+    1 m from them, standing aside, and costs less; it is the one refined. With the door free the
+    route walk that goes at once is."""
+    s = _scenario(static=DOOR, people=np.repeat(np.array([[2.0, 0.0]])[:, :, None], T + 1, axis=2))
+    route = plan_route(DOOR, s.start, s.goal, 0.4)
+    for delay in R.WALK_DELAYS:
+        walked = rollout_np(s.start, R.route_walk(s, route, delay)[None], s.dt)[0]
+        assert np.linalg.norm(walked - [[2.0], [0.0]], axis=0).min() < 0.75
+    chosen = R.start_walk(s, route, 0.1)
+    np.testing.assert_array_equal(chosen, R.people_walk(s, route, 0.1))
+    x = rollout_np(s.start, chosen[None], s.dt)[0]
+    assert np.linalg.norm(x - [[2.0], [0.0]], axis=0).min() >= 1.0 - 1e-9
+    free = _scenario(static=DOOR)
+    np.testing.assert_array_equal(R.start_walk(free, route, 0.1), R.route_walk(free, route))
+    # a unicycle cannot follow the walk through space and time (it turns on the spot): it keeps
+    # the cheapest route walk
+    unicycle = dataclasses.replace(s, robot=Robot(dynamics="unicycle"))
+    walks = [R.route_walk(unicycle, route, delay) for delay in R.WALK_DELAYS]
+    assert any(np.array_equal(R.start_walk(unicycle, route, 0.1), w) for w in walks)
 
 
 def test_a_plan_that_wanders_near_its_goal_is_replaced_by_the_refined_route_walk():

@@ -14,7 +14,8 @@ the plan itself included, so refining never makes a plan worse by its cost. With
 ``walk_start`` the route itself, walked at ``WALK_SPEED`` (faster where it is longer than the
 horizon covers at that speed, never over the speed limit) and standing at the goal, is refined
 beside the plans — of the walks that first stand for each of ``WALK_DELAYS`` (a person in a
-door or in the way goes first), the one that costs least —, and a plan whose own result costs more is replaced by the walk's: a local
+door or in the way goes first), and for a single integrator among walls where each of them runs
+into someone the walk through space and time (:func:`people_walk`), the one that costs least —, and a plan whose own result costs more is replaced by the walk's: a local
 search cannot unwind a sample that wanders for 8 s into one that steps 0.5 m to a goal and
 stands there (every knot would have to cancel the sample's own motion), and a robot near its
 goal in the closed loop then loiters instead of arriving.
@@ -46,6 +47,7 @@ import torch
 from cobl.dynamics import SingleIntegrator, planar, start_from
 from cobl.errors import ConfigError
 from cobl.geometry.route import Route, walk
+from cobl.geometry.timed_walk import timed_walk
 from cobl.types import Scenario
 
 WALL = 100.0  # per m·s of intrusion into the wall margin
@@ -58,6 +60,8 @@ PROGRESS = 1.0  # per m of route length left, averaged over the plan's states
 SMOOTH = 0.02  # per m²/s of control change
 WALK_SPEED = 1.0  # m/s, the speed of the route walk refined beside the plans (walk_start)
 WALK_DELAYS = (0.0, 1.0, 2.0, 3.0)  # s the route walks stand first; the cheapest is refined (start_walk)
+NEAR_SPEED = 1.0  # m/s, the most the walk through space and time goes within NEAR_BAND of anyone's barrier
+NEAR_BAND = 1.0  # m beyond the barrier radius (people_walk)
 WALK_KEY = 2**31  # the route walk's perturbation stream (plan j's is j)
 
 
@@ -92,8 +96,7 @@ def plan_costs(controls: torch.Tensor, scenario: Scenario, route: Route | None, 
     docstring); ``route``: the scenario's route (world frame), or ``None`` for the straight
     distance; ``margin`` m: the wall margin beyond the robot's radius."""
     dt = scenario.dt
-    start = torch.as_tensor(scenario.start, dtype=controls.dtype).expand(len(controls), 2)
-    x = _robot(scenario, len(controls), controls.dtype).rollout(start, controls)  # [M, 2, T+1] m
+    x = _positions(controls, scenario)  # [M, 2, T+1] m
     states = x[:, :, 1:].transpose(1, 2)  # [M, T, 2]
     if route is None:
         gx, gy = (float(g) for g in scenario.goal)
@@ -107,14 +110,26 @@ def plan_costs(controls: torch.Tensor, scenario: Scenario, route: Route | None, 
         cost = cost + dt * intrusion.sum(-1)
     people = torch.as_tensor(scenario.known_obstacles, dtype=x.dtype)  # [Q, 2, T+1], NaN where absent
     if people.shape[0]:
-        dx = x[:, None, 0, 1:] - people[None, :, 0, 1:]  # [M, Q, T]
-        dy = x[:, None, 1, 1:] - people[None, :, 1, 1:]
-        gap = (dx * dx + dy * dy).sqrt()
+        gap = _gaps(x, people)
         intrusion = PEOPLE * (scenario.barrier_radius - gap).clamp_min(0)
         intrusion = intrusion + COLLISION * (scenario.collision_radius + COLLISION_MARGIN - gap).clamp_min(0)
         cost = cost + dt * torch.nan_to_num(intrusion, nan=0.0).sum((1, 2))
     change = controls.diff(dim=-1)
     return cost + SMOOTH * dt * change.pow(2).sum((1, 2))
+
+
+def _positions(controls: torch.Tensor, scenario: Scenario) -> torch.Tensor:
+    """``controls [M, 2, T]`` of the scenario's robot from its start -> positions ``[M, 2, T+1]`` m."""
+    start = torch.as_tensor(scenario.start, dtype=controls.dtype).expand(len(controls), 2)
+    return _robot(scenario, len(controls), controls.dtype).rollout(start, controls)
+
+
+def _gaps(x: torch.Tensor, people: torch.Tensor) -> torch.Tensor:
+    """Positions ``x [M, 2, T+1]`` and ``people [Q, 2, T+1]`` m -> centre distances ``[M, Q, T]``
+    m at t = 1 … T (NaN where a person is absent)."""
+    dx = x[:, None, 0, 1:] - people[None, :, 0, 1:]
+    dy = x[:, None, 1, 1:] - people[None, :, 1, 1:]
+    return (dx * dx + dy * dy).sqrt()  # torch's norm over 2 is slow
 
 
 def _robot(scenario: Scenario, n: int, dtype):
@@ -153,23 +168,61 @@ def route_walk(scenario: Scenario, route: Route | None, delay: float = 0.0) -> n
     wait = min(int(round(delay / scenario.dt)), scenario.horizon - 1)
     speed = min(max(WALK_SPEED, length / ((scenario.horizon - wait) * scenario.dt)), scenario.robot.max_speed)
     velocities = np.concatenate([np.zeros((2, wait)), walk(vertices, scenario.horizon - wait, scenario.dt, speed)], axis=1)
+    return _walk_controls(scenario, velocities)
+
+
+def people_walk(scenario: Scenario, route: Route, margin: float) -> np.ndarray | None:
+    """``[2, T]`` m/s: the fastest walk among the known people and the static geometry
+    (:func:`~cobl.geometry.timed_walk.timed_walk` at the robot's speed limit, keeping the
+    barrier radius from everyone, else the collision radius + ``COLLISION_MARGIN``, and the
+    robot's radius + ``margin`` from the geometry; at most ``NEAR_SPEED`` within ``NEAR_BAND``
+    beyond that clearance of anyone), or ``None`` where none keeps them."""
+    points = timed_walk(scenario.start, scenario.goal, scenario.known_obstacles, scenario.dt, scenario.robot.max_speed,
+                        (scenario.barrier_radius, scenario.collision_radius + COLLISION_MARGIN), scenario.static,
+                        scenario.robot.radius + margin, route.vertices,
+                        None if route.to_goal is None else route.distance_to_goal, NEAR_SPEED, NEAR_BAND)
+    return None if points is None else _walk_controls(scenario, np.diff(points, axis=1) / scenario.dt)
+
+
+def _walk_controls(scenario: Scenario, velocities: np.ndarray) -> np.ndarray:
+    """``velocities [2, T]`` m/s from the start -> the scenario's robot's controls ``[2, T]``
+    that track them: the velocities themselves for the single integrator, else the controls
+    of the walk's positions (``controls_from_positions``) within its limits, from where it starts."""
     robot = scenario.robot.model(scenario.dt)
     if isinstance(robot, SingleIntegrator):
         return velocities
-    # another robot: the controls that track the walk, within its limits, from where it starts
-    points = np.concatenate([vertices[:1].T, vertices[:1].T + np.cumsum(velocities, axis=1) * scenario.dt], axis=1)
+    start = np.asarray(scenario.start, np.float64)[:, None]
+    points = np.concatenate([start, start + np.cumsum(velocities, axis=1) * scenario.dt], axis=1)
     _, controls = robot.controls_from_positions(torch.as_tensor(points[None]))
     return _limit(controls, scenario)[0].numpy()
 
 
 def start_walk(scenario: Scenario, route: Route | None, margin: float) -> np.ndarray:
-    """``[2, T]`` m/s: the cheapest (:func:`plan_costs`) of the :func:`route_walk` s after each of
-    :data:`WALK_DELAYS`, the one the refinement starts from beside the plans (a person in a door
-    or in the way: the walk that lets them pass first)."""
+    """``[2, T]`` m/s: the walk the refinement starts from beside the plans. The cheapest
+    (:func:`plan_costs`) of the :func:`route_walk` s after each of :data:`WALK_DELAYS` (a person
+    in a door or in the way: the walk that lets them pass first); among static geometry, where
+    every one of them comes within a person's collision radius (+ ``COLLISION_MARGIN``), the
+    :func:`people_walk` where it is cheaper (people who cross the door one after another: a
+    walk that steps aside, waits and goes). That walk only for a single integrator, whose
+    controls are its velocities: it turns and stops on the spot, which a unicycle's or a double
+    integrator's controls cannot follow."""
     walks = np.stack([route_walk(scenario, route, delay) for delay in WALK_DELAYS])
     with torch.no_grad():
-        costs = plan_costs(_limit(torch.as_tensor(walks, dtype=DTYPE), scenario), scenario, route, margin)
-    return walks[int(costs.argmin())]
+        limited = _limit(torch.as_tensor(walks, dtype=DTYPE), scenario)
+        costs = plan_costs(limited, scenario, route, margin)
+        best = walks[int(costs.argmin())]
+        holonomic = isinstance(scenario.robot.model(scenario.dt), SingleIntegrator)
+        if route is None or not scenario.num_obstacles or not holonomic:
+            return best
+        people = torch.as_tensor(scenario.known_obstacles, dtype=DTYPE)
+        gap = torch.nan_to_num(_gaps(_positions(limited, scenario), people), nan=float("inf"))
+        if bool((gap.amin((1, 2)) >= scenario.collision_radius + COLLISION_MARGIN).any()):
+            return best
+        timed = people_walk(scenario, route, margin)
+        if timed is None:
+            return best
+        cost = plan_costs(_limit(torch.as_tensor(timed[None], dtype=DTYPE), scenario), scenario, route, margin)
+    return timed if float(cost[0]) < float(costs.min()) else best
 
 
 def refine(controls: np.ndarray, scenario: Scenario, route: Route | None, margin: float,
