@@ -76,6 +76,12 @@ def test_near_someone_the_walk_goes_no_faster_than_its_near_speed_and_elsewhere_
     fast = timed_walk([0.0, 0.0], [6.0, 0.0], people, DT, 2.0, (1.0,))
     arrived = lambda p: np.flatnonzero(np.linalg.norm(p - [[6.0], [0.0]], axis=0) < 0.05)[0]  # noqa: E731
     assert arrived(fast) < arrived(points)
+    # slow for the first 0.3 s only: three slow steps, then full speed beside them too
+    early = timed_walk([0.0, 0.0], [6.0, 0.0], people, DT, 2.0, (1.0,), near_speed=0.5, near_band=0.5, near_time=0.3)
+    steps = np.linalg.norm(np.diff(early, axis=1), axis=0)
+    near = _gaps(early, people)[0, :-1] < 1.5 - 1e-9
+    assert steps[:3].max() <= 0.05 + 1e-9 and steps[3:][near[3:]].max() > 0.15
+    assert _gaps(early, people).min() >= 1.0 - 1e-9 and arrived(early) < arrived(points)
 
 
 def test_the_walk_keeps_the_second_clearance_where_the_first_cannot_be_kept():

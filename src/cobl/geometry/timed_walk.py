@@ -14,9 +14,9 @@ by stepping, at each step, to the nearest cell of ``R_{t-1}`` in reach (standing
 cell was already reachable). The person clearances are tried in turn (the barrier radius, then
 the collision radius): where no cell survives the whole horizon keeping the first, the next is
 used; where none does, there is no walk. Near people it may go slower: a step that sets off
-within ``near_band`` m beyond the clearance of someone reaches a disc of ``near_speed · dt`` m
-(on the grid, cells within that radius: cells are at most that wide, so a slow step moves), and
-the trace back keeps to it.
+within ``near_band`` m beyond the clearance of someone, before ``near_time`` s, reaches a disc
+of ``near_speed · dt`` m (on the grid, cells within that radius: cells are at most that wide, so
+a slow step moves), and the trace back keeps to it.
 
 Cells are ``resolution`` m, at most a third of a step's reach: a step reaches the cells of a disc
 three cells in radius, which goes at least 89 % of the speed in every direction (two cells would
@@ -39,7 +39,7 @@ PAD = 2.0  # m, the grid spans the start, the goal and the route's vertices grow
 def timed_walk(start, goal, people: np.ndarray, dt: float, speed: float, clearances: Sequence[float],
                geometry=None, wall_clearance: float = 0.0, vertices: np.ndarray | None = None,
                to_goal: Callable[[torch.Tensor], torch.Tensor] | None = None,
-               near_speed: float | None = None, near_band: float = 0.0,
+               near_speed: float | None = None, near_band: float = 0.0, near_time: float = np.inf,
                resolution: float = RESOLUTION, pad: float = PAD) -> np.ndarray | None:
     """``[2, T+1]`` m: the walk from ``start [2]`` m for the ``T`` steps of ``people [Q, 2, T+1]``
     m (module docstring), or ``None`` where no clearance of ``clearances`` (m, tried in turn)
@@ -47,7 +47,7 @@ def timed_walk(start, goal, people: np.ndarray, dt: float, speed: float, clearan
     or ``None``; ``vertices [K + 1, 2]`` m: the route, to size the grid; ``to_goal``: ``[N, 2]``
     m -> ``[N]`` m, what the end cell minimises (default: the straight distance to ``goal``);
     ``near_speed`` m/s: the most a step goes that sets off within ``near_band`` m beyond the
-    clearance of anyone (``None``: ``speed`` everywhere)."""
+    clearance of anyone before ``near_time`` s (``None``: ``speed`` everywhere)."""
     start, goal = np.asarray(start, np.float64), np.asarray(goal, np.float64)
     people = np.asarray(people, np.float64)
     steps = people.shape[-1] - 1
@@ -72,8 +72,9 @@ def timed_walk(start, goal, people: np.ndarray, dt: float, speed: float, clearan
     dx, dy = np.mgrid[-k:k + 1, -k:k + 1]
     disc = dx * dx + dy * dy <= (reach / resolution) ** 2 + 1e-9
     slow = disc if near_speed is None else dx * dx + dy * dy <= (min(near_speed, speed) * dt / resolution) ** 2 + 1e-9
+    slow_steps = steps + 1 if np.isinf(near_time) else int(np.ceil(near_time / dt - 1e-9))  # those that set off slow
     for clearance in clearances:
-        found = _reachable(first, free, (disc, slow), people, low, resolution, clearance, near_band)
+        found = _reachable(first, free, (disc, slow), people, low, resolution, clearance, near_band, slow_steps)
         if found is not None:
             reachable, near = found
             break
@@ -101,19 +102,20 @@ def timed_walk(start, goal, people: np.ndarray, dt: float, speed: float, clearan
 
 
 def _reachable(first, free: np.ndarray, discs: tuple[np.ndarray, np.ndarray], people: np.ndarray,
-               low: np.ndarray, resolution: float, clearance: float, band: float
+               low: np.ndarray, resolution: float, clearance: float, band: float, slow_steps: int
                ) -> tuple[np.ndarray, np.ndarray] | None:
     """``([T+1, X, Y], [T+1, X, Y])`` bool: the cells reachable at every step keeping
     ``clearance`` m from everyone (the start cell is reachable at step 0 whoever is near it), and
-    those within ``band`` m beyond it, from which a step reaches ``discs[1]`` instead of
-    ``discs[0]``; ``None`` where at some step no cell is reachable."""
+    those within ``band`` m beyond it at steps before ``slow_steps``, from which a step reaches
+    ``discs[1]`` instead of ``discs[0]``; ``None`` where at some step no cell is reachable."""
     steps = people.shape[-1] - 1
     shape = free.shape
     disc, slow = discs
     reachable = np.zeros((steps + 1, *shape), bool)
     near = np.zeros((steps + 1, *shape), bool)
     reachable[0][first] = True
-    near[0] = _within(people[:, :, 0], low, resolution, clearance + band, shape)
+    if slow_steps > 0:
+        near[0] = _within(people[:, :, 0], low, resolution, clearance + band, shape)
     k = disc.shape[0] // 2
     low_cell, high_cell = np.array(first), np.array(first) + 1  # the box R_{t-1} lies in
     for t in range(1, steps + 1):
@@ -126,7 +128,8 @@ def _reachable(first, free: np.ndarray, discs: tuple[np.ndarray, np.ndarray], pe
         if not now.any():
             return None
         reachable[t] = now
-        near[t] = _within(people[:, :, t], low, resolution, clearance + band, shape)
+        if t < slow_steps:
+            near[t] = _within(people[:, :, t], low, resolution, clearance + band, shape)
     return reachable, near
 
 

@@ -62,6 +62,7 @@ WALK_SPEED = 1.0  # m/s, the speed of the route walk refined beside the plans (w
 WALK_DELAYS = (0.0, 1.0, 2.0, 3.0)  # s the route walks stand first; the cheapest is refined (start_walk)
 NEAR_SPEED = 1.0  # m/s, the most the walk through space and time goes within NEAR_BAND of anyone's barrier
 NEAR_BAND = 1.0  # m beyond the barrier radius (people_walk)
+NEAR_TIME = 2.0  # s, the part of the walk that keeps to NEAR_SPEED: what the next replans execute
 WALK_KEY = 2**31  # the route walk's perturbation stream (plan j's is j)
 
 
@@ -176,11 +177,13 @@ def people_walk(scenario: Scenario, route: Route, margin: float) -> np.ndarray |
     (:func:`~cobl.geometry.timed_walk.timed_walk` at the robot's speed limit, keeping the
     barrier radius from everyone, else the collision radius + ``COLLISION_MARGIN``, and the
     robot's radius + ``margin`` from the geometry; at most ``NEAR_SPEED`` within ``NEAR_BAND``
-    beyond that clearance of anyone), or ``None`` where none keeps them."""
+    beyond that clearance of anyone in its first ``NEAR_TIME``), or ``None`` where none keeps
+    them. The robot executes a plan's first steps only: a swerving person can surprise it there,
+    while the rest of the plan is made again with what it sees then."""
     points = timed_walk(scenario.start, scenario.goal, scenario.known_obstacles, scenario.dt, scenario.robot.max_speed,
                         (scenario.barrier_radius, scenario.collision_radius + COLLISION_MARGIN), scenario.static,
                         scenario.robot.radius + margin, route.vertices,
-                        None if route.to_goal is None else route.distance_to_goal, NEAR_SPEED, NEAR_BAND)
+                        None if route.to_goal is None else route.distance_to_goal, NEAR_SPEED, NEAR_BAND, NEAR_TIME)
     return None if points is None else _walk_controls(scenario, np.diff(points, axis=1) / scenario.dt)
 
 
