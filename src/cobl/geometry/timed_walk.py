@@ -72,7 +72,10 @@ def timed_walk(start, goal, people: np.ndarray, dt: float, speed: float, clearan
     dx, dy = np.mgrid[-k:k + 1, -k:k + 1]
     disc = dx * dx + dy * dy <= (reach / resolution) ** 2 + 1e-9
     slow = disc if near_speed is None else dx * dx + dy * dy <= (min(near_speed, speed) * dt / resolution) ** 2 + 1e-9
-    slow_steps = steps + 1 if np.isinf(near_time) else int(np.ceil(near_time / dt - 1e-9))  # those that set off slow
+    if near_speed is None:
+        slow_steps = 0  # no step is slow
+    else:
+        slow_steps = steps + 1 if np.isinf(near_time) else int(np.ceil(near_time / dt - 1e-9))  # those that set off slow
     for clearance in clearances:
         found = _reachable(first, free, (disc, slow), people, low, resolution, clearance, near_band, slow_steps)
         if found is not None:
@@ -123,7 +126,10 @@ def _reachable(first, free: np.ndarray, discs: tuple[np.ndarray, np.ndarray], pe
         box = (slice(low_cell[0], high_cell[0]), slice(low_cell[1], high_cell[1]))
         before, close = reachable[t - 1][box], near[t - 1][box]
         now = np.zeros(shape, bool)  # only R_{t-1}'s box grown by a step
-        now[box] = (binary_dilation(before & ~close, disc) | binary_dilation(before & close, slow)) & free[box]
+        grown = binary_dilation(before & ~close, disc)
+        if t <= slow_steps:  # some may set off slow
+            grown |= binary_dilation(before & close, slow)
+        now[box] = grown & free[box]
         now &= ~_within(people[:, :, t], low, resolution, clearance, shape)
         if not now.any():
             return None

@@ -214,7 +214,7 @@ def start_walk(scenario: Scenario, route: Route | None, margin: float) -> np.nda
         limited = _limit(torch.as_tensor(walks, dtype=DTYPE), scenario)
         costs = plan_costs(limited, scenario, route, margin)
         best = walks[int(costs.argmin())]
-        holonomic = isinstance(scenario.robot.model(scenario.dt), SingleIntegrator)
+        holonomic = scenario.robot.dynamics == "single-integrator"
         if route is None or not scenario.num_obstacles or not holonomic:
             return best
         people = torch.as_tensor(scenario.known_obstacles, dtype=DTYPE)
