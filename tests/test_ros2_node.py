@@ -14,15 +14,15 @@ pytest.importorskip("cyclonedds")
 
 from cobl.ros2 import messages as m  # noqa: E402
 from cobl.ros2.convert import (PeopleRows, path_from_states, quaternion_of, robot_from_odometry,  # noqa: E402
-                               static_from_grid, twist_from_control, yaw_of)
+                               static_from_grid, turn_rate_from_odometry, twist_from_control, yaw_of)
 from cobl.ros2.dds import Participant, domain_id  # noqa: E402
 from cobl.ros2.node import NodeConfig, PlanningNode  # noqa: E402
 
 
-def _odom(x, y, yaw, vx=0.0, vy=0.0, frame="odom"):
+def _odom(x, y, yaw, vx=0.0, vy=0.0, frame="odom", wz=0.0):
     return m.Odometry(m.Header(m.Time(0, 0), frame), "base_link",
                       m.PoseWithCovariance(m.Pose(m.Point(x, y, 0.0), quaternion_of(yaw))),
-                      m.TwistWithCovariance(m.Twist(m.Vector3(vx, vy, 0.0), m.Vector3())))
+                      m.TwistWithCovariance(m.Twist(m.Vector3(vx, vy, 0.0), m.Vector3(0.0, 0.0, wz))))
 
 
 def test_yaw_and_the_odometry_twist_in_the_fixed_frame():
@@ -31,6 +31,12 @@ def test_yaw_and_the_odometry_twist_in_the_fixed_frame():
     np.testing.assert_allclose(position, [1.0, 2.0])
     np.testing.assert_allclose(velocity, [0.0, 0.5], atol=1e-12)  # forward along +y
     assert robot_from_odometry(_odom(1.0, 2.0, 0.3), "unicycle")[2][2] == pytest.approx(0.3)
+
+
+def test_a_unicycles_turn_rate_is_the_odometrys_yaw_rate():
+    assert turn_rate_from_odometry(_odom(1.0, 2.0, 0.3, vx=0.5, wz=-0.7), "unicycle") == pytest.approx(-0.7)
+    assert turn_rate_from_odometry(_odom(1.0, 2.0, 0.3, wz=-0.7), "single-integrator") is None
+    assert turn_rate_from_odometry(_odom(1.0, 2.0, 0.3, wz=float("nan")), "unicycle") is None
 
 
 def test_cmd_vel_in_the_base_frame():

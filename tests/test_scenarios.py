@@ -161,6 +161,10 @@ def _nan_point():
         (_valid(robot={"heading": 7.0}), "robot.heading", "within ±2π"),
         (_valid(robot={"velocity": [2.5, 0.0]}), "robot.velocity", "above the robot's max_speed 2"),
         (_valid(robot={"max_speed": 0}), "robot.max_speed", "must be positive"),
+        (_valid(robot={"dynamics": "unicycle", "turn_rate": 0.5}), "robot.turn_rate", "known only with its velocity"),
+        (_valid(robot={"velocity": [1.0, 0.0], "turn_rate": 0.5}), "robot.turn_rate", "is a unicycle's"),
+        (_valid(robot={"dynamics": "unicycle", "velocity": [1.0, 0.0], "turn_rate": 2.5}), "robot.turn_rate",
+         "above the robot's omega_max 2"),
         (_valid(robot=[1]), "robot", "expected an object"),
         ([1, 2], "(top level)", "expected a JSON object"),
     ],
@@ -212,6 +216,9 @@ def test_a_robot_round_trips_and_defaults_to_a_single_integrator_at_rest(tmp_pat
     di = Robot(dynamics="double-integrator", velocity=(0.5, -0.5), a_max=1.5)
     save_scenario(dataclasses.replace(s, robot=di), tmp_path / "d.json")
     assert load_scenario(tmp_path / "d.json").robot == di
+    turning = Robot(dynamics="unicycle", heading=0.3, velocity=(0.8, 0.2), turn_rate=-0.4)
+    save_scenario(dataclasses.replace(s, robot=turning), tmp_path / "t.json")
+    assert load_scenario(tmp_path / "t.json").robot == turning
     save_scenario(dataclasses.replace(s, robot=Robot()), tmp_path / "s.json")
     assert "robot" not in json.loads((tmp_path / "s.json").read_text())
     assert load_scenario(tmp_path / "s.json").robot == Robot()

@@ -178,3 +178,61 @@ def test_the_refinement_searches_only_plans_that_leave_the_robots_motion_as_exec
     carried = 1.0 - 0.2 * t
     assert np.all(np.abs(out[0, 0] - carried) <= 5.0 * 0.01 * t * (t + 1) / 2 + 1e-6)  # float32 search
     assert np.all(out[0, 0] >= 0.0) and np.all(out[0, 0] <= 2.0)  # within v ∈ [0, max_speed] though carried below 0
+
+
+def test_a_unicycles_turn_ramp_by_hand_and_its_validation():
+    assert Robot(dynamics="unicycle", velocity=(0.5, 0.0)).turn_ramp(0.1) is None  # turn rate unknown
+    now, step = Robot(dynamics="unicycle", velocity=(0.5, 0.0), turn_rate=0.4).turn_ramp(0.1)
+    assert now == 0.4 and step == pytest.approx(10.0 * 0.1 / 2.0)  # j_max·dt / max_speed = 0.5 rad/s a step
+    _, step = Robot(dynamics="unicycle", velocity=(0.5, 0.0), turn_rate=0.0, j_max=4.0, max_speed=1.0).turn_ramp(0.1)
+    assert step == pytest.approx(0.4)
+    assert Robot(dynamics="unicycle", velocity=(0.5, 0.0), turn_rate=9.0, omega_max=1.5).turn_rate == 1.5  # clipped
+    with pytest.raises(ValueError, match="turn_rate is known only with its velocity"):
+        Robot(dynamics="unicycle", turn_rate=0.1)
+    with pytest.raises(ValueError, match="unicycle's"):
+        Robot(velocity=(0.5, 0.0), turn_rate=0.1)
+    with pytest.raises(ValueError, match="finite number of rad/s"):
+        Robot(dynamics="unicycle", velocity=(0.5, 0.0), turn_rate=float("nan"))
+
+
+def test_a_unicycles_plan_leaves_its_turn_rate_within_the_ramp():
+    from cobl.dynamics import start_from
+
+    robot = Robot(dynamics="unicycle", heading=0.0, velocity=(1.0, 0.0), turn_rate=0.5)
+    u = np.zeros((1, 2, 5))
+    u[0, 0], u[0, 1] = 1.0, -1.5  # wants a hard right turn at once, while turning left
+    out = start_from(u, robot, 0.1)
+    np.testing.assert_allclose(out[0, 1], [0.0, -0.5, -1.0, -1.5, -1.5])  # 0.5 rad/s a step from 0.5
+    np.testing.assert_allclose(out[0, 0], 1.0)  # the speed: within its own envelope already
+    unknown = start_from(u, dataclasses.replace(robot, turn_rate=None), 0.1)
+    np.testing.assert_array_equal(unknown[0, 1], u[0, 1])  # no turn rate told: ω free, as before
+
+
+def test_the_simulator_tells_a_unicycles_last_turn_rate():
+    from cobl.sim.episode import make_world
+
+    scene = Scene(name="open", start=np.zeros(2), goal=np.array([5.0, 0.0]), people_start=np.zeros((0, 2)),
+                  people_goal=np.zeros((0, 2)), people_speed=np.ones(0), tracks=np.zeros((0, 2, 1)), dt=0.1)
+    config = SimConfig(robot_dynamics="unicycle")
+    world = make_world(scene, "replay", config)
+    assert world.observe().robot_turn_rate == 0.0  # from rest
+    world.step(np.array([0.5, 0.8]))
+    obs = world.observe()
+    assert obs.robot_turn_rate == pytest.approx(0.8)
+    assert config.robot(obs.robot_state, obs.robot_velocity, obs.robot_acceleration, obs.robot_turn_rate).turn_rate \
+        == pytest.approx(0.8)
+    assert SimConfig(robot_dynamics="unicycle", start_from_velocity=False).robot(
+        obs.robot_state, obs.robot_velocity, obs.robot_acceleration, obs.robot_turn_rate).turn_rate is None
+    assert make_world(scene, "replay", SimConfig()).observe().robot_turn_rate is None  # not a unicycle
+
+
+def test_a_cobl_unicycle_plan_told_its_turn_rate_keeps_the_ramp():
+    s = single_agent_scenario()
+    robot = Robot(dynamics="unicycle", heading=np.pi / 2, velocity=(0.0, 1.0), turn_rate=-1.0)
+    planner = make_planner("cobl", steps=5)
+    free = planner.plan(dataclasses.replace(s, robot=dataclasses.replace(robot, turn_rate=None)), 4, seed=0).controls
+    plan = planner.plan(dataclasses.replace(s, robot=robot), 4, seed=0)
+    t = np.arange(1, s.horizon + 1)
+    assert np.abs(free[:, 1, 0] + 1.0).max() > 0.5  # without it, a replan would jump ω
+    assert np.all(np.abs(plan.controls[:, 1] + 1.0) <= 0.5 * t + 1e-9)
+    np.testing.assert_allclose(plan.states, robot.positions(s.start, s.goal, plan.controls, s.dt), atol=1e-9)

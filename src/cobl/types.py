@@ -67,6 +67,9 @@ class Robot:
         a_max: m/s², the acceleration bound (the double integrator's control bound; how fast the
             other robots' plans may leave their known velocity).
         j_max: m/s³, how fast a plan may leave the robot's known acceleration.
+        turn_rate: rad/s, the unicycle's turn rate ω at the start, known only with its
+            ``velocity``; ``None`` (default): unknown. Where it is known, a plan's ω leaves it by
+            at most ``j_max / max_speed`` rad/s² (:meth:`turn_ramp`).
     """
 
     radius: float = 0.3
@@ -78,6 +81,7 @@ class Robot:
     a_max: float = 3.0
     acceleration: tuple[float, float] | None = None
     j_max: float = JERK_MAX
+    turn_rate: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("radius", "max_speed", "omega_max", "a_max", "j_max"):
@@ -90,9 +94,17 @@ class Robot:
                                              and np.isfinite(self.heading)):
             raise ValueError(f"robot heading must be a finite number of radians or None, got {self.heading!r}")
         if self.velocity is None:
-            if self.acceleration is not None:
-                raise ValueError("robot acceleration is known only with its velocity; velocity is None")
+            if self.acceleration is not None or self.turn_rate is not None:
+                name = "acceleration" if self.acceleration is not None else "turn_rate"
+                raise ValueError(f"robot {name} is known only with its velocity; velocity is None")
             return
+        if self.turn_rate is not None:
+            if self.dynamics != "unicycle":
+                raise ValueError(f"robot turn_rate is a unicycle's; this robot is a {self.dynamics}")
+            if isinstance(self.turn_rate, bool) or not isinstance(self.turn_rate, (int, float)) \
+                    or not np.isfinite(self.turn_rate):
+                raise ValueError(f"robot turn_rate must be a finite number of rad/s or None, got {self.turn_rate!r}")
+            object.__setattr__(self, "turn_rate", float(np.clip(self.turn_rate, -self.omega_max, self.omega_max)))
         velocity = tuple(float(v) for v in np.asarray(self.velocity, dtype=np.float64).reshape(-1))
         if len(velocity) != 2 or not all(np.isfinite(velocity)):
             raise ValueError(f"robot velocity must be two finite numbers (m/s) or None, got {self.velocity!r}")
@@ -147,6 +159,17 @@ class Robot:
             trend = None if a is None else np.array([float(np.dot(a, along)) * dt, 0.0])
             return np.array([speed, 0.0]), np.array([True, False]), trend
         return np.asarray(self.velocity, dtype=np.float64), np.array([True, True]), None if a is None else a * dt
+
+    def turn_ramp(self, dt: float) -> tuple[float, float] | None:
+        """How a unicycle's plan must leave its known :attr:`turn_rate`: ``(ω now rad/s, step
+        rad/s)``, its ω at step t within ``step·(t + 1)`` of ω now, ``step = j_max·dt /
+        max_speed``. A jump Δω of the turn rate at speed v jumps the acceleration by v·Δω (its
+        part across the heading), so at top speed the first step's jerk stays within ``j_max``;
+        5 rad/s² at the defaults, a differential drive's usual angular acceleration bound.
+        ``None`` where the turn rate is unknown."""
+        if self.turn_rate is None:
+            return None
+        return float(self.turn_rate), self.j_max * dt / self.max_speed
 
     def positions(self, start, goal, controls, dt: float) -> np.ndarray:
         """``controls [n, 2, T]`` driven from :meth:`initial_state` -> positions ``[n, 2, T+1]`` m."""

@@ -3,7 +3,9 @@ within an acceleration bound of the control the robot has now, widening by ``a_m
 so that replanning does not jump the commanded velocity, and, where the robot's acceleration is
 known, within what a control can reach from it whose acceleration starts at the robot's and
 changes by at most ``j_max·dt`` a step, so that it does not jump the acceleration either
-(:meth:`cobl.types.Robot.start_ramp`)."""
+(:meth:`cobl.types.Robot.start_ramp`); a unicycle's turn rate, where it is known, is held the
+same way within a bound of the one it has (:meth:`cobl.types.Robot.turn_ramp`), since a jump of
+ω is a jump of the acceleration across its heading."""
 
 from __future__ import annotations
 
@@ -53,7 +55,8 @@ def start_from(controls: np.ndarray, robot, dt: float) -> np.ndarray:
     (:meth:`~cobl.types.Robot.start_ramp`, :func:`ramp_from` at ``a_max·dt`` and
     ``j_max·dt²`` a step) and then put back within its limits, which an envelope carried on at
     the current acceleration may cross (the unicycle's v ∈ [0, max_speed], the single
-    integrator's ‖u‖ ≤ max_speed); unchanged where the motion is unknown."""
+    integrator's ‖u‖ ≤ max_speed); a unicycle's ω then held by :meth:`~cobl.types.Robot.turn_ramp`
+    where its turn rate is known; unchanged where the motion is unknown."""
     ramp = robot.start_ramp(dt)
     if ramp is None:
         return np.asarray(controls, dtype=np.float64)
@@ -61,6 +64,9 @@ def start_from(controls: np.ndarray, robot, dt: float) -> np.ndarray:
     u = ramp_from(controls, current, ramped, robot.a_max * dt, trend, robot.j_max * dt * dt)
     if robot.dynamics == "unicycle":
         u[:, 0] = np.clip(u[:, 0], 0.0, robot.max_speed)
+        turn = robot.turn_ramp(dt)
+        if turn is not None:
+            u = ramp_from(u, np.array([0.0, turn[0]]), np.array([False, True]), turn[1])
     else:
         speed = np.linalg.norm(u, axis=1, keepdims=True)
         u = u * np.minimum(1.0, robot.max_speed / np.maximum(speed, 1e-12))

@@ -238,15 +238,27 @@ def _limiter(robot, x0: torch.Tensor, scenarios: Sequence[Scenario], config):
     """``controls [B, 2, T] -> [B, 2, T]`` into the limits of ``robot`` (the batch's dynamics)
     from the initial states ``x0 [B, n]``: a unicycle's and a double integrator's always; a
     single integrator's speed (‖u_t‖ ≤ the scenario's ``max_speed``, direction kept) only with
-    ``config.speed_limit`` (the paper's planner has none); ``None`` when nothing is limited."""
-    if not isinstance(robot, SingleIntegrator):
-        return lambda u: robot.limit(u, x0.to(u.dtype))
-    if not config.speed_limit:
+    ``config.speed_limit`` (the paper's planner has none); then, for the scenarios whose robot's
+    motion is known, leaving it as the returned plan will (:func:`~cobl.dynamics.start_from`),
+    so that the steps are guided towards a plan the robot executes. ``None`` when nothing is
+    limited."""
+    ramped = [b for b, s in enumerate(scenarios) if s.robot.start_ramp(s.dt) is not None]
+    single = isinstance(robot, SingleIntegrator)
+    if single and not config.speed_limit and not ramped:
         return None
     top = torch.as_tensor([s.robot.max_speed for s in scenarios], dtype=x0.dtype, device=x0.device)[:, None, None]
 
     def held(u: torch.Tensor) -> torch.Tensor:
-        return u * torch.clamp(top.to(u.dtype) / u.norm(dim=1, keepdim=True).clamp_min(1e-12), max=1.0)
+        if not single:
+            u = robot.limit(u, x0.to(u.dtype))
+        elif config.speed_limit:
+            u = u * torch.clamp(top.to(u.dtype) / u.norm(dim=1, keepdim=True).clamp_min(1e-12), max=1.0)
+        if not ramped:
+            return u
+        out = u.double().cpu().numpy()
+        for b in ramped:
+            out[b : b + 1] = start_from(out[b : b + 1], scenarios[b].robot, scenarios[b].dt)
+        return torch.as_tensor(out, dtype=u.dtype, device=u.device)
 
     return held
 
@@ -670,6 +682,6 @@ class CoBLPlanner(CheckpointPlanner):
             if limit is not None:
                 u = limit(u)
         out = u.double().cpu().numpy()
-        for b, s in enumerate(scenarios):
-            out[b : b + 1] = start_from(out[b : b + 1], s.robot, s.dt)
+        for b, s in enumerate(scenarios):  # the limiter's ramp again in float64: its float32 result may
+            out[b : b + 1] = start_from(out[b : b + 1], s.robot, s.dt)  # cross the envelope by a rounding
         return out

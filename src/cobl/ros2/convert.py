@@ -45,6 +45,13 @@ def robot_from_odometry(odom: m.Odometry, dynamics: str) -> tuple[np.ndarray, np
     return position, velocity, state
 
 
+def turn_rate_from_odometry(odom: m.Odometry, dynamics: str) -> float | None:
+    """rad/s, a unicycle's turn rate: the odometry's yaw rate (``twist.angular.z``, the same in
+    the base and the fixed frame); ``None`` for other robots or where it is not finite."""
+    rate = float(odom.twist.twist.angular.z)
+    return rate if dynamics == "unicycle" and math.isfinite(rate) else None
+
+
 class PeopleRows:
     """People by name in fixed rows, so that row p is the same person from message to message
     (what the predictors difference); a row is given to a new name when its person has been

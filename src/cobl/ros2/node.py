@@ -52,7 +52,7 @@ import numpy as np
 from cobl.errors import ConfigError
 from cobl.ros2 import messages as m
 from cobl.ros2.convert import (PeopleRows, markers_from_predictions, path_from_states, robot_from_odometry,
-                               static_from_grid, twist_from_control, yaw_of)
+                               static_from_grid, turn_rate_from_odometry, twist_from_control, yaw_of)
 
 LOG = logging.getLogger("cobl.ros2")
 TICK_S = 0.1  # s, the planner's control period (its models' dt)
@@ -297,10 +297,11 @@ class PlanningNode:
         from cobl.sim.records import Observation
 
         position, velocity, state = robot_from_odometry(self.odom, self.config.robot)
+        turn_rate = turn_rate_from_odometry(self.odom, self.config.robot)
         tick = int((now - self.t0) / TICK_S)
         return Observation(tick=tick, time=tick * TICK_S, robot_position=position, robot_velocity=velocity,
                            robot_state=state, goal=self.goal.copy(), people_positions=self.positions.copy(),
-                           people_velocities=self.velocities.copy())
+                           people_velocities=self.velocities.copy(), robot_turn_rate=turn_rate)
 
     def _why_stop(self, now: float) -> str | None:
         c = self.config

@@ -19,6 +19,8 @@ Schema (metres, seconds, m/s)::
         "heading": 0.0,                      rad, the unicycle's heading (default: facing the goal)
         "velocity": [vx, vy],                m/s, its velocity (default unknown: a plan may start at
                                              any velocity; a double integrator at rest)
+        "turn_rate": 0.0,                    rad/s, the unicycle's turn rate, with its velocity
+                                             (default unknown: a plan may start at any)
         "omega_max": 2.0, "a_max": 3.0       rad/s (unicycle), m/s² (double integrator)
       },
       "obstacles": [                         required (may be empty, at most MAX_OBSTACLES)
@@ -59,7 +61,7 @@ from cobl.types import DT, HORIZON, MAX_COORDINATE, ROBOT_DYNAMICS, Robot, Scena
 
 TOP_LEVEL_KEYS = ("name", "dt", "horizon", "start", "goal", "barrier_radius", "collision_radius", "obstacles",
                   "walls", "polygons", "map", "robot")
-ROBOT_KEYS = ("dynamics", "radius", "max_speed", "heading", "velocity", "omega_max", "a_max")
+ROBOT_KEYS = ("dynamics", "radius", "max_speed", "heading", "velocity", "turn_rate", "omega_max", "a_max")
 MAX_ROBOT_SPEED = 20.0  # m/s, robot max_speed
 MAX_TURN_RATE = 100.0  # rad/s, robot omega_max
 MAX_ACCELERATION = 100.0  # m/s², robot a_max
@@ -261,6 +263,15 @@ def _robot(value) -> Robot:
         if speed > limit:
             raise ScenarioFormatError("robot.velocity", f"speed {speed:g} m/s is above the robot's max_speed {limit:g} m/s")
         fields["velocity"] = tuple(float(v) for v in velocity)
+    if "turn_rate" in value:
+        if fields.get("dynamics") != "unicycle" or "velocity" not in fields:
+            raise ScenarioFormatError("robot.turn_rate", "is a unicycle's, known only with its velocity: "
+                                                         "give dynamics \"unicycle\" and a velocity")
+        rate, limit = _number(value["turn_rate"], "robot.turn_rate"), fields.get("omega_max", Robot.omega_max)
+        if abs(rate) > limit:
+            raise ScenarioFormatError("robot.turn_rate", f"{_show(value['turn_rate'])} rad/s is above the robot's "
+                                                         f"omega_max {limit:g} rad/s")
+        fields["turn_rate"] = float(rate)
     return Robot(**fields)
 
 
@@ -385,7 +396,10 @@ def scenario_schema() -> dict:
                                 "description": "rad, the unicycle's heading at the start (default: facing the goal)"},
                     "velocity": {"type": "array", "items": {"type": "number", "minimum": -MAX_ROBOT_SPEED, "maximum": MAX_ROBOT_SPEED},
                                  "minItems": 2, "maxItems": 2,
-                                 "description": "[vx, vy] m/s, the double integrator's velocity at the start (speed at most max_speed)"},
+                                 "description": "[vx, vy] m/s, the robot's velocity at the start (speed at most max_speed): the double integrator's state, what the others' plans start from"},
+                    "turn_rate": {"type": "number", "minimum": -MAX_TURN_RATE, "maximum": MAX_TURN_RATE,
+                                  "description": "rad/s, the unicycle's turn rate at the start (with its velocity; "
+                                                 "at most omega_max)"},
                     "omega_max": {"type": "number", "exclusiveMinimum": 0, "maximum": MAX_TURN_RATE,
                                   "default": Robot.omega_max, "description": "rad/s, the unicycle's turn-rate bound"},
                     "a_max": {"type": "number", "exclusiveMinimum": 0, "maximum": MAX_ACCELERATION,
@@ -493,6 +507,8 @@ def _robot_dict(robot: Robot) -> dict:
             "omega_max": float(robot.omega_max), "a_max": float(robot.a_max)}
     if robot.velocity is not None:
         data["velocity"] = [float(v) for v in robot.velocity]
+    if robot.turn_rate is not None:
+        data["turn_rate"] = float(robot.turn_rate)
     return data if robot.heading is None else {**data, "heading": float(robot.heading)}
 
 

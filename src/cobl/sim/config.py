@@ -98,21 +98,22 @@ class SimConfig:
             if not isinstance(value, (bool, np.bool_)):
                 raise ConfigError(f"sim config {name}: expected true or false, got {quoted(value)}")
 
-    def robot(self, state=None, velocity=None, acceleration=None) -> Robot:
+    def robot(self, state=None, velocity=None, acceleration=None, turn_rate=None) -> Robot:
         """The robot as a planner sees it (:class:`~cobl.types.Robot`), in ``state [n]`` (the
         world's robot state: its heading or velocity; ``None``: at rest, facing the goal),
-        moving at ``velocity [2]`` m/s and accelerating at ``acceleration [2]`` m/s² where
-        :attr:`tells_velocity`."""
+        moving at ``velocity [2]`` m/s, accelerating at ``acceleration [2]`` m/s² and (a
+        unicycle) turning at ``turn_rate`` rad/s where :attr:`tells_velocity`."""
         heading = None
         told = None if velocity is None or not self.tells_velocity else _speed_limited(velocity, self.max_speed)
         accelerating = None if told is None or acceleration is None else tuple(map(float, acceleration))
+        turning = None if told is None or turn_rate is None or self.robot_dynamics != "unicycle" else float(turn_rate)
         if state is not None and self.robot_dynamics == "unicycle":
             heading = float(state[2])
         if state is not None and self.robot_dynamics == "double-integrator":
             told, accelerating = (float(state[2]), float(state[3])), None
         return Robot(radius=self.robot_radius, max_speed=self.max_speed, dynamics=self.robot_dynamics, heading=heading,
                      velocity=told, omega_max=self.omega_max, a_max=self.a_max, acceleration=accelerating,
-                     j_max=self.j_max)
+                     j_max=self.j_max, turn_rate=turning)
 
     @property
     def tells_velocity(self) -> bool:

@@ -297,7 +297,7 @@ class PlannerController(_Stats):
             # its velocity and acceleration known where the config tells them
             return dataclasses.replace(c.robot(velocity=obs.robot_velocity, acceleration=obs.robot_acceleration),
                                        dynamics="single-integrator")
-        return c.robot(obs.robot_state, obs.robot_velocity, obs.robot_acceleration)
+        return c.robot(obs.robot_state, obs.robot_velocity, obs.robot_acceleration, obs.robot_turn_rate)
 
     def _previous_plan(self, obs: Observation):
         from cobl.types import Plan

@@ -56,6 +56,8 @@ class Observation:
             new: a predictor must not join the two), or None: the same person in a row throughout.
         robot_acceleration: ``[2]`` m/s², the change of ``robot_velocity`` over the last tick
             divided by dt (zero at the start, from rest), or None: unknown.
+        robot_turn_rate: rad/s, a unicycle's turn rate ω over the last tick (zero at the start),
+            or None: unknown or not a unicycle.
     """
 
     tick: int
@@ -71,6 +73,7 @@ class Observation:
     people_radii: np.ndarray | None = None
     people_ids: np.ndarray | None = None
     robot_acceleration: np.ndarray | None = None
+    robot_turn_rate: float | None = None
 
     @property
     def seen(self) -> np.ndarray:

@@ -239,9 +239,15 @@ class World:
             robot_velocity=self.velocity.copy(), robot_state=self.state.copy(), goal=self.goal.copy(),
             people_positions=positions, people_velocities=velocities, future=future,
             people_radii=self.people_radii, people_ids=_ids(self.people),
-            robot_acceleration=self.acceleration.copy(),
+            robot_acceleration=self.acceleration.copy(), robot_turn_rate=self._turn_rate(),
         )
         return self._observation
+
+    def _turn_rate(self) -> float | None:
+        """rad/s, a unicycle's executed ω over the last tick (0 at the start); ``None`` for others."""
+        if not isinstance(self.dynamics, Unicycle):
+            return None
+        return float(self.controls[-1][1]) if self.controls else 0.0
 
     def step(self, control) -> dict:
         """Advance one tick with ``control [control_dim]`` (stages 3–5 of the module docstring).
