@@ -275,3 +275,20 @@ def test_close_refines_a_unicycle_or_double_integrator_plan_that_ends_short_of_i
         walk = _walk([0.5, 0.0]) if dynamics == "single-integrator" else np.stack([np.full(T, 0.5), np.zeros(T)])[None]
         arrived = Plan("cobl", walk, s.robot.positions(s.start, s.goal, walk, s.dt), np.zeros(1))
         np.testing.assert_array_equal(planner._refined(arrived, s, seed=0).controls, walk)
+
+
+def test_a_unicycle_plan_that_counts_on_a_stop_it_cannot_make_costs_more(monkeypatch):
+    # 1.3 m/s for 4 steps, then 0.1 m/s: a drop of 1.2 m/s in one step, 0.9 m/s beyond a_max·dt =
+    # 3 m/s² · 0.1 s; the same stop over four steps of 0.3 m/s goes beyond nothing
+    jump = torch.zeros(1, 2, T, dtype=R.DTYPE)
+    jump[0, 0, :4], jump[0, 0, 4:] = 1.3, 0.1
+    gradual = jump.clone()
+    gradual[0, 0, 4:8] = torch.tensor([1.0, 0.7, 0.4, 0.1])
+    plans = torch.cat([jump, gradual])
+    unicycle = dataclasses.replace(_scenario(goal=(4.0, 0.0)), robot=Robot(dynamics="unicycle", heading=0.0))
+    single = _scenario(goal=(4.0, 0.0))
+    with_term = [R.plan_costs(plans, s, None, 0.1) for s in (unicycle, single)]
+    monkeypatch.setattr(R, "BRAKING", 0.0)
+    without = [R.plan_costs(plans, s, None, 0.1) for s in (unicycle, single)]
+    assert (with_term[0] - without[0]).tolist() == pytest.approx([10.0 * 0.9, 0.0], abs=1e-4)
+    assert (with_term[1] - without[1]).tolist() == pytest.approx([0.0, 0.0], abs=1e-6)  # a single integrator's speed may jump

@@ -64,12 +64,14 @@ class Route:
         sight)."""
         goal = torch.as_tensor(self.vertices[-1], dtype=points.dtype)
         if self.to_goal is None:
-            return (points - goal).norm(dim=-1)
+            gap = points - goal
+            return (gap[..., 0].square() + gap[..., 1].square()).sqrt()  # torch's norm over 2 is slow
         grid = torch.as_tensor(self.to_goal, dtype=points.dtype)
         H, W = grid.shape
         cell = (points - torch.as_tensor(self.low, dtype=points.dtype)) / self.resolution  # [..., 2] (col, row)
         inside = torch.stack([cell[..., 0].clamp(0, W - 1), cell[..., 1].clamp(0, H - 1)], dim=-1)
-        outside = (cell - inside).norm(dim=-1) * self.resolution
+        off = cell - inside
+        outside = (off[..., 0].square() + off[..., 1].square()).sqrt() * self.resolution
         c0 = inside.floor().long()
         c0 = torch.stack([c0[..., 0].clamp(max=W - 2), c0[..., 1].clamp(max=H - 2)], dim=-1)
         f = inside - c0

@@ -26,6 +26,7 @@ goal in the closed loop then loiters instead of arriving.
          + Σ_t dt · (WALL · max(0, robot radius + margin − d(x_t)) + CONTACT · max(0, robot radius − d(x_t)))
          + Σ_t dt · Σ_q (PEOPLE · max(0, r_b − g_q,t) + COLLISION · max(0, r_c + COLLISION_MARGIN − g_q,t))
          + SMOOTH · Σ_t dt · ‖u_{t+1} − u_t‖²
+         + BRAKING · Σ_t max(0, |v_{t+1} − v_t| − a_max·dt)          (a unicycle's forward speed v)
 
 with ``d`` the signed distance to the static geometry, ``g_q,t`` the centre distance to the
 known person q, ``r_b`` / ``r_c`` the scenario's barrier and collision radii, ``x_t`` driven
@@ -33,7 +34,12 @@ by the scenario's robot (:class:`~cobl.types.Robot`) and every control kept with
 the refinement's terms: among plans that end equally near the goal it prefers the one that gets
 there first (in receding horizon only a plan's first steps are executed, and a plan that
 dawdles first and hurries later never brings the robot closer). CONTACT and COLLISION are large enough that no progress
-pays for touching a wall or a person. The budget and weights were chosen on the ``-dev`` indoor
+pays for touching a wall or a person. BRAKING holds a unicycle's forward speed to its
+acceleration bound along the whole plan, softly: its sampled plans may change speed at once
+anywhere after the start (only their first controls are held near the robot's, by the start
+ramp), and a plan that counts on stopping within a tick 0.2 m before a wall leaves the next
+replan, held to a_max from the speed the robot then has, unable to stop or turn away (a hard
+projection of every step, tried, was three times slower). The budget and weights were chosen on the ``-dev`` indoor
 suites (see the design note on walls).
 """
 
@@ -58,6 +64,7 @@ COLLISION_MARGIN = 0.05  # m
 DTYPE = torch.float32
 PROGRESS = 1.0  # per m of route length left, averaged over the plan's states
 SMOOTH = 0.02  # per m²/s of control change
+BRAKING = 10.0  # per m/s of a unicycle's speed change beyond a_max·dt in a step (its forward acceleration bound)
 WALK_SPEED = 1.0  # m/s, the speed of the route walk refined beside the plans (walk_start)
 WALK_DELAYS = (0.0, 1.0, 2.0, 3.0)  # s the route walks stand first; the cheapest is refined (start_walk)
 NEAR_SPEED = 1.0  # m/s, the most the walk through space and time goes within NEAR_BAND of anyone's barrier
@@ -116,6 +123,8 @@ def plan_costs(controls: torch.Tensor, scenario: Scenario, route: Route | None, 
         intrusion = intrusion + COLLISION * (scenario.collision_radius + COLLISION_MARGIN - gap).clamp_min(0)
         cost = cost + dt * torch.nan_to_num(intrusion, nan=0.0).sum((1, 2))
     change = controls.diff(dim=-1)
+    if scenario.robot.dynamics == "unicycle":  # a speed change it cannot make: counting on it, a plan runs into walls
+        cost = cost + BRAKING * (change[:, 0].abs() - scenario.robot.a_max * dt).clamp_min(0).sum(-1)
     return cost + SMOOTH * dt * change.pow(2).sum((1, 2))
 
 
