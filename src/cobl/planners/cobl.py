@@ -242,7 +242,7 @@ def _limiter(robot, x0: torch.Tensor, scenarios: Sequence[Scenario], config):
     motion is known, leaving it as the returned plan will (:func:`~cobl.dynamics.start_from`),
     so that the steps are guided towards a plan the robot executes. ``None`` when nothing is
     limited."""
-    ramped = [b for b, s in enumerate(scenarios) if s.robot.start_ramp(s.dt) is not None]
+    ramped = any(s.robot.start_ramp(s.dt) is not None for s in scenarios)
     single = isinstance(robot, SingleIntegrator)
     if single and not config.speed_limit and not ramped:
         return None
@@ -255,12 +255,22 @@ def _limiter(robot, x0: torch.Tensor, scenarios: Sequence[Scenario], config):
             u = u * torch.clamp(top.to(u.dtype) / u.norm(dim=1, keepdim=True).clamp_min(1e-12), max=1.0)
         if not ramped:
             return u
-        out = u.double().cpu().numpy()
-        for b in ramped:
-            out[b : b + 1] = start_from(out[b : b + 1], scenarios[b].robot, scenarios[b].dt)
-        return torch.as_tensor(out, dtype=u.dtype, device=u.device)
+        return torch.as_tensor(_started(u.double().cpu().numpy(), scenarios), dtype=u.dtype, device=u.device)
 
     return held
+
+
+def _started(controls: np.ndarray, scenarios: Sequence[Scenario]) -> np.ndarray:
+    """``controls [B, 2, T]`` float64, row b leaving scenario b's robot's known motion
+    (:func:`~cobl.dynamics.start_from`; unchanged where it is unknown), in place; the rows of one
+    scenario (a batch's samples of it) in one call."""
+    rows: dict[int, list[int]] = {}
+    for b, s in enumerate(scenarios):
+        rows.setdefault(id(s), []).append(b)
+    for group in rows.values():
+        s = scenarios[group[0]]
+        controls[group] = start_from(controls[group], s.robot, s.dt)
+    return controls
 
 
 def _person_clearance(states: np.ndarray, scenario: Scenario) -> np.ndarray:
@@ -681,7 +691,5 @@ class CoBLPlanner(CheckpointPlanner):
             )
             if limit is not None:
                 u = limit(u)
-        out = u.double().cpu().numpy()
-        for b, s in enumerate(scenarios):  # the limiter's ramp again in float64: its float32 result may
-            out[b : b + 1] = start_from(out[b : b + 1], s.robot, s.dt)  # cross the envelope by a rounding
-        return out
+        # the limiter's ramp again in float64: its float32 result may cross the envelope by a rounding
+        return _started(u.double().cpu().numpy(), scenarios)
