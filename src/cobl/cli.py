@@ -35,6 +35,7 @@ from typing import Callable
 import numpy as np
 
 from cobl import __version__
+from cobl.allocator import keep_freed_memory
 from cobl.argtypes import add_device_options, positive_int as _positive_int, seed as _seed
 from cobl.errors import CoblError, ConfigError, OptionError
 from cobl.options import add_planner_options, planner_options
@@ -662,6 +663,7 @@ def _configure_logging(verbose: int) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    keep_freed_memory()  # a replan's few-MB tensors reused, not paged in afresh (cobl.allocator)
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

@@ -173,12 +173,20 @@ def route_walk(scenario: Scenario, route: Route | None, delay: float = 0.0) -> n
     """``[2, T]`` m/s: ``route`` (``None``: the straight line to the goal) walked after standing
     ``delay`` s, at ``WALK_SPEED`` or at the speed that covers it in the rest of the horizon
     where that is faster, within the robot's speed limit; standing at the goal."""
+    return route_walks(scenario, route, (delay,))[0]
+
+
+def route_walks(scenario: Scenario, route: Route | None, delays) -> np.ndarray:
+    """``[len(delays), 2, T]`` m/s: the :func:`route_walk` after each of ``delays`` s, turned
+    into the robot's controls in one batch."""
     vertices = np.stack([scenario.start, scenario.goal]) if route is None else route.vertices
     length = float(np.linalg.norm(np.diff(vertices, axis=0), axis=1).sum())
-    wait = min(int(round(delay / scenario.dt)), scenario.horizon - 1)
-    speed = min(max(WALK_SPEED, length / ((scenario.horizon - wait) * scenario.dt)), scenario.robot.max_speed)
-    velocities = np.concatenate([np.zeros((2, wait)), walk(vertices, scenario.horizon - wait, scenario.dt, speed)], axis=1)
-    return _walk_controls(scenario, velocities)
+    velocities = []
+    for delay in delays:
+        wait = min(int(round(delay / scenario.dt)), scenario.horizon - 1)
+        speed = min(max(WALK_SPEED, length / ((scenario.horizon - wait) * scenario.dt)), scenario.robot.max_speed)
+        velocities.append(np.concatenate([np.zeros((2, wait)), walk(vertices, scenario.horizon - wait, scenario.dt, speed)], axis=1))
+    return _walk_controls(scenario, np.stack(velocities))
 
 
 def people_walk(scenario: Scenario, route: Route, margin: float) -> np.ndarray | None:
@@ -193,20 +201,21 @@ def people_walk(scenario: Scenario, route: Route, margin: float) -> np.ndarray |
                         (scenario.barrier_radius, scenario.collision_radius + COLLISION_MARGIN), scenario.static,
                         scenario.robot.radius + margin, route.vertices,
                         None if route.to_goal is None else route.distance_to_goal, NEAR_SPEED, NEAR_BAND, NEAR_TIME)
-    return None if points is None else _walk_controls(scenario, np.diff(points, axis=1) / scenario.dt)
+    return None if points is None else _walk_controls(scenario, (np.diff(points, axis=1) / scenario.dt)[None])[0]
 
 
 def _walk_controls(scenario: Scenario, velocities: np.ndarray) -> np.ndarray:
-    """``velocities [2, T]`` m/s from the start -> the scenario's robot's controls ``[2, T]``
+    """``velocities [K, 2, T]`` m/s from the start -> the scenario's robot's controls ``[K, 2, T]``
     that track them: the velocities themselves for the single integrator, else the controls
-    of the walk's positions (``controls_from_positions``) within its limits, from where it starts."""
+    of the walks' positions (``controls_from_positions``, all K in one pass over time) within
+    its limits, from where it starts."""
     robot = scenario.robot.model(scenario.dt)
     if isinstance(robot, SingleIntegrator):
         return velocities
-    start = np.asarray(scenario.start, np.float64)[:, None]
-    points = np.concatenate([start, start + np.cumsum(velocities, axis=1) * scenario.dt], axis=1)
-    _, controls = robot.controls_from_positions(torch.as_tensor(points[None]))
-    return _limit(controls, scenario)[0].numpy()
+    start = np.broadcast_to(np.asarray(scenario.start, np.float64)[None, :, None], (len(velocities), 2, 1))
+    points = np.concatenate([start, start + np.cumsum(velocities, axis=-1) * scenario.dt], axis=-1)
+    _, controls = robot.controls_from_positions(torch.as_tensor(points))
+    return _limit(controls, scenario).numpy()
 
 
 def start_walk(scenario: Scenario, route: Route | None, margin: float) -> np.ndarray:
@@ -218,7 +227,7 @@ def start_walk(scenario: Scenario, route: Route | None, margin: float) -> np.nda
     walk that steps aside, waits and goes). That walk only for a single integrator, whose
     controls are its velocities: it turns and stops on the spot, which a unicycle's or a double
     integrator's controls cannot follow."""
-    walks = np.stack([route_walk(scenario, route, delay) for delay in WALK_DELAYS])
+    walks = route_walks(scenario, route, WALK_DELAYS)
     with torch.no_grad():
         limited = _limit(torch.as_tensor(walks, dtype=DTYPE), scenario)
         costs = plan_costs(limited, scenario, route, margin)
