@@ -166,6 +166,17 @@ def test_where_every_route_walk_runs_into_someone_in_the_door_the_walk_steps_asi
     assert any(np.array_equal(R.start_walk(unicycle, route, 0.1), w) for w in walks)
 
 
+def test_a_unicycles_route_walks_turned_into_controls_together_are_each_as_turned_alone():
+    # the four walks share one pass of controls_from_positions over time; each row must stay its own
+    s = dataclasses.replace(_scenario(static=DOOR, goal=(4.0, 1.5)), robot=Robot(dynamics="unicycle", heading=1.0))
+    route = plan_route(DOOR, s.start, s.goal, 0.4)
+    together = R.route_walks(s, route, R.WALK_DELAYS)
+    assert together.shape == (len(R.WALK_DELAYS), 2, T)
+    assert len({together[k].tobytes() for k in range(len(R.WALK_DELAYS))}) == len(R.WALK_DELAYS)  # four different walks
+    for k, delay in enumerate(R.WALK_DELAYS):
+        np.testing.assert_allclose(together[k], R.route_walks(s, route, (delay,))[0], rtol=0, atol=1e-12)
+
+
 def test_a_plan_that_wanders_near_its_goal_is_replaced_by_the_refined_route_walk():
     """The goal is 0.5 m away; the plan walks a circle of 0.6 m radius for 8 s, ending where it
     started. Refined on its own it still loiters; with the walk start it is within 5 cm of the
