@@ -3,9 +3,9 @@
 A replan allocates and frees the same few MB many times (the refinement's ``[samples, people,
 T]`` distances are 1.6 MB each). glibc's ``malloc`` hands blocks that large to ``mmap`` and
 returns freed memory at the top of its heap to the system, so every one of them is paged in
-afresh: in the closed loop at a 10 Hz replan that made the refinement's distances 4–5× slower
-than the same tensors in a warm process (measured with ``cobl simulate --scene circle --humans
-orca --people 10 --robot unicycle --planners cobl-select --replan-every 1``). The cure is the
+afresh: in the closed loop at a 10 Hz replan the refinement's distances took 4.5 ms a call
+against 0.9 ms with these settings (``cobl simulate --scene circle --humans orca --people 10
+--robot unicycle --planners cobl-select --replan-every 1``, 2026-12-25). The cure is the
 one PyTorch's CPU performance guide gives (an allocator that keeps memory), done in glibc's
 own terms with ``mallopt``: blocks up to :data:`MMAP_THRESHOLD` come from the heap and up to
 :data:`TRIM_THRESHOLD` of free memory stays in it. Plans are unchanged.
